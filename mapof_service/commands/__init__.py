@@ -1,0 +1,1 @@
+"""Sub-commands of the ``mapof-service`` CLI, one module each (``configure`` + ``run``)."""

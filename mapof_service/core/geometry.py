@@ -1,0 +1,57 @@
+"""Plane geometry on plain floats: points, obstacles, finiteness checks.
+
+The local frame is east/north in metres (x = east, y = north), origin at the mission origin.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from typing import NamedTuple
+
+
+class Vec2(NamedTuple):
+    """A point or vector in the local frame, metres (x = east, y = north)."""
+
+    x: float
+    y: float
+
+
+class Obstacle(NamedTuple):
+    """A circular obstacle: centre in the local frame and its own radius.
+
+    ``radius_m`` is the obstacle's physical size (a peer drone's radius, a tree, a stale peer's
+    grown uncertainty). The law treats the obstacle as a point with security radius
+    ``r_m + radius_m`` and detection radius ``r_d + radius_m``.
+    """
+
+    x_m: float
+    y_m: float
+    radius_m: float = 0.0
+
+
+class NonFiniteInputError(ValueError):
+    """A position, goal or obstacle contains NaN or infinity."""
+
+    def __init__(self, name: str, value: object) -> None:
+        self.name = name
+        self.value = value
+        super().__init__(f"{name} must be finite, got {value!r}")
+
+
+def require_finite(name: str, *values: float) -> None:
+    """Raise ``NonFiniteInputError`` naming ``name`` if any value is NaN or infinite."""
+    for value in values:
+        if not math.isfinite(value):
+            raise NonFiniteInputError(name, values if len(values) > 1 else value)
+
+
+def path_length(points: Iterable[tuple[float, float]]) -> float:
+    """Sum of the straight segments joining consecutive points, metres."""
+    total = 0.0
+    previous: tuple[float, float] | None = None
+    for point in points:
+        if previous is not None:
+            total += math.hypot(point[0] - previous[0], point[1] - previous[1])
+        previous = point
+    return total

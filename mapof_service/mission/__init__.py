@@ -1,0 +1,1 @@
+"""The asyncio companion service: state machine, control loop, failsafes, flight recorder."""

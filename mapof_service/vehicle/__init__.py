@@ -1,0 +1,1 @@
+"""Vehicle adapters: the ``Vehicle`` protocol, MAVSDK, simulated vehicles, the MAVLink simulator."""

@@ -1,0 +1,1 @@
+"""Everything that crosses the network: Zenoh wire models, key expressions, bus, peer table."""
