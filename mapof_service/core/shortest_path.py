@@ -1,0 +1,208 @@
+"""Exact shortest collision-free path in the plane among circular obstacles.
+
+The shortest path around discs consists of straight segments tangent to the discs and arcs along
+their boundaries. We build the tangent graph (start/goal-to-disc tangents, the four bitangents of
+every disc pair, the direct start-goal segment, and boundary arcs between consecutive tangent points
+of each disc), keep the pieces that enter no disc, and run Dijkstra over it. The result is exact up
+to floating point (no sampling of segments; arcs are checked against other discs analytically by
+sampling only where discs overlap).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
+
+_EPS = 1e-9
+
+
+class Disc(NamedTuple):
+    """A disc to avoid: centre (metres) and radius (metres)."""
+
+    x_m: float
+    y_m: float
+    radius_m: float
+
+
+def _segment_clear(
+    ax: float, ay: float, bx: float, by: float, discs: Sequence[Disc], tolerance: float
+) -> bool:
+    dx = bx - ax
+    dy = by - ay
+    length_sq = dx * dx + dy * dy
+    for cx, cy, radius in discs:
+        if length_sq == 0.0:
+            t = 0.0
+        else:
+            t = max(0.0, min(1.0, ((cx - ax) * dx + (cy - ay) * dy) / length_sq))
+        qx = ax + t * dx - cx
+        qy = ay + t * dy - cy
+        limit = radius - tolerance
+        if limit > 0.0 and qx * qx + qy * qy < limit * limit:
+            return False
+    return True
+
+
+def _point_inside(x: float, y: float, discs: Sequence[Disc], tolerance: float) -> bool:
+    for cx, cy, radius in discs:
+        limit = radius - tolerance
+        if limit > 0.0 and (x - cx) ** 2 + (y - cy) ** 2 < limit * limit:
+            return True
+    return False
+
+
+def _point_tangents(px: float, py: float, disc: Disc) -> list[tuple[float, float]]:
+    cx, cy, radius = disc
+    dx = px - cx
+    dy = py - cy
+    distance = math.hypot(dx, dy)
+    if distance <= radius:
+        return []
+    base = math.atan2(dy, dx)
+    alpha = math.acos(radius / distance)
+    return [
+        (cx + radius * math.cos(base + sign * alpha), cy + radius * math.sin(base + sign * alpha))
+        for sign in (1.0, -1.0)
+    ]
+
+
+def _bitangents(a: Disc, b: Disc) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+    ax, ay, ra = a
+    bx, by, rb = b
+    distance = math.hypot(bx - ax, by - ay)
+    if distance == 0.0:
+        return []
+    base = math.atan2(by - ay, bx - ax)
+    lines = []
+    for sign_b in (1.0, -1.0):  # +1 external tangents, -1 internal tangents
+        rb_signed = sign_b * rb
+        cosine = (ra - rb_signed) / distance
+        if abs(cosine) > 1.0:
+            continue
+        offset = math.acos(cosine)
+        for sign in (1.0, -1.0):
+            angle = base + sign * offset
+            nx, ny = math.cos(angle), math.sin(angle)
+            lines.append(((ax + ra * nx, ay + ra * ny), (bx + rb_signed * nx, by + rb_signed * ny)))
+    return lines
+
+
+def shortest_path_length(
+    start: tuple[float, float], goal: tuple[float, float], discs: Sequence[Disc]
+) -> float | None:
+    """Length in metres of the shortest path from ``start`` to ``goal`` avoiding every disc.
+
+    Returns None when the start or the goal lies inside a disc, or no path exists (the goal is
+    enclosed by overlapping discs).
+    """
+    scale = max([1.0, *(abs(v) for d in discs for v in d), *map(abs, start), *map(abs, goal)])
+    tolerance = _EPS * scale * 1e3
+    if _point_inside(*start, discs, tolerance) or _point_inside(*goal, discs, tolerance):
+        return None
+    if _segment_clear(*start, *goal, discs, tolerance):
+        return math.hypot(goal[0] - start[0], goal[1] - start[1])
+
+    nodes: list[tuple[float, float]] = [start, goal]
+    on_disc: list[list[int]] = [[] for _ in discs]
+    edges: dict[int, list[tuple[int, float]]] = {}
+
+    def add_node(point: tuple[float, float], disc_index: int | None) -> int:
+        nodes.append(point)
+        index = len(nodes) - 1
+        if disc_index is not None:
+            on_disc[disc_index].append(index)
+        return index
+
+    def add_edge(i: int, j: int, length: float) -> None:
+        edges.setdefault(i, []).append((j, length))
+        edges.setdefault(j, []).append((i, length))
+
+    for endpoint_index in (0, 1):
+        px, py = nodes[endpoint_index]
+        for disc_index, disc in enumerate(discs):
+            for tx, ty in _point_tangents(px, py, disc):
+                if _segment_clear(px, py, tx, ty, discs, tolerance):
+                    node = add_node((tx, ty), disc_index)
+                    add_edge(endpoint_index, node, math.hypot(tx - px, ty - py))
+
+    for i in range(len(discs)):
+        for j in range(i + 1, len(discs)):
+            for (ax, ay), (bx, by) in _bitangents(discs[i], discs[j]):
+                if _segment_clear(ax, ay, bx, by, discs, tolerance):
+                    node_a = add_node((ax, ay), i)
+                    node_b = add_node((bx, by), j)
+                    add_edge(node_a, node_b, math.hypot(bx - ax, by - ay))
+
+    for disc_index, members in enumerate(on_disc):
+        _add_arcs(disc_index, members, nodes, discs, tolerance, add_edge)
+
+    return _dijkstra(edges, 0, 1)
+
+
+def _add_arcs(
+    disc_index: int,
+    members: list[int],
+    nodes: list[tuple[float, float]],
+    discs: Sequence[Disc],
+    tolerance: float,
+    add_edge: Callable[[int, int, float], None],
+) -> None:
+    if len(members) < 2:
+        return
+    cx, cy, radius = discs[disc_index]
+    others = [d for k, d in enumerate(discs) if k != disc_index]
+    by_angle = sorted(
+        members, key=lambda n: math.atan2(nodes[n][1] - cy, nodes[n][0] - cx) % math.tau
+    )
+    angles = [math.atan2(nodes[n][1] - cy, nodes[n][0] - cx) % math.tau for n in by_angle]
+    count = len(by_angle)
+    for k in range(count):
+        start_angle = angles[k]
+        end_angle = angles[(k + 1) % count] if k + 1 < count else angles[0] + math.tau
+        sweep = end_angle - start_angle
+        if _arc_clear(cx, cy, radius, start_angle, sweep, others, tolerance):
+            add_edge(by_angle[k], by_angle[(k + 1) % count], radius * sweep)
+
+
+def _arc_clear(
+    cx: float,
+    cy: float,
+    radius: float,
+    start_angle: float,
+    sweep: float,
+    others: Sequence[Disc],
+    tolerance: float,
+) -> bool:
+    # Only a disc that overlaps this one can cut one of its arcs.
+    overlapping = [
+        d for d in others if math.hypot(d.x_m - cx, d.y_m - cy) < d.radius_m + radius - tolerance
+    ]
+    if not overlapping:
+        return True
+    steps = max(2, math.ceil(sweep / math.radians(1.0)))
+    for step in range(steps + 1):
+        angle = start_angle + sweep * step / steps
+        if _point_inside(
+            cx + radius * math.cos(angle), cy + radius * math.sin(angle), overlapping, tolerance
+        ):
+            return False
+    return True
+
+
+def _dijkstra(edges: dict[int, list[tuple[int, float]]], source: int, target: int) -> float | None:
+    best = {source: 0.0}
+    queue = [(0.0, source)]
+    while queue:
+        cost, node = heapq.heappop(queue)
+        if node == target:
+            return cost
+        if cost > best.get(node, math.inf):
+            continue
+        for neighbour, length in edges.get(node, ()):
+            candidate = cost + length
+            if candidate < best.get(neighbour, math.inf):
+                best[neighbour] = candidate
+                heapq.heappush(queue, (candidate, neighbour))
+    return None
