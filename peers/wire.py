@@ -1,0 +1,220 @@
+"""Wire contract (schema version 1): every message that crosses the fleet bus.
+
+All messages are pydantic v2 models, JSON on the wire (UTF-8), validated straight from the received
+bytes with ``Model.model_validate_json(payload)``. Unknown fields are rejected (``extra="forbid"``)
+and every message carries ``schema_version`` so a receiver can refuse a message from a newer
+sender with a clear error. Units are part of the field names. The key expressions the messages
+travel on are in :mod:`peers.keys`; the byte-exact signing rules are in :mod:`peers.signing`
+and ``docs/wire-protocol.md``.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+#: Current wire schema version; bump on any incompatible change.
+SCHEMA_VERSION: Literal[1] = 1
+
+#: Pattern for fleet, UAV and GCS identifiers (also a single Zenoh key chunk; see peers.keys).
+ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
+
+Identifier = Annotated[str, Field(pattern=ID_PATTERN)]
+Latitude = Annotated[float, Field(ge=-90.0, le=90.0, allow_inf_nan=False)]
+Longitude = Annotated[float, Field(ge=-180.0, le=180.0, allow_inf_nan=False)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class _WireModel(BaseModel):
+    """Common settings of every wire message: frozen, strict about unknown fields."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class MissionState(enum.StrEnum):
+    """The mission service's state, as published by every drone (the service's one state enum)."""
+
+    CONNECTING = "connecting"
+    READY = "ready"
+    TAKEOFF = "takeoff"
+    AVOIDING = "avoiding"
+    ARRIVED = "arrived"
+    HOLDING = "holding"
+    LANDING = "landing"
+    LANDED = "landed"
+    RETURNING = "returning"
+    STOOD_DOWN = "stood_down"
+    FAILSAFE = "failsafe"
+    STOPPED = "stopped"
+
+
+class UavState(_WireModel):
+    """One drone's state, published on ``mapof/<fleet>/uav/<id>/state`` at the control rate."""
+
+    schema_version: Literal[1] = Field(default=1, description="Wire schema version.")
+    fleet: Identifier = Field(description="Fleet namespace the sender belongs to.")
+    uav_id: Identifier = Field(description="Sender's drone id (must match its key expression).")
+    seq: int = Field(ge=0, description="Per-boot sequence number, +1 per message.")
+    stamp_s: FiniteFloat = Field(
+        description="Sender's monotonic clock, s: orders messages, never compared across hosts."
+    )
+    boot_id: str = Field(
+        min_length=1,
+        max_length=64,
+        pattern=r"^[A-Za-z0-9_-]+$",
+        description="Random per sender process start, so a restart (seq reset) is recognised.",
+    )
+    lat_deg: Latitude = Field(description="WGS-84 latitude, degrees.")
+    lon_deg: Longitude = Field(description="WGS-84 longitude, degrees.")
+    alt_amsl_m: FiniteFloat = Field(description="Altitude above mean sea level, m.")
+    alt_rel_m: FiniteFloat = Field(description="Altitude relative to home, m.")
+    velocity_north_m_s: FiniteFloat = Field(description="Velocity, NED north, m/s.")
+    velocity_east_m_s: FiniteFloat = Field(description="Velocity, NED east, m/s.")
+    velocity_down_m_s: FiniteFloat = Field(description="Velocity, NED down, m/s.")
+    heading_deg: FiniteFloat = Field(
+        ge=-360.0, le=360.0, description="Heading, degrees clockwise from north."
+    )
+    state: MissionState = Field(description="The mission service's state.")
+    armed: bool = Field(description="Whether the vehicle is armed.")
+    battery_percent: float | None = Field(
+        default=None, ge=0.0, le=100.0, description="Remaining battery, %, or null if unknown."
+    )
+    radius_m: FiniteFloat = Field(
+        gt=0.0, le=100.0, description="The vehicle's own safety radius, m."
+    )
+    max_speed_m_s: FiniteFloat = Field(
+        ge=0.0, le=100.0, description="The vehicle's configured maximum speed, m/s."
+    )
+    tick_rate_hz: FiniteFloat = Field(ge=0.0, description="Measured control-loop rate, Hz.")
+    period_error_p99_ms: FiniteFloat = Field(
+        ge=0.0, description="99th percentile of the control-loop period error, ms."
+    )
+
+
+class CommandVerb(enum.StrEnum):
+    """What a :class:`MissionCommand` asks the drones to do."""
+
+    START = "start"
+    ABORT = "abort"
+    HOLD = "hold"
+    RESUME = "resume"
+    LAND = "land"
+    RTL = "rtl"
+    SET_GOAL = "set_goal"
+    SET_OBSTACLES = "set_obstacles"
+
+
+class GeoObstacle(_WireModel):
+    """A static obstacle: a vertical cylinder around a GPS point."""
+
+    lat_deg: Latitude = Field(description="WGS-84 latitude of the centre, degrees.")
+    lon_deg: Longitude = Field(description="WGS-84 longitude of the centre, degrees.")
+    radius_m: FiniteFloat = Field(gt=0.0, le=10_000.0, description="Obstacle radius, m.")
+
+
+#: Most static obstacles one command may carry (bounds the work a receiver does per command).
+MAX_OBSTACLES = 256
+
+
+class MissionCommand(_WireModel):
+    """A GCS command, sent as the payload of a query on ``mapof/<fleet>/uav/<id>/cmd``.
+
+    ``signature`` is base64 Ed25519 over the canonical bytes described in :mod:`peers.signing`.
+    """
+
+    schema_version: Literal[1] = Field(default=1, description="Wire schema version.")
+    command_id: str = Field(
+        min_length=1,
+        max_length=64,
+        pattern=r"^[A-Za-z0-9_.:-]+$",
+        description="Unique id of this command (e.g. a UUID4 hex).",
+    )
+    fleet: Identifier | None = Field(
+        default=None,
+        description="Fleet the command is for; when set, a drone of another fleet refuses it.",
+    )
+    issued_at_s: FiniteFloat = Field(
+        ge=0.0, description="Issuer's wall clock (UNIX time), s, checked with a skew tolerance."
+    )
+    issuer: Identifier = Field(description="GCS id of the issuer.")
+    counter: int = Field(
+        ge=0, lt=2**63, description="Per-GCS-key strictly increasing counter (replay protection)."
+    )
+    targets: Literal["all"] | list[Identifier] = Field(
+        description='"all", or the list of drone ids the command is for.'
+    )
+    verb: CommandVerb = Field(description="What to do.")
+    goal_lat_deg: Latitude | None = Field(
+        default=None, description="Goal latitude, degrees (set_goal; optional for start)."
+    )
+    goal_lon_deg: Longitude | None = Field(
+        default=None, description="Goal longitude, degrees (set_goal; optional for start)."
+    )
+    goal_alt_rel_m: FiniteFloat | None = Field(
+        default=None, ge=0.0, le=1000.0, description="Goal altitude relative to home, m."
+    )
+    obstacles: list[GeoObstacle] | None = Field(
+        default=None,
+        max_length=MAX_OBSTACLES,
+        description="Static obstacles (set_obstacles only; replaces the previous set).",
+    )
+    signature: str | None = Field(
+        default=None,
+        max_length=128,
+        description="Base64 Ed25519 signature of the canonical bytes (null only when insecure).",
+    )
+
+    @model_validator(mode="after")
+    def _check_arguments(self) -> MissionCommand:
+        goal = (self.goal_lat_deg, self.goal_lon_deg, self.goal_alt_rel_m)
+        has_goal = [value is not None for value in goal]
+        if any(has_goal) and not all(has_goal):
+            raise ValueError("goal_lat_deg, goal_lon_deg and goal_alt_rel_m go together")
+        if self.verb is CommandVerb.SET_GOAL and not all(has_goal):
+            raise ValueError("verb set_goal needs goal_lat_deg, goal_lon_deg and goal_alt_rel_m")
+        if all(has_goal) and self.verb not in (CommandVerb.SET_GOAL, CommandVerb.START):
+            raise ValueError(f"verb {self.verb.value} takes no goal")
+        if self.verb is CommandVerb.SET_OBSTACLES and self.obstacles is None:
+            raise ValueError("verb set_obstacles needs obstacles (an empty list clears them)")
+        if self.obstacles is not None and self.verb is not CommandVerb.SET_OBSTACLES:
+            raise ValueError(f"verb {self.verb.value} takes no obstacles")
+        if isinstance(self.targets, list) and not self.targets:
+            raise ValueError('targets must be "all" or a non-empty list of drone ids')
+        return self
+
+    def is_for(self, uav_id: str) -> bool:
+        """Whether ``uav_id`` is one of this command's targets."""
+        return self.targets == "all" or uav_id in self.targets
+
+
+class CommandAck(_WireModel):
+    """A drone's reply to a :class:`MissionCommand` (the query's reply payload)."""
+
+    schema_version: Literal[1] = Field(default=1, description="Wire schema version.")
+    command_id: str = Field(
+        max_length=64, description='Id of the command answered ("" if it could not be parsed).'
+    )
+    uav_id: Identifier = Field(description="The answering drone.")
+    accepted: bool = Field(description="Whether the command was accepted and will be carried out.")
+    reason: str = Field(
+        default="", max_length=500, description="Why it was refused (a counted reason code first)."
+    )
+    state: MissionState = Field(description="The drone's mission state after handling the command.")
+
+
+class ObstacleMap(_WireModel):
+    """The fleet-wide static obstacle map, published by the GCS on ``mapof/<fleet>/obstacles``.
+
+    Informational (for displays and third-party tools): drones act only on the signed
+    ``set_obstacles`` command carrying the same list.
+    """
+
+    schema_version: Literal[1] = Field(default=1, description="Wire schema version.")
+    fleet: Identifier = Field(description="Fleet namespace.")
+    issuer: Identifier = Field(description="GCS id that published the map.")
+    command_id: str = Field(max_length=64, description="The set_obstacles command that set it.")
+    obstacles: list[GeoObstacle] = Field(
+        max_length=MAX_OBSTACLES, description="The static obstacles."
+    )
