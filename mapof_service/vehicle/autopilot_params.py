@@ -1,0 +1,51 @@
+"""ArduCopter parameters the service sets at start-up, in both naming generations.
+
+ArduPilot 4.7 renamed parameters to SI units (``RTL_ALT`` cm → ``RTL_ALT_M`` m, ``WPNAV_SPEED`` cm/s
+→ ``WP_SPD`` m/s; notes §6). Each setting lists the new name first; the adapter falls back to the
+next when the autopilot does not have it. Pure data and arithmetic, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class ParamName:
+    """One autopilot parameter name and its unit relative to the SI value we hold."""
+
+    name: str
+    """Parameter id as the autopilot spells it."""
+    scale: float
+    """Autopilot value = SI value × scale (100 for cm and cm/s)."""
+
+    def to_autopilot(self, si_value: float) -> float:
+        """Return the autopilot-unit value for ``si_value``."""
+        return si_value * self.scale
+
+
+#: Horizontal speed limit of GUIDED position targets (m/s).
+SPEED_PARAMS: tuple[ParamName, ...] = (ParamName("WP_SPD", 1.0), ParamName("WPNAV_SPEED", 100.0))
+#: GUIDED velocity/acceleration-target timeout (s): the copter stops when targets stop coming.
+GUIDED_TIMEOUT_PARAMS: tuple[ParamName, ...] = (ParamName("GUID_TIMEOUT", 1.0),)
+#: Return-to-launch altitude (m above home).
+RTL_ALTITUDE_PARAMS: tuple[ParamName, ...] = (
+    ParamName("RTL_ALT_M", 1.0),
+    ParamName("RTL_ALT", 100.0),
+)
+
+
+def staggered_rtl_altitude_m(base_m: float, vehicle_index: int, step_m: float) -> float:
+    """Return the RTL altitude of fleet member ``vehicle_index`` (0-based): base + index × step.
+
+    Several drones' failsafe RTLs then never cruise home at the same altitude. Raises
+    ``ValueError`` naming the bad argument.
+    """
+    if not (math.isfinite(base_m) and base_m > 0.0):
+        raise ValueError(f"base_m={base_m!r} must be a positive number of metres")
+    if vehicle_index < 0:
+        raise ValueError(f"vehicle_index={vehicle_index!r} must be >= 0")
+    if not (math.isfinite(step_m) and step_m >= 0.0):
+        raise ValueError(f"step_m={step_m!r} must be a non-negative number of metres")
+    return base_m + vehicle_index * step_m

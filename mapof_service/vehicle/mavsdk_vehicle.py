@@ -1,0 +1,1012 @@
+"""``MavsdkVehicle``: the ``Vehicle`` protocol on mavsdk >= 4.1 (native binding) for ArduCopter.
+
+Follows the measured notes (shared notes ``mavsdk-ardupilot.md``; summary in
+``docs/vehicle-adapter.md``):
+
+* Telemetry arrives through MAVSDK subscriptions (async generators, always closed with
+  ``aclosing``) read by background tasks this object owns; ``telemetry()`` returns a cached
+  snapshot and never waits. The exact ArduCopter mode comes from HEARTBEAT ``custom_mode`` via
+  MavlinkDirect, because MAVSDK reports LOITER and BRAKE both as ``HOLD``.
+* Every call that waits for a round trip (Action, Param, offboard start/stop, SET_MESSAGE_INTERVAL,
+  DO_SET_MODE) runs the *synchronous* plugin method in a dedicated ``ThreadPoolExecutor`` owned by
+  this object, under our own timeout, so pending commands can neither starve the loop's default
+  executor nor hang the caller. Non-blocking calls (offboard ``set_*``, ``is_active``, cached
+  getters) are made directly: they only queue a message or read a cache (17 µs measured).
+* MAVSDK's ``arm()`` is never called in LAND/RTL/AUTO/BRAKE (its pre-arm BRAKE switch can abort
+  the process); the adapter never takes GUIDED back on its own after a mode change it did not make.
+* Every MAVSDK error becomes a ``VehicleError`` subclass carrying the action name and the
+  MAVSDK result name.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import enum
+import functools
+import logging
+import math
+import threading
+import time
+from collections.abc import AsyncIterator, Awaitable, Callable
+from concurrent.futures import Executor, ThreadPoolExecutor
+from contextlib import aclosing
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+from mavsdk import MavsdkError
+from mavsdk.plugins.mavlink_direct import MavlinkMessage
+from mavsdk.plugins.offboard import PositionGlobalYaw, VelocityNedYaw
+
+from mapof_service.vehicle import mavsdk_modes
+from mapof_service.vehicle.autopilot_params import (
+    GUIDED_TIMEOUT_PARAMS,
+    RTL_ALTITUDE_PARAMS,
+    SPEED_PARAMS,
+    ParamName,
+)
+from mapof_service.vehicle.mavsdk_logging import install_mavsdk_log_bridge
+from mapof_service.vehicle.protocol import (
+    NO_ARM_MODES,
+    FlightMode,
+    GotoSetpoint,
+    LinkLost,
+    PositionSetpoint,
+    Setpoint,
+    Telemetry,
+    VehicleError,
+    VehicleRefused,
+    VehicleTimeout,
+    VelocitySetpoint,
+)
+
+_log = logging.getLogger(__name__)
+
+_T = TypeVar("_T")
+
+#: MAV_COMP_ID_ONBOARD_COMPUTER, the companion computer's component id.
+COMPANION_COMPONENT_ID = 191
+#: MAV_COMP_ID_AUTOPILOT1: the flight controller's component id.
+AUTOPILOT_COMPONENT_ID = 1
+
+#: MAVSDK result names that mean "no answer" / "no link".
+_TIMEOUT_RESULTS = frozenset({"TIMEOUT"})
+_LINK_RESULTS = frozenset({"NO_SYSTEM", "CONNECTION_ERROR"})
+#: Param results after which the next (older-generation) name is tried.
+_PARAM_ABSENT_RESULTS = frozenset({"DOES_NOT_EXIST", "TIMEOUT"})
+
+
+def _result_name(exc: BaseException) -> str:
+    """Return the MAVSDK result name of an error (``.result`` IntEnum), else the class name."""
+    result = getattr(exc, "result", None)
+    if isinstance(result, enum.Enum):
+        return result.name
+    if result is not None:
+        return str(result)
+    return type(exc).__name__
+
+
+def map_mavsdk_error(action: str, exc: BaseException) -> VehicleError:
+    """Return our exception for a MAVSDK error raised by ``action``.
+
+    TIMEOUT → ``VehicleTimeout``; NO_SYSTEM/CONNECTION_ERROR → ``LinkLost``; anything else →
+    ``VehicleError``. The result name is kept in ``.result``, MAVSDK's text in ``.detail``.
+    """
+    name = _result_name(exc)
+    cls: type[VehicleError]
+    if name in _TIMEOUT_RESULTS:
+        cls = VehicleTimeout
+    elif name in _LINK_RESULTS:
+        cls = LinkLost
+    else:
+        cls = VehicleError
+    return cls(action, name, str(exc))
+
+
+class ExecutorPort:
+    """Async facade over a synchronous MAVSDK plugin: each method runs in ``executor``.
+
+    ``await port.arm()`` runs ``plugin.arm()`` on one of the executor's threads. The asyncio
+    plugins of mavsdk would use the loop's *default* executor instead (notes §4).
+    """
+
+    def __init__(self, plugin: Any, executor: Executor) -> None:
+        self._plugin = plugin
+        self._executor = executor
+
+    def __getattr__(self, name: str) -> Callable[..., Awaitable[Any]]:
+        method = getattr(self._plugin, name)
+
+        async def call(*args: Any) -> Any:
+            loop = asyncio.get_running_loop()
+            return await loop.run_in_executor(self._executor, functools.partial(method, *args))
+
+        return call
+
+
+@dataclass
+class MavsdkLink:
+    """The MAVSDK objects ``MavsdkVehicle`` uses, gathered so unit tests can supply fakes.
+
+    ``*_streams`` objects provide async-generator subscriptions; ``*_sync`` objects are the
+    synchronous plugins (non-blocking calls and the emergency path); the others are async ports
+    whose calls wait for a round trip (``ExecutorPort`` in production).
+    """
+
+    system_id: int
+    """The autopilot's MAVLink system id."""
+    telemetry_streams: Any
+    """``TelemetryAsync``: ``subscribe_position()`` … async generators."""
+    mavlink_streams: Any
+    """``MavlinkDirectAsync``: ``subscribe_message(name)``."""
+    connection_states: Callable[[], AsyncIterator[bool]]
+    """``System.is_connected_state``: yields on every connect/disconnect."""
+    is_connected: Callable[[], bool]
+    """Synchronous connection flag."""
+    telemetry_sync: Any
+    """Synchronous Telemetry plugin: cached getters ``home()``, ``flight_mode()``."""
+    offboard_sync: Any
+    """Synchronous Offboard plugin: ``set_*``, ``is_active``, ``stop`` (emergency path)."""
+    action_sync: Any
+    """Synchronous Action plugin: ``hold`` (emergency path)."""
+    action: Any
+    """Async port: Action round trips."""
+    offboard: Any
+    """Async port: ``start``/``stop``."""
+    param: Any
+    """Async port: Param get/set."""
+    mavlink_direct: Any
+    """Async port: ``send_command``."""
+    telemetry_rates: Any
+    """Async port: ``set_rate_*``."""
+    destroy: Callable[[], None]
+    """Release the MAVSDK instance (and every plugin with it)."""
+
+
+LinkOpener = Callable[[str, int, int, float, Executor], Awaitable[MavsdkLink]]
+
+
+async def open_mavsdk_link(
+    url: str, system_id: int, component_id: int, timeout_s: float, executor: Executor
+) -> MavsdkLink:
+    """Connect with the real mavsdk library and return the plugins bound to the autopilot.
+
+    Raises ``VehicleError`` (CONNECTION_ERROR) for a bad URL or device, ``VehicleTimeout``
+    (NO_AUTOPILOT) when no autopilot heartbeat arrives within ``timeout_s``.
+    """
+    from mavsdk.asyncio import Configuration, Mavsdk, MavsdkConnectionError
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+    from mavsdk.asyncio.plugins.offboard import OffboardAsync
+    from mavsdk.asyncio.plugins.param import ParamAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    # Our own MAVLink system id is the vehicle's (a companion shares its autopilot's sysid).
+    sdk = Mavsdk(Configuration.create_manual(system_id, component_id, True))
+    try:
+        try:
+            await sdk.add_any_connection(url)
+        except MavsdkConnectionError as exc:
+            raise VehicleError("connect", "CONNECTION_ERROR", f"url={url!r}: {exc}") from exc
+        system = await sdk.first_autopilot(timeout_s=timeout_s)
+        if system is None:
+            raise VehicleTimeout(
+                "connect", "NO_AUTOPILOT", f"no autopilot heartbeat on {url!r} in {timeout_s} s"
+            )
+        found_id = await system.get_system_id()
+        if found_id != system_id:
+            raise VehicleError(
+                "connect",
+                "WRONG_SYSTEM_ID",
+                f"autopilot has system_id={found_id}, expected {system_id}",
+            )
+        telemetry = TelemetryAsync(system)
+        action = ActionAsync(system)
+        offboard = OffboardAsync(system)
+        param = ParamAsync(system)
+        mavlink = MavlinkDirectAsync(system)
+    except BaseException:
+        sdk.destroy()
+        raise
+    raw_system = system._system
+    return MavsdkLink(
+        system_id=found_id,
+        telemetry_streams=telemetry,
+        mavlink_streams=mavlink,
+        connection_states=system.is_connected_state,
+        is_connected=raw_system.is_connected,
+        telemetry_sync=telemetry._plugin,
+        offboard_sync=offboard._plugin,
+        action_sync=action._plugin,
+        action=ExecutorPort(action._plugin, executor),
+        offboard=ExecutorPort(offboard._plugin, executor),
+        param=ExecutorPort(param._plugin, executor),
+        mavlink_direct=ExecutorPort(mavlink._plugin, executor),
+        telemetry_rates=ExecutorPort(telemetry._plugin, executor),
+        destroy=sdk.destroy,
+    )
+
+
+@dataclass
+class MavsdkVehicleCounters:
+    """Things the adapter noticed and did not act on, exposed for logs and the state message."""
+
+    offboard_restarts: int = 0
+    """Offboard was found inactive while GUIDED and restarted (MAVSDK's 3 s watchdog)."""
+    rate_request_failures: int = 0
+    """``set_rate_*`` requests that failed (treated as warnings)."""
+    stream_errors: int = 0
+    """Telemetry subscriptions that raised and were restarted."""
+    bad_heartbeats: int = 0
+    """Autopilot HEARTBEATs whose fields could not be read (dropped)."""
+    foreign_heartbeats: int = 0
+    """HEARTBEATs from other systems/components (ignored by design)."""
+
+
+@dataclass
+class _State:
+    """Mutable telemetry cache written by the stream tasks (one writer per field)."""
+
+    position_stamp_s: float = math.nan
+    lat_deg: float = math.nan
+    lon_deg: float = math.nan
+    alt_amsl_m: float = math.nan
+    alt_rel_m: float = math.nan
+    velocity_north_m_s: float = math.nan
+    velocity_east_m_s: float = math.nan
+    velocity_down_m_s: float = math.nan
+    heading_deg: float = math.nan
+    heartbeat_mode: FlightMode | None = None
+    mavsdk_mode: FlightMode = FlightMode.UNKNOWN
+    mavsdk_mode_name: str = "UNKNOWN"
+    armed: bool = False
+    in_air: bool = False
+    battery_percent: float | None = None
+    connected: bool = False
+    heartbeat_stamp_s: float = math.nan
+    global_position_ok: bool = False
+    home_position_ok: bool = False
+    armable: bool = False
+    home: tuple[float, float, float] | None = None
+    changed: asyncio.Event = field(default_factory=asyncio.Event)
+
+
+def _finite(value: Any) -> bool:
+    return isinstance(value, float | int) and math.isfinite(value)
+
+
+class MavsdkVehicle:
+    """ArduCopter through mavsdk >= 4.1 (``Vehicle`` protocol implementation).
+
+    Lifetime: ``await connect()`` … ``await close()`` on one event loop. ``emergency_hold_sync``
+    may be called from any thread while connected.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        system_id: int = 1,
+        companion_component_id: int = COMPANION_COMPONENT_ID,
+        command_timeout_s: float = 5.0,
+        param_timeout_s: float = 10.0,
+        mode_confirm_timeout_s: float = 3.0,
+        heartbeat_timeout_s: float = 3.0,
+        telemetry_timeout_s: float = 1.0,
+        position_rate_hz: float = 20.0,
+        executor_workers: int = 32,
+        link_opener: LinkOpener | None = None,
+    ) -> None:
+        """Configure the adapter; nothing is opened until ``connect``.
+
+        ``url``: MAVSDK connection URL (``serial:///dev/ttyAMA0:921600``, ``udpin://…``).
+        ``system_id``: the vehicle's MAVLink system id (also used as ours).
+        ``command_timeout_s``: our bound on one command round trip (MAVSDK's own no-ack timeout
+        is 2 s, so ours only catches hangs). ``param_timeout_s``: the same for one parameter
+        read or write (MAVSDK's is 3 s plus retries). ``mode_confirm_timeout_s``: how long a
+        mode change or arm waits to be seen in a HEARTBEAT. ``heartbeat_timeout_s`` /
+        ``telemetry_timeout_s``: older autopilot heartbeats / positions mean the link is down.
+        ``position_rate_hz``: GLOBAL_POSITION_INT rate requested at start-up.
+        ``executor_workers``: threads for waiting calls. ``link_opener``: replaces
+        ``open_mavsdk_link`` (unit tests).
+        """
+        checks = {
+            "command_timeout_s": command_timeout_s,
+            "param_timeout_s": param_timeout_s,
+            "mode_confirm_timeout_s": mode_confirm_timeout_s,
+            "heartbeat_timeout_s": heartbeat_timeout_s,
+            "telemetry_timeout_s": telemetry_timeout_s,
+            "position_rate_hz": position_rate_hz,
+        }
+        for name, value in checks.items():
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name}={value!r} must be a positive number")
+        if not 1 <= system_id <= 255:
+            raise ValueError(f"system_id={system_id!r} must be in 1..255")
+        if not 1 <= companion_component_id <= 255:
+            raise ValueError(f"companion_component_id={companion_component_id!r} must be in 1..255")
+        if executor_workers < 2:
+            raise ValueError(f"executor_workers={executor_workers!r} must be >= 2")
+        self.url = url
+        self.system_id = system_id
+        self.companion_component_id = companion_component_id
+        self.command_timeout_s = command_timeout_s
+        self.param_timeout_s = param_timeout_s
+        self.mode_confirm_timeout_s = mode_confirm_timeout_s
+        self.heartbeat_timeout_s = heartbeat_timeout_s
+        self.telemetry_timeout_s = telemetry_timeout_s
+        self.position_rate_hz = position_rate_hz
+        self.counters = MavsdkVehicleCounters()
+        self._executor_workers = executor_workers
+        self._link_opener: LinkOpener = link_opener or open_mavsdk_link
+        self._executor: ThreadPoolExecutor | None = None
+        self._link: MavsdkLink | None = None
+        self._state = _State()
+        self._tasks: set[asyncio.Task[None]] = set()
+        self._closing = False
+        # Serialises the emergency path (any thread) against teardown.
+        self._sync_lock = threading.Lock()
+
+    # ------------------------------------------------------------------ lifecycle
+
+    async def connect(self, timeout_s: float) -> None:
+        """Open the link, wait for the autopilot, start telemetry and request stream rates."""
+        if self._link is not None:
+            raise VehicleRefused("connect", "ALREADY_CONNECTED", self.url)
+        install_mavsdk_log_bridge()
+        self._closing = False
+        self._executor = ThreadPoolExecutor(
+            max_workers=self._executor_workers, thread_name_prefix="mavsdk-cmd"
+        )
+        try:
+            async with asyncio.timeout(timeout_s + self.command_timeout_s):
+                link = await self._link_opener(
+                    self.url, self.system_id, self.companion_component_id, timeout_s, self._executor
+                )
+        except TimeoutError:
+            self._executor.shutdown(wait=False, cancel_futures=True)
+            self._executor = None
+            raise VehicleTimeout("connect", "TIMEOUT", f"url={self.url!r}") from None
+        except BaseException:
+            self._executor.shutdown(wait=False, cancel_futures=True)
+            self._executor = None
+            raise
+        self._link = link
+        self._state = _State(connected=bool(link.is_connected()))
+        self._start_streams(link)
+        _log.info("connected to autopilot system_id=%d on %s", link.system_id, self.url)
+        await self._request_rates()
+
+    def _start_streams(self, link: MavsdkLink) -> None:
+        tel = link.telemetry_streams
+        self._spawn("position", tel.subscribe_position, self._on_position)
+        self._spawn("velocity_ned", tel.subscribe_velocity_ned, self._on_velocity)
+        self._spawn("heading", tel.subscribe_heading, self._on_heading)
+        self._spawn("armed", tel.subscribe_armed, self._on_armed)
+        self._spawn("in_air", tel.subscribe_in_air, self._on_in_air)
+        self._spawn("battery", tel.subscribe_battery, self._on_battery)
+        self._spawn("health", tel.subscribe_health, self._on_health)
+        self._spawn("home", tel.subscribe_home, self._on_home)
+        self._spawn("flight_mode", tel.subscribe_flight_mode, self._on_mavsdk_mode)
+        self._spawn(
+            "heartbeat",
+            functools.partial(link.mavlink_streams.subscribe_message, "HEARTBEAT"),
+            self._on_heartbeat,
+        )
+        self._spawn("connection", link.connection_states, self._on_connection)
+
+    def _spawn(
+        self, name: str, subscribe: Callable[[], AsyncIterator[Any]], handle: Callable[[Any], None]
+    ) -> None:
+        task = asyncio.create_task(self._run_stream(name, subscribe, handle), name=f"mavsdk-{name}")
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    async def _run_stream(
+        self, name: str, subscribe: Callable[[], AsyncIterator[Any]], handle: Callable[[Any], None]
+    ) -> None:
+        """Feed one subscription into the cache; restart it (after 1 s) if it raises."""
+        while not self._closing:
+            try:
+                async with aclosing(subscribe()) as stream:  # type: ignore[type-var]
+                    async for item in stream:
+                        handle(item)
+                        self._state.changed.set()
+                return  # the stream ended normally (the library is shutting down)
+            except asyncio.CancelledError:
+                raise
+            except Exception:
+                self.counters.stream_errors += 1
+                _log.exception("telemetry stream %s failed; restarting in 1 s", name)
+                await asyncio.sleep(1.0)
+
+    async def _request_rates(self) -> None:
+        """Ask the autopilot for the streams we use (ArduPilot streams little unless asked)."""
+        rates = self._link.telemetry_rates if self._link else None
+        if rates is None:
+            return
+        requests = (
+            ("set_rate_position", self.position_rate_hz),
+            ("set_rate_in_air", 2.0),
+            ("set_rate_battery", 1.0),
+            ("set_rate_health", 1.0),
+            ("set_rate_home", 0.5),
+        )
+        for method, rate_hz in requests:
+            try:
+                await self._call(f"telemetry.{method}", getattr(rates, method), rate_hz)
+            except VehicleError as exc:
+                self.counters.rate_request_failures += 1
+                _log.warning("rate request %s(%.1f Hz) failed: %s", method, rate_hz, exc)
+
+    async def close(self) -> None:
+        """Zero any streamed velocity, stop the telemetry tasks and release MAVSDK.
+
+        Does not change the flight mode: the caller commands its final action (hold/land)
+        first. After close, ArduCopter's GUID_TIMEOUT stops a velocity target; a position
+        target is held (see docs/vehicle-adapter.md).
+        """
+        link = self._link
+        if link is None:
+            return
+        self._closing = True
+        try:
+            if link.offboard_sync.is_active():
+                self._zero_velocity(link)
+        except Exception as exc:
+            _log.warning("close: zeroing the streamed setpoint failed: %s", exc)
+        tasks = list(self._tasks)
+        for task in tasks:
+            task.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+        executor = self._executor
+        self._executor = None
+        self._link = None
+
+        def teardown() -> None:
+            if executor is not None:
+                executor.shutdown(wait=True, cancel_futures=True)
+            with self._sync_lock:
+                link.destroy()
+
+        try:
+            async with asyncio.timeout(self.param_timeout_s + self.command_timeout_s):
+                await asyncio.to_thread(teardown)
+        except TimeoutError:
+            # A MAVSDK call is still blocked: destroying under it could crash the process.
+            _log.error("close: MAVSDK calls still pending; the MAVSDK instance is left alive")
+        _log.info("closed link to %s", self.url)
+
+    # ------------------------------------------------------------------ telemetry handlers
+
+    def _on_position(self, p: Any) -> None:
+        s = self._state
+        lat, lon = float(p.latitude_deg), float(p.longitude_deg)
+        # (0, 0) is what ArduPilot sends before its EKF has an origin: not a position (notes §6).
+        if not (math.isfinite(lat) and math.isfinite(lon)) or (lat == 0.0 and lon == 0.0):
+            return
+        s.lat_deg, s.lon_deg = lat, lon
+        s.alt_amsl_m = float(p.absolute_altitude_m)
+        s.alt_rel_m = float(p.relative_altitude_m)
+        s.position_stamp_s = time.monotonic()
+
+    def _on_velocity(self, v: Any) -> None:
+        s = self._state
+        s.velocity_north_m_s = float(v.north_m_s)
+        s.velocity_east_m_s = float(v.east_m_s)
+        s.velocity_down_m_s = float(v.down_m_s)
+
+    def _on_heading(self, h: Any) -> None:
+        heading = float(h.heading_deg)
+        if math.isfinite(heading):
+            self._state.heading_deg = heading % 360.0
+
+    def _on_armed(self, armed: Any) -> None:
+        self._state.armed = bool(armed)
+
+    def _on_in_air(self, in_air: Any) -> None:
+        self._state.in_air = bool(in_air)
+
+    def _on_battery(self, b: Any) -> None:
+        remaining = float(b.remaining_percent)
+        self._state.battery_percent = remaining if math.isfinite(remaining) else None
+
+    def _on_health(self, h: Any) -> None:
+        s = self._state
+        s.global_position_ok = bool(h.is_global_position_ok)
+        s.home_position_ok = bool(h.is_home_position_ok)
+        s.armable = bool(h.is_armable)
+
+    def _on_home(self, h: Any) -> None:
+        lat, lon, alt = (
+            float(h.latitude_deg),
+            float(h.longitude_deg),
+            float(h.absolute_altitude_m),
+        )
+        if all(math.isfinite(x) for x in (lat, lon, alt)) and not (lat == 0.0 and lon == 0.0):
+            self._state.home = (lat, lon, alt)
+
+    def _on_mavsdk_mode(self, mode: Any) -> None:
+        name = getattr(mode, "name", str(mode))
+        self._state.mavsdk_mode_name = name
+        self._state.mavsdk_mode = mavsdk_modes.mode_from_mavsdk_name(name)
+
+    def _on_heartbeat(self, message: Any) -> None:
+        if message.system_id != self.system_id or message.component_id != AUTOPILOT_COMPONENT_ID:
+            self.counters.foreign_heartbeats += 1
+            return
+        try:
+            mav_type, autopilot, _base_mode, custom_mode = mavsdk_modes.parse_heartbeat(
+                message.fields_json
+            )
+        except mavsdk_modes.HeartbeatParseError as exc:
+            self.counters.bad_heartbeats += 1
+            _log.warning(
+                "dropped autopilot HEARTBEAT (%d so far): %s", self.counters.bad_heartbeats, exc
+            )
+            return
+        if autopilot == mavsdk_modes.MAV_AUTOPILOT_INVALID or mav_type == mavsdk_modes.MAV_TYPE_GCS:
+            self.counters.foreign_heartbeats += 1
+            return
+        s = self._state
+        s.heartbeat_stamp_s = time.monotonic()
+        mode = mavsdk_modes.mode_from_custom_mode(custom_mode)
+        if mode is not s.heartbeat_mode:
+            _log.info("flight mode %s -> %s (custom_mode %d)", s.heartbeat_mode, mode, custom_mode)
+        s.heartbeat_mode = mode
+
+    def _on_connection(self, connected: Any) -> None:
+        was = self._state.connected
+        self._state.connected = bool(connected)
+        if was and not connected:
+            _log.warning("MAVSDK reports the autopilot disconnected")
+        elif connected and not was:
+            _log.info("MAVSDK reports the autopilot connected; re-requesting stream rates")
+            # A rebooted FCU forgets SET_MESSAGE_INTERVAL: ask again.
+            task = asyncio.create_task(self._request_rates(), name="mavsdk-rates")
+            self._tasks.add(task)
+            task.add_done_callback(self._tasks.discard)
+
+    # ------------------------------------------------------------------ reading state
+
+    def _mode(self) -> FlightMode:
+        s = self._state
+        if s.heartbeat_mode is not None:
+            return s.heartbeat_mode
+        return s.mavsdk_mode
+
+    def _link_alive(self, now_s: float | None = None) -> bool:
+        s = self._state
+        if self._link is None or not s.connected:
+            return False
+        now = time.monotonic() if now_s is None else now_s
+        if (
+            math.isfinite(s.heartbeat_stamp_s)
+            and now - s.heartbeat_stamp_s > self.heartbeat_timeout_s
+        ):
+            return False
+        return not (
+            math.isfinite(s.position_stamp_s)
+            and now - s.position_stamp_s > self.telemetry_timeout_s
+        )
+
+    def telemetry(self) -> Telemetry:
+        """Return the latest cached telemetry without waiting."""
+        s = self._state
+        home = s.home
+        return Telemetry(
+            position_stamp_s=s.position_stamp_s,
+            lat_deg=s.lat_deg,
+            lon_deg=s.lon_deg,
+            alt_amsl_m=s.alt_amsl_m,
+            alt_rel_m=s.alt_rel_m,
+            velocity_north_m_s=s.velocity_north_m_s,
+            velocity_east_m_s=s.velocity_east_m_s,
+            velocity_down_m_s=s.velocity_down_m_s,
+            heading_deg=s.heading_deg,
+            mode=self._mode(),
+            armed=s.armed,
+            in_air=s.in_air,
+            battery_percent=s.battery_percent,
+            link_alive=self._link_alive(),
+            home_lat_deg=home[0] if home else None,
+            home_lon_deg=home[1] if home else None,
+            home_alt_amsl_m=home[2] if home else None,
+        )
+
+    def _ready_missing(self) -> list[str]:
+        s = self._state
+        missing = []
+        if not s.global_position_ok:
+            missing.append("global position")
+        if not s.home_position_ok or s.home is None:
+            missing.append("home")
+        if not s.armable:
+            missing.append("armable")
+        if not math.isfinite(s.lat_deg):
+            missing.append("position estimate")
+        return missing
+
+    async def _wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        """Wait until ``predicate()`` holds (re-checked on every telemetry update and at 5 Hz)."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        while not predicate():
+            remaining = deadline - loop.time()
+            if remaining <= 0.0:
+                return False
+            self._state.changed.clear()
+            try:
+                async with asyncio.timeout(min(remaining, 0.2)):
+                    await self._state.changed.wait()
+            except TimeoutError:
+                pass
+        return True
+
+    async def wait_ready(self, timeout_s: float) -> None:
+        """Wait until global position, home and the armable flag are all OK."""
+        link = self._require_link("wait_ready")
+
+        def ready() -> bool:
+            if self._state.home is None:
+                self._poll_home(link)  # subscribe_home may never fire (notes §1): read the cache
+            return not self._ready_missing()
+
+        if not await self._wait_for(ready, timeout_s):
+            missing = ", ".join(self._ready_missing())
+            raise VehicleTimeout(
+                "wait_ready", "TIMEOUT", f"after {timeout_s} s still missing: {missing}"
+            )
+
+    def _poll_home(self, link: MavsdkLink) -> None:
+        try:
+            self._on_home(link.telemetry_sync.home())
+        except Exception as exc:  # a cached read; failure only means "not yet"
+            _log.debug("home() getter failed: %s", exc)
+
+    # ------------------------------------------------------------------ helpers
+
+    def _require_link(self, action: str) -> MavsdkLink:
+        link = self._link
+        if link is None:
+            raise LinkLost(action, "NOT_CONNECTED", "connect() first")
+        return link
+
+    def _require_alive(self, action: str) -> MavsdkLink:
+        link = self._require_link(action)
+        if not self._link_alive():
+            raise LinkLost(action, "LINK_DOWN", "no recent heartbeat/telemetry from the autopilot")
+        return link
+
+    async def _call(
+        self,
+        action: str,
+        method: Callable[..., Awaitable[_T]],
+        *args: Any,
+        timeout_s: float | None = None,
+    ) -> _T:
+        """Await one round-trip call under our timeout; map every failure to ``VehicleError``."""
+        timeout = self.command_timeout_s if timeout_s is None else timeout_s
+        try:
+            async with asyncio.timeout(timeout):
+                return await method(*args)
+        except TimeoutError:
+            raise VehicleTimeout(action, "TIMEOUT", f"no answer within {timeout:.1f} s") from None
+        except MavsdkError as exc:
+            raise map_mavsdk_error(action, exc) from exc
+
+    def _heading_or_zero(self) -> float:
+        heading = self._state.heading_deg
+        return heading if math.isfinite(heading) else 0.0
+
+    def _zero_velocity(self, link: MavsdkLink) -> None:
+        """Make the setpoint MAVSDK re-sends a zero velocity at the current heading."""
+        try:
+            link.offboard_sync.set_velocity_ned(
+                VelocityNedYaw(0.0, 0.0, 0.0, self._heading_or_zero())
+            )
+        except MavsdkError as exc:
+            raise map_mavsdk_error("offboard.set_velocity_ned", exc) from exc
+
+    # ------------------------------------------------------------------ modes and arming
+
+    async def set_guided(self) -> None:
+        """Switch to GUIDED with DO_SET_MODE (allowed while disarmed) and wait to see it."""
+        link = self._require_alive("set_guided")
+        if self._state.heartbeat_mode is FlightMode.GUIDED:
+            return
+        await self._set_mode(link, FlightMode.GUIDED)
+
+    async def _set_mode(self, link: MavsdkLink, mode: FlightMode) -> None:
+
+        action = f"set_mode({mode})"
+        fields = mavsdk_modes.set_mode_command_fields(
+            mode,
+            armed=self._state.armed,
+            target_system=link.system_id,
+            target_component=AUTOPILOT_COMPONENT_ID,
+        )
+        command = MavlinkMessage(
+            "COMMAND_LONG", 0, 0, link.system_id, AUTOPILOT_COMPONENT_ID, fields
+        )
+        ack = await self._call(action, link.mavlink_direct.send_command, command)
+        result, result_name = mavsdk_modes.ack_result(getattr(ack, "fields_json", ""))
+        if result != 0:
+            raise VehicleError(action, result_name, "DO_SET_MODE not accepted")
+        if not await self._wait_for(
+            lambda: self._state.heartbeat_mode is mode, self.mode_confirm_timeout_s
+        ):
+            raise VehicleTimeout(
+                action, "NOT_CONFIRMED", f"accepted, but heartbeats still show {self._mode()}"
+            )
+
+    async def arm(self) -> None:
+        """Arm in GUIDED; refuses (``VehicleRefused``) in LAND/RTL/AUTO/BRAKE, not calling MAVSDK.
+
+        From another armable mode (STABILIZE, LOITER …) it switches to GUIDED first. Returns
+        once a heartbeat shows the vehicle armed.
+        """
+        link = self._require_alive("arm")
+        if self._state.armed:
+            return
+        mode = self._mode()
+        if mode in NO_ARM_MODES or mode is FlightMode.UNKNOWN:
+            raise VehicleRefused("arm", f"MODE_{mode}", "arming is unsafe here; set_guided() first")
+        if mode is not FlightMode.GUIDED:
+            await self._set_mode(link, FlightMode.GUIDED)
+        # MAVSDK's own mode view decides its pre-arm BRAKE switch (the abort path): it must have
+        # caught up with GUIDED too.
+        if not await self._wait_for(
+            lambda: self._state.mavsdk_mode_name not in mavsdk_modes.MAVSDK_PRE_ARM_SWITCH_MODES,
+            self.mode_confirm_timeout_s,
+        ):
+            raise VehicleRefused(
+                "arm", f"MAVSDK_MODE_{self._state.mavsdk_mode_name}", "MAVSDK still sees that mode"
+            )
+        await self._call("arm", link.action.arm)
+        if not await self._wait_for(lambda: self._state.armed, self.mode_confirm_timeout_s):
+            raise VehicleTimeout("arm", "NOT_CONFIRMED", "accepted, but heartbeats show disarmed")
+
+    async def takeoff(self, altitude_rel_m: float) -> None:
+        """Take off to ``altitude_rel_m`` above home (armed, GUIDED, landed); returns on the ack.
+
+        ``set_takeoff_altitude`` is sent every time: MAVSDK keeps it client-side only.
+        """
+        if not (math.isfinite(altitude_rel_m) and altitude_rel_m > 0.0):
+            raise ValueError(
+                f"altitude_rel_m={altitude_rel_m!r} must be a positive number of metres"
+            )
+        link = self._require_alive("takeoff")
+        s = self._state
+        if not s.armed:
+            raise VehicleRefused("takeoff", "NOT_ARMED", "arm() first")
+        if self._mode() is not FlightMode.GUIDED:
+            raise VehicleRefused("takeoff", f"MODE_{self._mode()}", "takeoff needs GUIDED")
+        if s.in_air:
+            raise VehicleRefused("takeoff", "IN_AIR", "already flying")
+        await self._call("set_takeoff_altitude", link.action.set_takeoff_altitude, altitude_rel_m)
+        await self._call("takeoff", link.action.takeoff)
+
+    # ------------------------------------------------------------------ setpoints
+
+    async def send_setpoint(self, setpoint: Setpoint) -> None:
+        """Send one setpoint (GUIDED only; the adapter never takes GUIDED back by itself).
+
+        Velocity and position setpoints go into MAVSDK's offboard stream (no round trip);
+        offboard is (re)started when MAVSDK's watchdog dropped it. A goto costs one ack.
+        """
+        link = self._require_alive("send_setpoint")
+        mode = self._mode()
+        if mode is not FlightMode.GUIDED:
+            raise VehicleRefused(
+                "send_setpoint", f"MODE_{mode}", "setpoints are only sent in GUIDED"
+            )
+        if isinstance(setpoint, GotoSetpoint):
+            await self._goto(link, setpoint)
+            return
+        values = [getattr(setpoint, f) for f in setpoint.__dataclass_fields__]
+        if not all(_finite(v) for v in values):
+            raise ValueError(f"setpoint has a non-finite field: {setpoint!r}")
+        if isinstance(setpoint, VelocitySetpoint):
+            action = "offboard.set_velocity_ned"
+            message: Any = VelocityNedYaw(
+                setpoint.north_m_s, setpoint.east_m_s, setpoint.down_m_s, setpoint.yaw_deg
+            )
+            send = link.offboard_sync.set_velocity_ned
+        elif isinstance(setpoint, PositionSetpoint):
+            action = "offboard.set_position_global"
+            message = PositionGlobalYaw(
+                setpoint.lat_deg,
+                setpoint.lon_deg,
+                setpoint.alt_rel_m,
+                setpoint.yaw_deg,
+                PositionGlobalYaw.AltitudeType.REL_HOME,
+            )
+            send = link.offboard_sync.set_position_global
+        else:
+            raise TypeError(f"unknown setpoint type {type(setpoint).__name__}")
+        try:
+            send(message)  # queues the message; no round trip
+        except MavsdkError as exc:
+            raise map_mavsdk_error(action, exc) from exc
+        if not link.offboard_sync.is_active():
+            # First setpoint, or MAVSDK's offboard watchdog dropped the stream: start again right
+            # after the setpoint (start() must follow a set_* within 3 s).
+            self.counters.offboard_restarts += 1
+            _log.info("offboard inactive: starting it (%d)", self.counters.offboard_restarts)
+            await self._call("offboard.start", link.offboard.start)
+
+    async def _goto(self, link: MavsdkLink, setpoint: GotoSetpoint) -> None:
+        if not all(_finite(v) for v in (setpoint.lat_deg, setpoint.lon_deg, setpoint.alt_amsl_m)):
+            raise ValueError(f"goto setpoint has a non-finite field: {setpoint!r}")
+        home = self._state.home
+        if home is not None and setpoint.alt_amsl_m < home[2] - 1.0:
+            # Almost surely a relative altitude passed as AMSL: it would fly into the ground.
+            raise VehicleRefused(
+                "goto_location",
+                "BELOW_HOME",
+                f"alt_amsl_m={setpoint.alt_amsl_m} is below home ({home[2]:.1f} m AMSL)",
+            )
+        if link.offboard_sync.is_active():
+            # A streamed setpoint would fight DO_REPOSITION: stop it (BRAKE); goto re-enters GUIDED.
+            await self._call("offboard.stop", link.offboard.stop)
+        await self._call(
+            "goto_location",
+            link.action.goto_location,
+            setpoint.lat_deg,
+            setpoint.lon_deg,
+            setpoint.alt_amsl_m,
+            setpoint.yaw_deg if math.isfinite(setpoint.yaw_deg) else self._heading_or_zero(),
+        )
+
+    # ------------------------------------------------------------------ stopping
+
+    async def hold(self) -> None:
+        """Zero the streamed setpoint, then BRAKE (``offboard.stop`` when streaming, else hold)."""
+        link = self._require_link("hold")
+        try:
+            self._zero_velocity(link)
+        except VehicleError as exc:
+            _log.warning("hold: zeroing the streamed setpoint failed: %s", exc)
+        if link.offboard_sync.is_active():
+            try:
+                await self._call("offboard.stop", link.offboard.stop)
+                return
+            except VehicleError as exc:
+                _log.warning("hold: offboard.stop failed (%s); trying action.hold", exc)
+        await self._call("hold", link.action.hold)
+
+    async def land(self) -> None:
+        """Land at the current position (NAV_LAND; the copter disarms itself after touchdown)."""
+        link = self._require_link("land")
+        self._zero_stream_if_active(link, "land")
+        await self._call("land", link.action.land)
+
+    async def rtl(self) -> None:
+        """Return to launch at the configured RTL altitude."""
+        link = self._require_link("rtl")
+        self._zero_stream_if_active(link, "rtl")
+        await self._call("return_to_launch", link.action.return_to_launch)
+
+    def _zero_stream_if_active(self, link: MavsdkLink, action: str) -> None:
+        try:
+            if link.offboard_sync.is_active():
+                self._zero_velocity(link)
+        except VehicleError as exc:
+            _log.warning("%s: zeroing the streamed setpoint failed: %s", action, exc)
+
+    def emergency_hold_sync(self) -> None:
+        """Zero the streamed setpoint and command BRAKE, from any thread, without the event loop.
+
+        Uses the synchronous plugins (blocks the calling thread for up to one MAVSDK command
+        timeout, ~2 s per attempt). Raises ``VehicleError`` if the hold could not be commanded.
+        """
+        with self._sync_lock:
+            link = self._link
+            if link is None:
+                raise LinkLost("emergency_hold", "NOT_CONNECTED", "connect() first")
+            zero = VelocityNedYaw(0.0, 0.0, 0.0, self._heading_or_zero())
+            try:
+                link.offboard_sync.set_velocity_ned(zero)
+            except MavsdkError as exc:
+                _log.error("emergency hold: zero velocity failed: %s", exc)
+            try:
+                if link.offboard_sync.is_active():
+                    try:
+                        link.offboard_sync.stop()
+                        _log.warning("emergency hold: offboard stopped (BRAKE)")
+                        return
+                    except MavsdkError as exc:
+                        _log.error("emergency hold: offboard.stop failed (%s); trying hold", exc)
+                link.action_sync.hold()
+                _log.warning("emergency hold: BRAKE commanded")
+            except MavsdkError as exc:
+                raise map_mavsdk_error("emergency_hold", exc) from exc
+
+    # ------------------------------------------------------------------ parameters
+
+    async def configure_autopilot(
+        self, *, max_speed_m_s: float, guided_timeout_s: float, rtl_altitude_m: float
+    ) -> None:
+        """Set the autopilot-side limits that keep the copter safe if this service dies.
+
+        Sets the horizontal speed limit (``WP_SPD``/``WPNAV_SPEED``), the GUIDED velocity-target
+        timeout (``GUID_TIMEOUT``) and the RTL altitude (``RTL_ALT_M``/``RTL_ALT``), trying
+        ArduPilot 4.7 names first and falling back to the older ones; every value is read back.
+        """
+        for name, value in (
+            ("max_speed_m_s", max_speed_m_s),
+            ("guided_timeout_s", guided_timeout_s),
+            ("rtl_altitude_m", rtl_altitude_m),
+        ):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name}={value!r} must be a positive number")
+        self._require_alive("configure_autopilot")
+        for setting, names, value in (
+            ("max_speed_m_s", SPEED_PARAMS, max_speed_m_s),
+            ("guided_timeout_s", GUIDED_TIMEOUT_PARAMS, guided_timeout_s),
+            ("rtl_altitude_m", RTL_ALTITUDE_PARAMS, rtl_altitude_m),
+        ):
+            used = await self.set_param_any_generation(setting, names, value)
+            _log.info("configured %s=%g via %s", setting, value, used)
+
+    async def set_param_any_generation(
+        self, setting: str, names: tuple[ParamName, ...], si_value: float
+    ) -> str:
+        """Write ``si_value`` to the first of ``names`` the autopilot has; return the name used.
+
+        Raises ``VehicleError`` (``action`` names the setting and parameter) when none exists
+        or a write does not read back.
+        """
+        absent: list[str] = []
+        for param in names:
+            try:
+                await self._write_param(param.name, param.to_autopilot(si_value))
+                return param.name
+            except VehicleError as exc:
+                if exc.result not in _PARAM_ABSENT_RESULTS:
+                    raise
+                _log.info(
+                    "parameter %s not available (%s); trying the next name", param.name, exc.result
+                )
+                absent.append(f"{param.name}: {exc.result}")
+        raise VehicleError(f"configure_autopilot({setting})", "DOES_NOT_EXIST", "; ".join(absent))
+
+    async def _write_param(self, name: str, value: float) -> None:
+        """Write a parameter as float, or as int when it is an integer parameter; read it back."""
+        link = self._require_link(f"set_param({name})")
+        t = self.param_timeout_s
+        try:
+            await self._call(
+                f"get_param_float({name})", link.param.get_param_float, name, timeout_s=t
+            )
+            is_int = False
+        except VehicleError as exc:
+            if exc.result != "WRONG_TYPE":
+                raise
+            is_int = True
+        if is_int:
+            wanted_int = round(value)
+            await self._call(
+                f"set_param_int({name})", link.param.set_param_int, name, wanted_int, timeout_s=t
+            )
+            read_int = await self._call(
+                f"get_param_int({name})", link.param.get_param_int, name, timeout_s=t
+            )
+            ok = int(read_int) == wanted_int
+            read: float = float(read_int)
+            wanted = float(wanted_int)
+        else:
+            await self._call(
+                f"set_param_float({name})", link.param.set_param_float, name, value, timeout_s=t
+            )
+            read = float(
+                await self._call(
+                    f"get_param_float({name})", link.param.get_param_float, name, timeout_s=t
+                )
+            )
+            wanted = value
+            ok = math.isclose(read, value, rel_tol=1e-5, abs_tol=1e-4)  # float32 on the wire
+        if not ok:
+            raise VehicleError(
+                f"set_param({name})", "READBACK_MISMATCH", f"wrote {wanted}, read {read}"
+            )
