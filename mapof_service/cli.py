@@ -16,6 +16,7 @@ from typing import Protocol, cast
 #: (sub-command, module under ``mapof_service.commands``). Add new commands here.
 COMMANDS: tuple[tuple[str, str], ...] = (
     ("simulate", "simulate"),
+    ("health", "health"),
 )
 
 

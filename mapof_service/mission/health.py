@@ -1,0 +1,183 @@
+"""A liveness file the running control loop refreshes, and the check that reads it.
+
+The service's loop calls :meth:`HealthFile.update` every tick; the file is rewritten at most
+every ``min_interval_s`` (and at once when the state changes), atomically (write a temporary
+file in the same directory, then ``rename``), so a reader never sees a half-written record.
+The stamp is ``CLOCK_MONOTONIC``, which is system-wide (the same clock in every process and
+container on the host) and immune to wall-clock steps such as an NTP or GPS time fix.
+
+:func:`check_health` (used by ``mapof-service health``, the Docker ``HEALTHCHECK``) passes only
+while the writer process is alive and its stamp is younger than ``max_age_s``: a stalled or
+dead loop fails the check even though the file is still there. Keep the file on a tmpfs
+(``/run``): it is rewritten every ``min_interval_s`` and need not survive a reboot.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Final
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+_LOG = logging.getLogger(__name__)
+
+#: Environment variable that overrides the default health-file path.
+HEALTH_FILE_ENV: Final = "MAPOF_HEALTH_FILE"
+#: Default path: the systemd unit's ``RuntimeDirectory`` (a tmpfs), also created in the image.
+DEFAULT_HEALTH_FILE: Final = Path("/run/mapof-service/health.json")
+#: Default age limit for :func:`check_health`, seconds.
+DEFAULT_MAX_AGE_S: Final = 5.0
+#: State written by :meth:`HealthFile.mark_stopped`; :func:`check_health` fails on it.
+STOPPED_STATE: Final = "stopped"
+
+
+def default_health_path() -> Path:
+    """``$MAPOF_HEALTH_FILE`` if set, else :data:`DEFAULT_HEALTH_FILE`."""
+    override = os.environ.get(HEALTH_FILE_ENV)
+    return Path(override) if override else DEFAULT_HEALTH_FILE
+
+
+class HealthRecord(BaseModel):
+    """One health-file record, written by the running service."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    pid: int = Field(gt=0, description="Process id of the service that wrote the record.")
+    monotonic_s: float = Field(
+        ge=0.0, description="CLOCK_MONOTONIC time of the write, seconds (system-wide)."
+    )
+    wall_time_unix_s: float = Field(
+        description="Wall-clock time of the write, seconds since the Unix epoch (for humans)."
+    )
+    state: str = Field(min_length=1, description="The service's state name at the write.")
+    tick: int = Field(ge=0, description="Control-loop ticks completed at the write.")
+
+
+class HealthFile:
+    """Writer side: the control loop reports ``(state, tick)``, the file follows.
+
+    Writes are small (about 150 bytes) and rate-limited; an error (directory missing, disk
+    full, permissions) is counted in :attr:`write_failure_count` and logged, never raised,
+    so a broken health file can never stop the control loop.
+    """
+
+    def __init__(self, path: Path | str, *, min_interval_s: float = 0.5) -> None:
+        """Write to ``path`` at most every ``min_interval_s`` seconds (0: every update)."""
+        if min_interval_s < 0:
+            raise ValueError(f"min_interval_s={min_interval_s!r} must be >= 0")
+        self.path = Path(path)
+        self.min_interval_s = min_interval_s
+        self._last_write_s: float | None = None
+        self._last_state: str | None = None
+        #: Records written successfully.
+        self.write_count = 0
+        #: Writes that failed (each logged).
+        self.write_failure_count = 0
+
+    def update(self, state: str, tick: int) -> bool:
+        """Record that the loop is alive in ``state`` after ``tick`` ticks; True if written.
+
+        Writes when the state changed or ``min_interval_s`` has passed since the last write.
+        """
+        now_s = time.monotonic()
+        if (
+            state == self._last_state
+            and self._last_write_s is not None
+            and now_s - self._last_write_s < self.min_interval_s
+        ):
+            return False
+        return self._write(
+            HealthRecord(
+                pid=os.getpid(),
+                monotonic_s=now_s,
+                wall_time_unix_s=time.time(),
+                state=state,
+                tick=tick,
+            )
+        )
+
+    def mark_stopped(self, tick: int) -> bool:
+        """Write the final :data:`STOPPED_STATE` record on a clean shutdown."""
+        self._last_state = None  # force the write
+        return self.update(STOPPED_STATE, tick)
+
+    def _write(self, record: HealthRecord) -> bool:
+        payload = record.model_dump_json().encode()
+        tmp_name: str | None = None
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp_name = tempfile.mkstemp(
+                dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp"
+            )
+            with os.fdopen(fd, "wb") as tmp:
+                tmp.write(payload)
+            os.chmod(tmp_name, 0o644)  # readable by a health check run as another user
+            os.replace(tmp_name, self.path)
+        except OSError as error:
+            self.write_failure_count += 1
+            _LOG.warning(
+                "health file %s not written (%s); %d failure(s) so far",
+                self.path,
+                error,
+                self.write_failure_count,
+            )
+            if tmp_name is not None:
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp_name)
+            return False
+        self._last_write_s = record.monotonic_s
+        self._last_state = record.state
+        self.write_count += 1
+        return True
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by another user
+        return True
+    return True
+
+
+def check_health(path: Path | str, max_age_s: float = DEFAULT_MAX_AGE_S) -> tuple[bool, str]:
+    """Judge the health file at ``path``: ``(ok, one-line message)``.
+
+    ``ok`` only if the file holds a valid record, its writer process is alive, its state is
+    not :data:`STOPPED_STATE`, and its monotonic stamp is at most ``max_age_s`` old.
+    """
+    if max_age_s <= 0:
+        raise ValueError(f"max_age_s={max_age_s!r} must be > 0")
+    health_path = Path(path)
+    try:
+        raw = health_path.read_bytes()
+    except FileNotFoundError:
+        return False, f"{health_path}: no health file (service not running?)"
+    except OSError as error:
+        return False, f"{health_path}: cannot read health file ({error})"
+    try:
+        record = HealthRecord.model_validate_json(raw)
+    except ValidationError as error:
+        problems = "; ".join(
+            f"{'.'.join(str(part) for part in item['loc']) or '<file>'}: {item['msg']}"
+            for item in error.errors()
+        )
+        return False, f"{health_path}: invalid health record ({problems})"
+    age_s = time.monotonic() - record.monotonic_s
+    summary = f"pid {record.pid}, state {record.state}, tick {record.tick}, age {age_s:.2f} s"
+    if not _pid_alive(record.pid):
+        return False, f"{health_path}: writer is gone ({summary})"
+    if record.state == STOPPED_STATE:
+        return False, f"{health_path}: service stopped ({summary})"
+    if age_s < -1.0:
+        # A stamp from the future: written before a reboot (the monotonic clock restarted).
+        return False, f"{health_path}: stamp is from another boot ({summary})"
+    if age_s > max_age_s:
+        return False, f"{health_path}: loop stalled, older than {max_age_s:g} s ({summary})"
+    return True, f"ok: {summary}"
