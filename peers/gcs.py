@@ -1,0 +1,650 @@
+"""The ground station side: :class:`GcsClient` and the ``mapof-gcs`` command line.
+
+``GcsClient`` opens its own Zenoh session, holds a GCS liveliness token (so drones know a GCS is
+present while e.g. ``mapof-gcs status`` runs), follows every drone's state and presence, and
+sends signed commands, waiting for each target's ack with a timeout.
+
+Command line (see ``mapof-gcs --help``)::
+
+    mapof-gcs [--config gcs.yaml | --fleet F --connect tcp/10.0.0.1:7447 --key gcs.key ...] VERB
+    VERB: status | start [--goal LAT LON ALT] | abort | hold | resume | land | rtl
+          | goal LAT LON ALT | obstacles FILE | make-certs DIR --gcs ID --drones ID,ID
+
+Every command prints who accepted, who refused (with the reason) and who did not answer, and
+exits 0 only if every target accepted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import enum
+import logging
+import math
+import signal
+import sys
+import time
+import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Literal, Self
+
+import zenoh as zn
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from peers import keys
+from peers.config import ZenohConfig
+from peers.peer_table import PeerEntry, PeerTable
+from peers.session import DropOldestInbox, close_session, link_summary, open_session
+from peers.signing import CommandSigner, load_private_key
+from peers.wire import (
+    CommandAck,
+    CommandVerb,
+    GeoObstacle,
+    MissionCommand,
+    MissionState,
+    ObstacleMap,
+    UavState,
+)
+
+_log = logging.getLogger(__name__)
+
+
+class GeoGoal(BaseModel):
+    """A goal position for ``start`` / ``set_goal``."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    lat_deg: float = Field(ge=-90.0, le=90.0, description="WGS-84 latitude, degrees.")
+    lon_deg: float = Field(ge=-180.0, le=180.0, description="WGS-84 longitude, degrees.")
+    alt_rel_m: float = Field(ge=0.0, le=1000.0, description="Altitude relative to home, m.")
+
+
+class CommandOutcome(enum.StrEnum):
+    """What happened to a command at one target."""
+
+    ACCEPTED = "accepted"
+    REFUSED = "refused"
+    NO_ANSWER = "no_answer"
+
+
+@dataclass(frozen=True, slots=True)
+class CommandResult:
+    """One target's answer to a command."""
+
+    uav_id: str
+    outcome: CommandOutcome
+    reason: str
+    state: MissionState | None
+    ack: CommandAck | None
+
+    @property
+    def accepted(self) -> bool:
+        """Whether this target accepted."""
+        return self.outcome is CommandOutcome.ACCEPTED
+
+
+class GcsClient:
+    """A GCS session: fleet states, presence, signed commands (async context manager).
+
+    ``signer=None`` sends unsigned commands (only drones in insecure mode accept them).
+    """
+
+    def __init__(
+        self,
+        zenoh: ZenohConfig,
+        *,
+        fleet: str,
+        gcs_id: str,
+        signer: CommandSigner | None,
+        wall_clock: Any = time.time,
+        stale_after_s: float = 1.0,
+        forget_after_s: float = 30.0,
+        open_timeout_s: float = 30.0,
+        close_timeout_s: float = 3.0,
+    ) -> None:
+        self.fleet = keys.validate_id("fleet", fleet)
+        self.gcs_id = keys.validate_id("gcs_id", gcs_id)
+        self.zenoh_config = zenoh
+        self.signer = signer
+        self._wall_clock = wall_clock
+        self.peer_table = PeerTable(
+            fleet, None, stale_after_s=stale_after_s, forget_after_s=forget_after_s
+        )
+        self._open_timeout_s = open_timeout_s
+        self._close_timeout_s = close_timeout_s
+        self._session: zn.Session | None = None
+        self._declared: list[Any] = []
+        self._task: asyncio.Task[None] | None = None
+        self._inbox: DropOldestInbox[tuple[str, bytes, float]] | None = None
+        self.alive_uavs: set[str] = set()
+        """Drones whose liveliness token is currently present."""
+        self.counters: dict[str, int] = {"state_invalid": 0, "ack_invalid": 0}
+
+    @property
+    def session(self) -> zn.Session:
+        """The open session (raises if not open)."""
+        if self._session is None:
+            raise RuntimeError("GcsClient is not open")
+        return self._session
+
+    async def __aenter__(self) -> Self:
+        loop = asyncio.get_running_loop()
+        inbox: DropOldestInbox[tuple[str, bytes, float]] = DropOldestInbox(
+            loop, 1024, name="gcs-state"
+        )
+        self._inbox = inbox
+        self._session = session = await open_session(
+            self.zenoh_config.to_zenoh_config(), timeout_s=self._open_timeout_s
+        )
+
+        def on_state(sample: zn.Sample) -> None:  # Zenoh thread
+            inbox.push((str(sample.key_expr), sample.payload.to_bytes(), time.monotonic()))
+
+        def on_alive(sample: zn.Sample) -> None:  # Zenoh thread
+            item = (str(sample.key_expr), sample.kind == zn.SampleKind.PUT)
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(self._on_alive, *item)
+
+        try:
+            self._declared = [
+                session.declare_subscriber(keys.all_uav_states(self.fleet), on_state),
+                session.liveliness().declare_subscriber(
+                    keys.all_uavs_alive(self.fleet), on_alive, history=True
+                ),
+                session.liveliness().declare_token(keys.gcs_alive(self.fleet, self.gcs_id)),
+            ]
+        except BaseException:
+            await close_session(session, timeout_s=self._close_timeout_s)
+            raise
+        self._task = asyncio.create_task(self._consume(), name="gcs-states")
+        _log.info("GCS %s/%s open: %s", self.fleet, self.gcs_id, link_summary(session))
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+            self._task = None
+        session, self._session = self._session, None
+        if session is not None:
+            for declared in reversed(self._declared):
+                with contextlib.suppress(Exception):
+                    declared.undeclare()
+            self._declared = []
+            await close_session(session, timeout_s=self._close_timeout_s)
+
+    def _on_alive(self, key: str, present: bool) -> None:
+        parsed = keys.parse_alive(self.fleet, key)
+        if parsed is None or parsed.kind != "uav":
+            return
+        if present:
+            self.alive_uavs.add(parsed.id)
+        else:
+            self.alive_uavs.discard(parsed.id)
+            self.peer_table.mark_lost(parsed.id)
+
+    async def _consume(self) -> None:
+        assert self._inbox is not None
+        while True:
+            for key, payload, received_at_s in await self._inbox.get_batch():
+                try:
+                    state = UavState.model_validate_json(payload)
+                except ValueError:
+                    self.counters["state_invalid"] += 1
+                    continue
+                if keys.parse_uav_key(self.fleet, key, "state") != state.uav_id:
+                    self.counters["state_invalid"] += 1
+                    continue
+                self.peer_table.update(state, received_at_s)
+
+    # ------------------------------------------------------------------ reading
+
+    async def states(self) -> list[UavState]:
+        """Snapshot of the latest state of every known drone, sorted by id."""
+        return [entry.state for entry in self.peer_table.entries(time.monotonic())]
+
+    def entries(self) -> list[PeerEntry]:
+        """Snapshot of the peer table (with ages and staleness) now."""
+        return self.peer_table.entries(time.monotonic())
+
+    async def alive_snapshot(self, timeout_s: float = 1.0) -> set[str]:
+        """Ids of drones holding a liveliness token, queried now (not just the subscription)."""
+        session = self.session
+
+        def query() -> set[str]:
+            found = set()
+            pattern = keys.all_uavs_alive(self.fleet)
+            for reply in session.liveliness().get(pattern, timeout=timeout_s):
+                if reply.ok is not None:
+                    parsed = keys.parse_alive(self.fleet, str(reply.ok.key_expr))
+                    if parsed is not None and parsed.kind == "uav":
+                        found.add(parsed.id)
+            return found
+
+        found = await asyncio.wait_for(asyncio.to_thread(query), timeout_s + 2.0)
+        self.alive_uavs |= found
+        return found
+
+    # ------------------------------------------------------------------ commands
+
+    def build_command(
+        self,
+        verb: CommandVerb,
+        targets: Literal["all"] | Sequence[str],
+        *,
+        goal: GeoGoal | None = None,
+        obstacles: Sequence[GeoObstacle] | None = None,
+    ) -> MissionCommand:
+        """A new command (unique id, next counter, signed when a signer is set)."""
+        target_list: Literal["all"] | list[str] = (
+            "all" if targets == "all" else [keys.validate_uav_id(t, "targets") for t in targets]
+        )
+        counter = (
+            self.signer.next_counter() if self.signer is not None else time.time_ns() // 1000
+        )
+        command = MissionCommand(
+            command_id=uuid.uuid4().hex,
+            fleet=self.fleet,
+            issued_at_s=self._wall_clock(),
+            issuer=self.gcs_id,
+            counter=counter,
+            targets=target_list,
+            verb=verb,
+            goal_lat_deg=goal.lat_deg if goal else None,
+            goal_lon_deg=goal.lon_deg if goal else None,
+            goal_alt_rel_m=goal.alt_rel_m if goal else None,
+            obstacles=list(obstacles) if obstacles is not None else None,
+        )
+        return self.signer.sign(command) if self.signer is not None else command
+
+    async def send(
+        self,
+        verb: CommandVerb,
+        targets: Literal["all"] | Sequence[str],
+        *,
+        goal: GeoGoal | None = None,
+        obstacles: Sequence[GeoObstacle] | None = None,
+        timeout_s: float = 3.0,
+    ) -> list[CommandResult]:
+        """Build, sign and send a command; one result per target (sorted by id)."""
+        command = self.build_command(verb, targets, goal=goal, obstacles=obstacles)
+        results = await self.send_command(command, timeout_s=timeout_s)
+        if verb is CommandVerb.SET_OBSTACLES and obstacles is not None and results:
+            obstacle_map = ObstacleMap(
+                fleet=self.fleet,
+                issuer=self.gcs_id,
+                command_id=command.command_id,
+                obstacles=list(obstacles),
+            )
+            self.session.put(keys.obstacles(self.fleet), obstacle_map.model_dump_json().encode())
+        return results
+
+    async def send_command(
+        self, command: MissionCommand, *, timeout_s: float = 3.0
+    ) -> list[CommandResult]:
+        """Send a prepared command and collect the acks.
+
+        Targets ``"all"``: one query to every command queryable; the expected answerers are the
+        drones alive now (liveliness snapshot) plus every drone that answers.
+        """
+        payload = command.model_dump_json().encode()
+        if command.targets == "all":
+            expected = await self.alive_snapshot(timeout_s=min(1.0, timeout_s))
+            replies = await self.query(keys.all_uav_cmds(self.fleet), payload, timeout_s)
+        else:
+            expected = set(command.targets)
+            per_target = await asyncio.gather(
+                *(
+                    self.query(keys.uav_cmd(self.fleet, uav_id), payload, timeout_s)
+                    for uav_id in command.targets
+                )
+            )
+            replies = [reply for answers in per_target for reply in answers]
+        acks: dict[str, CommandAck] = {}
+        for key, data in replies:
+            uav_id = keys.parse_uav_key(self.fleet, key, "cmd")
+            try:
+                ack = CommandAck.model_validate_json(data)
+            except ValueError:
+                self.counters["ack_invalid"] += 1
+                _log.warning("invalid ack on %s", key)
+                continue
+            if uav_id is None or ack.uav_id != uav_id or ack.command_id not in (
+                command.command_id,
+                "",
+            ):
+                self.counters["ack_invalid"] += 1
+                _log.warning("ack on %s does not match (uav %s, id %s)", key, ack.uav_id,
+                             ack.command_id)
+                continue
+            acks[uav_id] = ack
+        results = []
+        for uav_id in sorted(expected | set(acks)):
+            found = acks.get(uav_id)
+            if found is None:
+                results.append(
+                    CommandResult(uav_id, CommandOutcome.NO_ANSWER, "no answer", None, None)
+                )
+            else:
+                outcome = CommandOutcome.ACCEPTED if found.accepted else CommandOutcome.REFUSED
+                results.append(CommandResult(uav_id, outcome, found.reason, found.state, found))
+        return results
+
+    async def query(
+        self, key: str, payload: bytes, timeout_s: float
+    ) -> list[tuple[str, bytes]]:
+        """One Zenoh query (in a worker thread); the (key, payload) of every OK reply."""
+        session = self.session
+
+        def run() -> list[tuple[str, bytes]]:
+            out = []
+            replies = session.get(
+                key,
+                payload=payload,
+                encoding=zn.Encoding.APPLICATION_JSON,
+                timeout=timeout_s,
+                target=zn.QueryTarget.ALL,
+                consolidation=zn.ConsolidationMode.NONE,
+                congestion_control=zn.CongestionControl.BLOCK,
+                priority=zn.Priority.INTERACTIVE_HIGH,
+            )
+            for reply in replies:
+                if reply.ok is not None:
+                    out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+                elif reply.err is not None:
+                    _log.warning("error reply on %s: %r", key, reply.err.payload.to_bytes())
+            return out
+
+        return await asyncio.wait_for(asyncio.to_thread(run), timeout_s + 5.0)
+
+
+# ---------------------------------------------------------------------- command line
+
+
+class GcsSettings(BaseModel):
+    """The ``mapof-gcs --config`` file (YAML or JSON)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    fleet: str = Field(default="default", description="Fleet namespace.")
+    gcs_id: str = Field(default="gcs", description="This GCS's id (its liveliness token).")
+    zenoh: ZenohConfig = Field(default_factory=ZenohConfig, description="Session settings.")
+    signing_key_path: Path | None = Field(
+        default=None, description="PEM Ed25519 private key that signs commands."
+    )
+    counter_path: Path | None = Field(
+        default=None, description="File persisting this key's command counter."
+    )
+    insecure: bool = Field(default=False, description="Send unsigned commands (bench only).")
+
+
+_VERBS: dict[str, CommandVerb] = {
+    "start": CommandVerb.START,
+    "abort": CommandVerb.ABORT,
+    "hold": CommandVerb.HOLD,
+    "resume": CommandVerb.RESUME,
+    "land": CommandVerb.LAND,
+    "rtl": CommandVerb.RTL,
+    "goal": CommandVerb.SET_GOAL,
+    "obstacles": CommandVerb.SET_OBSTACLES,
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``mapof-gcs`` argument parser."""
+    parser = argparse.ArgumentParser(
+        prog="mapof-gcs", description="Ground station for a mapof-service fleet (Zenoh)."
+    )
+    parser.add_argument("--config", type=Path, help="YAML/JSON GcsSettings file")
+    parser.add_argument("--fleet", help="fleet namespace (overrides the config)")
+    parser.add_argument("--gcs-id", help="this GCS's id (overrides the config)")
+    parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                        help="Zenoh endpoint to connect to, e.g. tcp/10.0.0.1:7447 (repeatable)")
+    parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                        help="Zenoh endpoint to listen on (repeatable)")
+    parser.add_argument("--mode", choices=["peer", "client"], help="Zenoh mode")
+    parser.add_argument("--key", type=Path, help="PEM Ed25519 private key that signs commands")
+    parser.add_argument("--counter-file", type=Path, help="file persisting the command counter")
+    parser.add_argument("--insecure", action="store_true",
+                        help="send UNSIGNED commands (drones in insecure bench mode only)")
+    parser.add_argument("--targets", default="all",
+                        help='comma-separated drone ids, or "all" (default)')
+    parser.add_argument("--timeout-s", type=float, default=3.0,
+                        help="how long to wait for acks, s (default 3)")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
+    status = sub.add_parser("status", help="live table of the fleet (refreshes in place)")
+    status.add_argument("--once", action="store_true", help="print one table and exit")
+    status.add_argument("--wait-s", type=float, default=1.0,
+                        help="with --once: how long to listen first, s")
+    status.add_argument("--period-s", type=float, default=0.5, help="refresh period, s")
+    start = sub.add_parser("start", help="start the mission")
+    start.add_argument("--goal", nargs=3, type=float, metavar=("LAT", "LON", "ALT_REL"),
+                       help="goal (degrees, degrees, metres above home)")
+    for name in ("abort", "hold", "resume", "land", "rtl"):
+        sub.add_parser(name, help=f"send {name}")
+    goal = sub.add_parser("goal", help="set a new goal")
+    goal.add_argument("lat_deg", type=float)
+    goal.add_argument("lon_deg", type=float)
+    goal.add_argument("alt_rel_m", type=float)
+    obstacles = sub.add_parser("obstacles", help="set the static obstacles from a YAML/JSON file")
+    obstacles.add_argument("file", type=Path,
+                           help="list of {lat_deg, lon_deg, radius_m} (or {obstacles: [...]})")
+    certs = sub.add_parser("make-certs", help="generate a fleet CA, certificates and keys")
+    from peers import certs as certs_module
+
+    certs_module.configure(certs)
+    return parser
+
+
+def _load_settings(args: argparse.Namespace) -> GcsSettings:
+    data: dict[str, Any] = {}
+    if args.config is not None:
+        import yaml
+
+        try:
+            loaded = yaml.safe_load(args.config.read_text())
+        except (OSError, yaml.YAMLError) as exc:
+            raise ValueError(f"--config {str(args.config)!r}: {exc}") from exc
+        if not isinstance(loaded, dict):
+            raise ValueError(f"--config {str(args.config)!r}: expected a mapping")
+        data = loaded
+    if args.fleet:
+        data["fleet"] = args.fleet
+    if args.gcs_id:
+        data["gcs_id"] = args.gcs_id
+    zenoh_data = dict(data.get("zenoh") or {})
+    if args.connect:
+        zenoh_data["connect_endpoints"] = args.connect
+    if args.listen:
+        zenoh_data["listen_endpoints"] = args.listen
+    if args.mode:
+        zenoh_data["mode"] = args.mode
+    data["zenoh"] = zenoh_data
+    if args.key:
+        data["signing_key_path"] = args.key
+    if args.counter_file:
+        data["counter_path"] = args.counter_file
+    if args.insecure:
+        data["insecure"] = True
+    return GcsSettings.model_validate(data)
+
+
+def _make_client(settings: GcsSettings) -> GcsClient:
+    signer = None
+    if settings.insecure:
+        _log.warning("--insecure: sending UNSIGNED commands")
+    else:
+        if settings.signing_key_path is None:
+            raise ValueError("signing_key_path (--key) is required unless --insecure")
+        counter_path = settings.counter_path or settings.signing_key_path.with_suffix(".counter")
+        signer = CommandSigner(load_private_key(settings.signing_key_path),
+                               counter_path=counter_path)
+    return GcsClient(settings.zenoh, fleet=settings.fleet, gcs_id=settings.gcs_id, signer=signer)
+
+
+def _load_obstacles(path: Path) -> list[GeoObstacle]:
+    import yaml
+
+    try:
+        loaded = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f"obstacles file {str(path)!r}: {exc}") from exc
+    if isinstance(loaded, dict) and "obstacles" in loaded:
+        loaded = loaded["obstacles"]
+    if not isinstance(loaded, list):
+        raise ValueError(f"obstacles file {str(path)!r}: expected a list of obstacles")
+    out = []
+    for index, item in enumerate(loaded):
+        try:
+            out.append(GeoObstacle.model_validate(item))
+        except ValidationError as exc:
+            raise ValueError(f"obstacles file {str(path)!r}, item {index}: {exc}") from exc
+    return out
+
+
+def nearest_neighbour_m(entries: Sequence[PeerEntry]) -> dict[str, float]:
+    """Distance from each drone to its nearest other drone, m (3-D, WGS-84 via pymap3d)."""
+    import pymap3d
+
+    out: dict[str, float] = {}
+    for entry in entries:
+        best = math.inf
+        for other in entries:
+            if other is entry:
+                continue
+            east, north, up = pymap3d.geodetic2enu(
+                other.state.lat_deg, other.state.lon_deg, other.state.alt_amsl_m,
+                entry.state.lat_deg, entry.state.lon_deg, entry.state.alt_amsl_m,
+            )
+            best = min(best, math.sqrt(east * east + north * north + up * up))
+        out[entry.uav_id] = best
+    return out
+
+
+def format_status(entries: Sequence[PeerEntry], alive: set[str]) -> str:
+    """The status table as text."""
+    nearest = nearest_neighbour_m(entries)
+    header = (
+        f"{'id':<12}{'state':<12}{'lat_deg':>12}{'lon_deg':>12}{'alt_rel_m':>10}"
+        f"{'age_s':>8}{'batt_%':>8}{'nearest_m':>11}  link"
+    )
+    lines = [header]
+    for entry in entries:
+        state = entry.state
+        battery = f"{state.battery_percent:.0f}" if state.battery_percent is not None else "-"
+        near = nearest[entry.uav_id]
+        link = "lost" if entry.lost else ("stale" if entry.stale else "ok")
+        if entry.uav_id not in alive and not entry.lost:
+            link += " (no token)"
+        lines.append(
+            f"{entry.uav_id:<12}{state.state.value:<12}{state.lat_deg:>12.6f}"
+            f"{state.lon_deg:>12.6f}{state.alt_rel_m:>10.1f}{entry.age_s:>8.2f}{battery:>8}"
+            f"{(f'{near:.1f}' if math.isfinite(near) else '-'):>11}  {link}"
+        )
+    known = {entry.uav_id for entry in entries}
+    for uav_id in sorted(alive - known):
+        lines.append(f"{uav_id:<12}{'(alive, no state yet)'}")
+    if len(lines) == 1:
+        lines.append("(no drones seen)")
+    return "\n".join(lines)
+
+
+def format_results(verb: str, results: Sequence[CommandResult]) -> str:
+    """Who accepted, who refused (with reason), who did not answer."""
+    if not results:
+        return f"{verb}: no drone found to command"
+    lines = []
+    for result in results:
+        state = f" [{result.state.value}]" if result.state is not None else ""
+        reason = f": {result.reason}" if result.reason and not result.accepted else ""
+        lines.append(f"{result.uav_id:<12}{result.outcome.value}{state}{reason}")
+    accepted = sum(result.accepted for result in results)
+    lines.append(f"{verb}: {accepted}/{len(results)} accepted")
+    return "\n".join(lines)
+
+
+async def _run_status(client: GcsClient, args: argparse.Namespace) -> int:
+    if args.once:
+        await asyncio.sleep(args.wait_s)
+        await client.alive_snapshot()
+        print(format_status(client.entries(), client.alive_uavs), flush=True)
+        return 0
+    while True:
+        table = format_status(client.entries(), client.alive_uavs)
+        stamp = time.strftime("%H:%M:%S")
+        sys.stdout.write(f"\x1b[H\x1b[2J{client.fleet} @ {stamp} (Ctrl-C to quit)\n{table}\n")
+        sys.stdout.flush()
+        await asyncio.sleep(args.period_s)
+
+
+async def _run_async(args: argparse.Namespace, settings: GcsSettings) -> int:
+    loop = asyncio.get_running_loop()
+    main_task = asyncio.current_task()
+    assert main_task is not None
+    with contextlib.suppress(NotImplementedError, RuntimeError):
+        loop.add_signal_handler(signal.SIGTERM, main_task.cancel)
+    async with _make_client(settings) as client:
+        if args.verb == "status":
+            return await _run_status(client, args)
+        targets: Literal["all"] | list[str] = (
+            "all" if args.targets == "all" else [t for t in args.targets.split(",") if t]
+        )
+        goal = None
+        obstacles = None
+        if args.verb == "start" and args.goal:
+            goal = GeoGoal(lat_deg=args.goal[0], lon_deg=args.goal[1], alt_rel_m=args.goal[2])
+        elif args.verb == "goal":
+            goal = GeoGoal(lat_deg=args.lat_deg, lon_deg=args.lon_deg, alt_rel_m=args.alt_rel_m)
+        elif args.verb == "obstacles":
+            obstacles = _load_obstacles(args.file)
+        if targets == "all":
+            # Give the liveliness history a moment so "all" knows whom to expect.
+            await asyncio.sleep(0.2)
+        results = await client.send(
+            _VERBS[args.verb], targets, goal=goal, obstacles=obstacles, timeout_s=args.timeout_s
+        )
+        print(format_results(args.verb, results), flush=True)
+        return 0 if results and all(result.accepted for result in results) else 1
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``mapof-gcs``; returns the exit code (0 only if every target accepted)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.WARNING,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
+    if args.verb == "make-certs":
+        from peers import certs
+
+        return certs.run(args)
+    try:
+        settings = _load_settings(args)
+        return asyncio.run(_run_async(args, settings))
+    except (ValueError, ValidationError) as exc:
+        print(f"mapof-gcs: error: {exc}", file=sys.stderr)
+        return 2
+    except zn.ZError as exc:
+        print(f"mapof-gcs: zenoh error: {exc}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:  # SessionOpenError and friends
+        print(f"mapof-gcs: error: {exc}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, asyncio.CancelledError):
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,132 @@
+"""PeerTable: ordering, restarts, staleness, loss and forgetting (pure, no Zenoh)."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from peers.peer_table import PeerTable
+from peers.testing import make_state
+
+
+def _table() -> PeerTable:
+    return PeerTable("f", "me", stale_after_s=0.5, forget_after_s=10.0)
+
+
+def test_latest_state_is_kept_per_peer() -> None:
+    """A newer seq from the same boot replaces the older state."""
+    table = _table()
+    assert table.update(make_state("f", "a", seq=1, boot_id="b"), 0.0)
+    assert table.update(make_state("f", "a", seq=2, boot_id="b"), 0.1)
+    (entry,) = table.entries(0.1)
+    assert entry.state.seq == 2 and entry.age_s == 0.0
+
+
+def test_duplicate_and_out_of_order_are_dropped_and_counted() -> None:
+    """Same seq again, or a lower one, is dropped with its own counter."""
+    table = _table()
+    table.update(make_state("f", "a", seq=5, boot_id="b"), 0.0)
+    assert not table.update(make_state("f", "a", seq=5, boot_id="b"), 0.1)
+    assert not table.update(make_state("f", "a", seq=3, boot_id="b"), 0.1)
+    assert table.counters["duplicate"] == 1
+    assert table.counters["out_of_order"] == 1
+    assert table.entries(0.1)[0].state.seq == 5
+
+
+def test_restart_with_new_boot_id_is_accepted_even_with_lower_seq() -> None:
+    """A restarted sender (new boot_id, seq reset) is recognised, not taken as a replay."""
+    table = _table()
+    table.update(make_state("f", "a", seq=900, boot_id="old"), 0.0)
+    assert table.update(make_state("f", "a", seq=0, boot_id="new"), 0.2)
+    assert table.counters["restart"] == 1
+    assert table.entries(0.2)[0].state.boot_id == "new"
+
+
+def test_late_message_from_previous_boot_is_dropped() -> None:
+    """After a restart, a late message of the old boot cannot overwrite the new state."""
+    table = _table()
+    table.update(make_state("f", "a", seq=900, boot_id="old"), 0.0)
+    table.update(make_state("f", "a", seq=0, boot_id="new"), 0.2)
+    assert not table.update(make_state("f", "a", seq=901, boot_id="old"), 0.3)
+    assert table.counters["retired_boot"] == 1
+    assert table.entries(0.3)[0].state.boot_id == "new"
+
+
+def test_other_fleet_and_self_are_dropped_and_counted() -> None:
+    """States of another fleet or of this drone itself never enter the table."""
+    table = _table()
+    assert not table.update(make_state("g", "a"), 0.0)
+    assert not table.update(make_state("f", "me"), 0.0)
+    assert len(table) == 0
+    assert table.counters["other_fleet"] == 1 and table.counters["self"] == 1
+
+
+def test_stale_peer_stays_an_obstacle_with_radius_grown_by_max_speed_times_age() -> None:
+    """Past stale_after_s the peer is stale, at its last position, radius + max speed x age."""
+    table = _table()
+    table.update(make_state("f", "a", radius_m=1.0, max_speed_m_s=4.0), 10.0)
+    fresh = table.entries(10.4)[0]
+    assert not fresh.stale and fresh.obstacle_radius_m == 1.0
+    stale = table.entries(12.0)[0]
+    assert stale.stale and not stale.lost
+    assert stale.obstacle_radius_m == pytest.approx(1.0 + 4.0 * 2.0)
+    assert stale.state.lat_deg == fresh.state.lat_deg
+
+
+def test_peer_is_forgotten_after_forget_time_and_counted() -> None:
+    """A peer silent for longer than forget_after_s is removed."""
+    table = _table()
+    table.update(make_state("f", "a"), 0.0)
+    assert table.entries(9.9)
+    assert table.entries(10.1) == []
+    assert table.counters["forgotten"] == 1
+
+
+def test_mark_lost_is_immediate_and_peer_stays_an_obstacle() -> None:
+    """A liveliness DELETE marks the peer lost (and stale) at once; it is still listed."""
+    table = _table()
+    table.update(make_state("f", "a", radius_m=2.0, max_speed_m_s=5.0), 0.0)
+    table.mark_lost("a")
+    (entry,) = table.entries(0.1)
+    assert entry.lost and entry.stale
+    assert entry.obstacle_radius_m == pytest.approx(2.0 + 5.0 * 0.1)
+    assert table.counters["lost"] == 1
+
+
+def test_lost_peer_that_publishes_again_is_no_longer_lost() -> None:
+    """A fresh state from a lost peer clears the lost flag."""
+    table = _table()
+    table.update(make_state("f", "a", seq=1, boot_id="b"), 0.0)
+    table.mark_lost("a")
+    table.update(make_state("f", "a", seq=2, boot_id="b"), 0.2)
+    assert not table.entries(0.2)[0].lost
+
+
+def test_mark_lost_of_unknown_peer_is_counted() -> None:
+    """Losing a peer never seen is counted, not an error."""
+    table = _table()
+    table.mark_lost("ghost")
+    assert table.counters["lost_unknown"] == 1
+
+
+def test_invalid_timing_parameters_are_refused() -> None:
+    """forget_after_s must exceed stale_after_s (error names both)."""
+    with pytest.raises(ValueError, match="forget_after_s"):
+        PeerTable("f", "me", stale_after_s=1.0, forget_after_s=0.5)
+
+
+@given(st.lists(st.tuples(st.sampled_from(["b1", "b2", "b3"]), st.integers(0, 20)), max_size=60))
+def test_accepted_seq_never_decreases_within_a_boot(messages: list[tuple[str, int]]) -> None:
+    """Whatever the arrival order, within one boot the kept seq only increases; all counted."""
+    table = _table()
+    kept: dict[str, int] = {}
+    for index, (boot_id, seq) in enumerate(messages):
+        table.update(make_state("f", "a", seq=seq, boot_id=boot_id), float(index) * 0.01)
+        entry = table.entries(float(index) * 0.01)[0]
+        if entry.state.boot_id in kept:
+            assert entry.state.seq >= kept[entry.state.boot_id]
+        kept[entry.state.boot_id] = entry.state.seq
+    counters = table.counters
+    dropped = sum(counters[k] for k in ("duplicate", "out_of_order", "retired_boot"))
+    assert counters["accepted"] + dropped == len(messages)
