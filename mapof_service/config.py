@@ -1,0 +1,400 @@
+"""The service configuration: one validated pydantic model, loaded from YAML, overridable by env.
+
+``load_config(path)`` reads a YAML file into ``ServiceConfig``. Environment variables override the
+file field by field: ``MAPOF_<SECTION>__<FIELD>`` (for example ``MAPOF_FCU__URL=tcpout://...`` or
+``MAPOF_CONTROL__MAX_SPEED_M_S=1.2``); values are parsed as JSON when they look like it.
+
+The config refuses a maximum speed the MAPOF ring cannot absorb: see ``largest_safe_speed_m_s``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Literal, Self
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
+
+from mapof_service.core.law import MapofParams
+from peers.config import SigningConfig, ZenohConfig
+
+OutputMode = Literal["velocity", "position", "goto"]
+"""How the force becomes an autopilot command (see docs/service.md)."""
+FailsafeAction = Literal["continue", "hold", "land", "rtl"]
+"""What the service commands when a failsafe fires (``continue`` = keep flying the mission)."""
+FinalAction = Literal["hold", "land", "rtl"]
+"""A terminal action (shutdown, geofence, arrival)."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+
+class FcuConfig(_Section):
+    """The link to the flight controller."""
+
+    kind: Literal["mavsdk", "simulated"] = Field(
+        default="mavsdk",
+        description="Vehicle adapter: 'mavsdk' (real ArduPilot) or 'simulated' (in-process model).",
+    )
+    url: str = Field(
+        default="serial:///dev/ttyAMA0:921600",
+        min_length=1,
+        description="MAVSDK connection URL: serial on the Pi, udpin/tcpout for simulators.",
+    )
+    system_id: int = Field(
+        default=1, ge=1, le=255, description="The vehicle's MAVLink system id (also ours)."
+    )
+    component_id: int = Field(
+        default=191, ge=1, le=255, description="Our MAVLink component id (191 = onboard computer)."
+    )
+    connect_timeout_s: float = Field(
+        default=30.0, gt=0, description="Time to discover the autopilot, seconds."
+    )
+    ready_timeout_s: float = Field(
+        default=120.0,
+        gt=0,
+        description="Time to get global position, home and armable, seconds (EKF takes ~40 s).",
+    )
+    telemetry_max_age_s: float = Field(
+        default=0.3,
+        gt=0,
+        le=5,
+        description="Position older than this counts as FCU link lost, seconds.",
+    )
+
+
+class GeoOrigin(_Section):
+    """The mission origin: the local ENU frame (x east, y north) is centred here."""
+
+    lat_deg: float = Field(ge=-90, le=90, description="Latitude, WGS-84 degrees.")
+    lon_deg: float = Field(ge=-180, le=180, description="Longitude, WGS-84 degrees.")
+    alt_amsl_m: float = Field(default=0.0, description="Altitude above mean sea level, metres.")
+
+
+class PointConfig(_Section):
+    """A horizontal point given either in local metres (x_m, y_m) or geodetic (lat_deg, lon_deg)."""
+
+    x_m: float | None = Field(default=None, description="East of the origin, metres.")
+    y_m: float | None = Field(default=None, description="North of the origin, metres.")
+    lat_deg: float | None = Field(default=None, ge=-90, le=90, description="Latitude, degrees.")
+    lon_deg: float | None = Field(default=None, ge=-180, le=180, description="Longitude, degrees.")
+
+    @model_validator(mode="after")
+    def _one_frame(self) -> Self:
+        local = (self.x_m is not None, self.y_m is not None)
+        geo = (self.lat_deg is not None, self.lon_deg is not None)
+        if local == (True, True) and geo == (False, False):
+            return self
+        if geo == (True, True) and local == (False, False):
+            return self
+        raise ValueError(
+            "give either x_m and y_m (local metres) or lat_deg and lon_deg (geodetic), not a mix; "
+            f"got x_m={self.x_m}, y_m={self.y_m}, lat_deg={self.lat_deg}, lon_deg={self.lon_deg}"
+        )
+
+    @property
+    def is_local(self) -> bool:
+        """Whether the point is given in local metres."""
+        return self.x_m is not None
+
+
+class ObstacleConfig(PointConfig):
+    """A static obstacle: a point plus its own radius."""
+
+    radius_m: float = Field(default=0.0, ge=0, le=100, description="Physical radius, metres.")
+
+
+class FlightConfig(_Section):
+    """Mission geometry: altitude, goal tolerance, what to do on arrival."""
+
+    altitude_m: float = Field(
+        default=5.0, gt=0.5, le=120, description="Flight altitude above home, metres."
+    )
+    takeoff_timeout_s: float = Field(
+        default=30.0, gt=0, description="Time allowed to reach the flight altitude, seconds."
+    )
+    takeoff_altitude_tolerance_m: float = Field(
+        default=0.3, gt=0, description="Takeoff is done within this of the altitude, metres."
+    )
+    arrival_tolerance_m: float = Field(
+        default=0.5, gt=0, description="Arrived when this close to the goal, metres."
+    )
+    arrived_action: Literal["hold", "land"] = Field(
+        default="hold", description="What to do once arrived."
+    )
+
+
+class ControlConfig(_Section):
+    """The control loop and the setpoint shaping."""
+
+    rate_hz: float = Field(default=20.0, ge=1, le=50, description="Control rate, Hz.")
+    output_mode: OutputMode = Field(
+        default="velocity",
+        description="velocity (set_velocity_ned), position (set_position_global) or goto.",
+    )
+    max_speed_m_s: float = Field(
+        default=1.5, gt=0, le=15, description="Horizontal speed bound of our setpoints, m/s."
+    )
+    max_accel_m_s2: float = Field(
+        default=2.5,
+        gt=0,
+        le=20,
+        description="Vehicle horizontal acceleration limit (for the stopping distance), m/s².",
+    )
+    k_d: float = Field(
+        default=3.0, gt=0, description="The paper's damping gain: velocity output v = F / k_d."
+    )
+    min_approach_speed_m_s: float = Field(
+        default=0.3,
+        ge=0,
+        description="Velocity mode: least speed commanded toward the goal (until hand-over), m/s.",
+    )
+    handover_distance_m: float = Field(
+        default=1.0,
+        ge=0,
+        description="Velocity mode: within this of the goal, switch to a position target at it.",
+    )
+    position_lookahead_s: float = Field(
+        default=1.0,
+        gt=0,
+        le=10,
+        description="Position/goto modes: the target is at most max_speed × this ahead, seconds.",
+    )
+    stats_interval_s: float = Field(
+        default=10.0, gt=0, description="A loop-statistics log line every this many seconds."
+    )
+    vehicle_radius_m: float = Field(
+        default=0.5, gt=0, le=10, description="Our own radius, published to the peers, metres."
+    )
+    start_timeout_s: float = Field(
+        default=30.0,
+        gt=0,
+        description="A start command older than this (by its issued_at) is refused, seconds.",
+    )
+
+
+class FailsafeConfig(_Section):
+    """Failsafe thresholds and actions."""
+
+    stall_timeout_s: float = Field(
+        default=0.5, gt=0, le=5, description="No tick for this long → watchdog holds, seconds."
+    )
+    guided_timeout_s: float = Field(
+        default=1.0,
+        gt=0,
+        le=10,
+        description="GUID_TIMEOUT set at start-up: a velocity target expires after this, seconds.",
+    )
+    gcs_lost_action: FailsafeAction = Field(
+        default="continue", description="When the GCS's presence is lost (after the grace time)."
+    )
+    gcs_lost_grace_s: float = Field(
+        default=5.0, ge=0, description="Grace time after the GCS vanished, seconds."
+    )
+    stuck_time_s: float = Field(
+        default=15.0, gt=0, description="No progress toward the goal for this long → hold, s."
+    )
+    stuck_min_progress_m: float = Field(
+        default=0.5, gt=0, description="Progress counts when the goal gets this much closer, m."
+    )
+    geofence_max_distance_m: float = Field(
+        default=200.0, gt=0, description="Horizontal distance from the origin allowed, metres."
+    )
+    geofence_max_altitude_m: float = Field(
+        default=50.0, gt=0, description="Altitude above home allowed, metres."
+    )
+    geofence_action: FinalAction = Field(default="rtl", description="Action on a fence breach.")
+    low_battery_percent: float = Field(
+        default=20.0, ge=0, le=100, description="Battery at or below this → rtl, percent."
+    )
+    shutdown_action: Literal["hold", "land"] = Field(
+        default="hold", description="Action on SIGTERM/SIGINT while airborne."
+    )
+    rtl_altitude_m: float = Field(
+        default=15.0, ge=2, le=120, description="RTL altitude of slot 0, metres above home."
+    )
+    rtl_altitude_step_m: float = Field(
+        default=3.0, ge=0, le=30, description="RTL altitude added per slot, metres."
+    )
+    rtl_altitude_slot: int = Field(
+        default=0, ge=0, le=30, description="This drone's RTL slot (unique within the fleet)."
+    )
+
+    @property
+    def rtl_altitude_effective_m(self) -> float:
+        """The staggered RTL altitude of this drone, metres above home."""
+        return self.rtl_altitude_m + self.rtl_altitude_step_m * self.rtl_altitude_slot
+
+
+class RecorderConfig(_Section):
+    """The JSONL flight recorder."""
+
+    enabled: bool = Field(default=True, description="Write a JSONL flight log per mission.")
+    folder: Path = Field(default=Path("logs"), description="Folder for flight logs.")
+
+
+class SimulatedVehicleConfig(_Section):
+    """The in-process simulated vehicle (fcu.kind = simulated): the paper's second-order model."""
+
+    start_x_m: float = Field(default=0.0, description="Start east of the origin, metres.")
+    start_y_m: float = Field(default=0.0, description="Start north of the origin, metres.")
+    mass_kg: float = Field(default=0.619, gt=0, description="Mass m of eq. (9), kg.")
+    k_d: float = Field(default=3.0, gt=0, description="Damping k_d of eq. (10).")
+    position_gain: float = Field(
+        default=1.0, gt=0, description="Force per metre toward a position target, N/m."
+    )
+    climb_rate_m_s: float = Field(default=2.0, gt=0, description="Vertical speed, m/s.")
+    step_hz: float = Field(default=100.0, ge=10, le=1000, description="Physics rate, Hz.")
+    battery_drain_percent_s: float = Field(
+        default=0.0, ge=0, description="Battery drain while armed, percent per second."
+    )
+
+
+class ServiceConfig(BaseSettings):
+    """The whole mapof-service configuration."""
+
+    model_config = SettingsConfigDict(
+        env_prefix="MAPOF_",
+        env_nested_delimiter="__",
+        extra="forbid",
+        frozen=True,
+        allow_inf_nan=False,
+    )
+
+    uav_id: str = Field(
+        min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_-]+$", description="This drone's id."
+    )
+    fleet: str = Field(
+        min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_-]+$", description="Fleet name."
+    )
+    fcu: FcuConfig = Field(default_factory=FcuConfig, description="Flight controller link.")
+    origin: GeoOrigin = Field(description="Origin of the local frame.")
+    goal: PointConfig | None = Field(
+        default=None, description="Goal (a start command may set or replace it)."
+    )
+    obstacles: list[ObstacleConfig] = Field(default_factory=list, description="Static obstacles.")
+    mapof: MapofParams = Field(description="Parameters of the MAPOF law.")
+    flight: FlightConfig = Field(default_factory=FlightConfig, description="Mission geometry.")
+    control: ControlConfig = Field(default_factory=ControlConfig, description="Control loop.")
+    failsafe: FailsafeConfig = Field(default_factory=FailsafeConfig, description="Failsafes.")
+    zenoh: ZenohConfig = Field(default_factory=ZenohConfig, description="Zenoh session.")
+    signing: SigningConfig = Field(description="Command signature checking (GCS public key).")
+    recorder: RecorderConfig = Field(default_factory=RecorderConfig, description="Flight log.")
+    simulated: SimulatedVehicleConfig = Field(
+        default_factory=SimulatedVehicleConfig, description="In-process simulated vehicle."
+    )
+    peer_stale_after_s: float = Field(
+        default=0.5,
+        gt=0,
+        le=10,
+        description="A peer's state older than this is stale (PeerTable), seconds.",
+    )
+    peer_forget_after_s: float = Field(
+        default=10.0, gt=0, description="A stale peer is dropped after this, seconds."
+    )
+    health_file_path: Path | None = Field(
+        default=None,
+        description="Health file the loop refreshes (default: $MAPOF_HEALTH_FILE or /run/...).",
+    )
+    log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = Field(
+        default="INFO", description="Log level."
+    )
+
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ) -> tuple[PydanticBaseSettingsSource, ...]:
+        """Environment variables override the YAML file (passed as init values)."""
+        return (env_settings, init_settings)
+
+    @model_validator(mode="after")
+    def _check_speed_bound(self) -> Self:
+        limit = largest_safe_speed_m_s(self)
+        if self.control.max_speed_m_s > limit + 1e-9:
+            raise ValueError(
+                f"control.max_speed_m_s = {self.control.max_speed_m_s} m/s is too fast for the "
+                f"MAPOF ring r_d - r_m = {self.mapof.r_d - self.mapof.r_m:g} m: with a latency "
+                f"budget of {latency_budget_s(self):.3g} s and max_accel_m_s2 = "
+                f"{self.control.max_accel_m_s2} m/s² the largest safe value is {limit:.2f} m/s "
+                "(see docs/service.md, speed bound)"
+            )
+        return self
+
+
+def latency_budget_s(config: ServiceConfig) -> float:
+    """Worst-case age of what the law acts on: one tick + telemetry age + peer staleness, s."""
+    return 1.0 / config.control.rate_hz + config.fcu.telemetry_max_age_s + config.peer_stale_after_s
+
+
+def _max_speed_for(closing_factor: float, latency_s: float, ring_m: float, accel: float) -> float:
+    # Solve closing_factor·v·L + v²/(2a) = ring for v > 0.
+    b = closing_factor * latency_s
+    return accel * (-b + math.sqrt(b * b + 2.0 * ring_m / accel))
+
+
+def safe_speed_limits_m_s(
+    *, ring_m: float, latency_s: float, max_accel_m_s2: float
+) -> tuple[float, float]:
+    """Largest speed (vs a peer at 2·v closing, vs a static obstacle at v) for the ring, m/s.
+
+    A speed v is safe when the distance closed during the latency budget plus the stopping
+    distance fits inside the ring between detection and security radii:
+    ``c·v·L + v²/(2·a_max) ≤ r_d − r_m``, with ``c = 2`` against a peer flying the same service and
+    ``c = 1`` against a static obstacle.
+    """
+    if ring_m <= 0:
+        return (0.0, 0.0)
+    return (
+        _max_speed_for(2.0, latency_s, ring_m, max_accel_m_s2),
+        _max_speed_for(1.0, latency_s, ring_m, max_accel_m_s2),
+    )
+
+
+def largest_safe_speed_m_s(config: ServiceConfig) -> float:
+    """The largest ``control.max_speed_m_s`` this config accepts, m/s."""
+    peer, static = safe_speed_limits_m_s(
+        ring_m=config.mapof.r_d - config.mapof.r_m,
+        latency_s=latency_budget_s(config),
+        max_accel_m_s2=config.control.max_accel_m_s2,
+    )
+    return min(peer, static)
+
+
+class ConfigFileError(ValueError):
+    """The config file cannot be read or is not a YAML mapping."""
+
+
+def read_config_mapping(path: Path) -> dict[str, Any]:
+    """Read ``path`` as YAML and return its top-level mapping."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigFileError(f"cannot read config file {path}: {exc.strerror}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigFileError(f"config file {path} is not valid YAML: {exc}") from exc
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigFileError(
+            f"config file {path} must hold a mapping at the top level, got {type(data).__name__}"
+        )
+    return data
+
+
+def load_config(path: Path) -> ServiceConfig:
+    """Load and validate ``path``; environment variables ``MAPOF_*`` override its values.
+
+    Raises ``ConfigFileError`` for an unreadable file and ``pydantic.ValidationError`` for bad
+    values (each error carries its field path and input).
+    """
+    return ServiceConfig(**read_config_mapping(path))

@@ -1,0 +1,114 @@
+"""The JSONL flight recorder: one file per mission, one JSON object per tick or event.
+
+Writing happens on its own thread (a queue in between) so a slow SD card never blocks the loop;
+``record`` only enqueues a dict. Dropped records (queue full) are counted and logged.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import queue
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from mapof_service.logs import log_event
+
+_log = logging.getLogger(__name__)
+
+_STOP = object()
+
+
+class FlightRecorder:
+    """Write records to ``folder/<uav_id>-<UTC time>-<n>.jsonl`` from a writer thread."""
+
+    def __init__(self, folder: Path, uav_id: str, *, max_queue: int = 10_000) -> None:
+        self.folder = folder
+        self.uav_id = uav_id
+        self._queue: queue.Queue[object] = queue.Queue(maxsize=max_queue)
+        self._thread: threading.Thread | None = None
+        self._missions = 0
+        self.path: Path | None = None
+        self.dropped = 0
+        self.written = 0
+
+    def open_mission(self) -> Path:
+        """Start a new file for a new mission (closing any previous one); return its path."""
+        self.close()
+        self._missions += 1
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.path = self.folder / f"{self.uav_id}-{stamp}-{self._missions}.jsonl"
+        self._queue = queue.Queue(maxsize=self._queue.maxsize)
+        self._thread = threading.Thread(
+            target=self._write, args=(self.path, self._queue), name="flight-recorder", daemon=True
+        )
+        self._thread.start()
+        log_event(_log, "recorder_open", path=str(self.path))
+        return self.path
+
+    def record(self, entry: dict[str, Any]) -> None:
+        """Enqueue one record (no-op without an open mission)."""
+        if self._thread is None:
+            return
+        try:
+            self._queue.put_nowait(entry)
+        except queue.Full:
+            self.dropped += 1
+            if self.dropped == 1 or self.dropped % 1000 == 0:
+                log_event(_log, "recorder_drop", logging.WARNING, dropped=self.dropped)
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Flush and close the current file (bounded wait)."""
+        thread, self._thread = self._thread, None
+        if thread is None:
+            return
+        try:
+            self._queue.put(_STOP, timeout=timeout_s)
+        except queue.Full:
+            _log.warning("flight recorder queue full at close; records lost")
+        thread.join(timeout_s)
+
+    def _write(self, path: Path, source: queue.Queue[object]) -> None:
+        with path.open("a", encoding="utf-8") as handle:
+            while True:
+                item = source.get()
+                if item is _STOP:
+                    break
+                try:
+                    handle.write(json.dumps(item, allow_nan=False, default=str) + "\n")
+                except ValueError:
+                    handle.write(json.dumps(_finite(item), default=str) + "\n")
+                self.written += 1
+                if source.empty():
+                    handle.flush()
+
+
+def _finite(item: object) -> object:
+    # NaN/inf are not JSON: write them as null.
+    if isinstance(item, float):
+        return item if math.isfinite(item) else None
+    if isinstance(item, dict):
+        return {key: _finite(value) for key, value in item.items()}
+    if isinstance(item, list | tuple):
+        return [_finite(value) for value in item]
+    return item
+
+
+def read_records(path: Path) -> list[dict[str, Any]]:
+    """Read a flight log back (skips blank lines; raises ``ValueError`` naming a bad line)."""
+    records: list[dict[str, Any]] = []
+    with path.open(encoding="utf-8") as handle:
+        for number, line in enumerate(handle, start=1):
+            if not line.strip():
+                continue
+            try:
+                value = json.loads(line)
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"{path}:{number}: not JSON: {exc}") from exc
+            if isinstance(value, dict):
+                records.append(value)
+    return records

@@ -1,0 +1,43 @@
+"""Service flow on the simulated vehicle with real Zenoh: start → takeoff → avoid → arrive."""
+
+from __future__ import annotations
+
+import math
+
+from mapof_service.mission.recorder import read_records
+from peers.wire import CommandVerb, MissionState
+from tests.mission.conftest import Fleet, geo_goal, wait_state
+
+S = MissionState
+
+
+async def test_start_takeoff_avoid_arrive(fleet: Fleet) -> None:
+    """A signed start flies the drone around a static obstacle to the goal and holds there."""
+    config = fleet.config(
+        "uav1", start=(0.0, 0.0), goal=(12.0, 0.3),
+        obstacles=[{"x_m": 6.0, "y_m": 0.0, "radius_m": 0.0}],
+    )
+    drone = await fleet.launch(config)
+    await wait_state(drone, S.READY)
+    result = await fleet.send(CommandVerb.START, "uav1")
+    assert result.accepted, result
+    await wait_state(drone, S.AVOIDING, 5)
+    min_clearance = math.inf
+    while drone.state == S.AVOIDING:
+        x, y = drone.position()
+        min_clearance = min(min_clearance, math.hypot(x - 6.0, y))
+        await __import__("asyncio").sleep(0.02)
+    assert drone.state == S.ARRIVED, drone.service.reason
+    x, y = drone.position()
+    assert math.hypot(x - 12.0, y - 0.3) < 0.8
+    assert min_clearance > 2.0 - 0.5  # r_m minus own radius budget
+    assert drone.service.counters.get("region_switch", 0) >= 1
+    log = drone.service.recorder.path if drone.service.recorder else None
+    service = await fleet.stop_drone("uav1")
+    assert service.state == S.STOPPED
+    assert log is not None
+    records = read_records(log)
+    ticks = [r for r in records if r["type"] == "tick"]
+    assert records[0]["type"] == "mission"
+    assert {t["sigma"] for t in ticks if t["sigma"]} >= {1, 2} or {1, 3} <= {t["sigma"] for t in ticks if t["sigma"]}
+    assert all("period_error_ms" in t and "nearest" in t for t in ticks)
