@@ -295,6 +295,7 @@ class MavsdkVehicle:
         position_rate_hz: float = 20.0,
         executor_workers: int = 32,
         link_opener: LinkOpener | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         """Configure the adapter; nothing is opened until ``connect``.
 
@@ -307,7 +308,7 @@ class MavsdkVehicle:
         ``telemetry_timeout_s``: older autopilot heartbeats / positions mean the link is down.
         ``position_rate_hz``: GLOBAL_POSITION_INT rate requested at start-up.
         ``executor_workers``: threads for waiting calls. ``link_opener``: replaces
-        ``open_mavsdk_link`` (unit tests).
+        ``open_mavsdk_link`` (unit tests). ``clock``: monotonic seconds for stamps and ages.
         """
         checks = {
             "command_timeout_s": command_timeout_s,
@@ -338,6 +339,7 @@ class MavsdkVehicle:
         self.counters = MavsdkVehicleCounters()
         self._executor_workers = executor_workers
         self._link_opener: LinkOpener = link_opener or open_mavsdk_link
+        self._clock = clock
         self._executor: ThreadPoolExecutor | None = None
         self._link: MavsdkLink | None = None
         self._state = _State()
@@ -487,7 +489,7 @@ class MavsdkVehicle:
         s.lat_deg, s.lon_deg = lat, lon
         s.alt_amsl_m = float(p.absolute_altitude_m)
         s.alt_rel_m = float(p.relative_altitude_m)
-        s.position_stamp_s = time.monotonic()
+        s.position_stamp_s = self._clock()
 
     def _on_velocity(self, v: Any) -> None:
         s = self._state
@@ -548,7 +550,7 @@ class MavsdkVehicle:
             self.counters.foreign_heartbeats += 1
             return
         s = self._state
-        s.heartbeat_stamp_s = time.monotonic()
+        s.heartbeat_stamp_s = self._clock()
         mode = mavsdk_modes.mode_from_custom_mode(custom_mode)
         if mode is not s.heartbeat_mode:
             _log.info("flight mode %s -> %s (custom_mode %d)", s.heartbeat_mode, mode, custom_mode)
@@ -578,7 +580,7 @@ class MavsdkVehicle:
         s = self._state
         if self._link is None or not s.connected:
             return False
-        now = time.monotonic() if now_s is None else now_s
+        now = self._clock() if now_s is None else now_s
         if (
             math.isfinite(s.heartbeat_stamp_s)
             and now - s.heartbeat_stamp_s > self.heartbeat_timeout_s

@@ -1,0 +1,1037 @@
+"""Unit tests of MavsdkVehicle against a mocked MAVSDK (fake plugin objects, AsyncMock).
+
+The fakes stand in for the mavsdk plugins only; the MAVSDK data types (errors, setpoint
+structs, MavlinkMessage) are the real ones. Call order across plugins is recorded on one
+parent mock (``manager``) so tests can pin "GUIDED before arm" and "zero before stop".
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import threading
+from collections import defaultdict
+from collections.abc import AsyncIterator, Callable
+from concurrent.futures import Executor
+from dataclasses import dataclass
+from typing import Any
+from unittest.mock import AsyncMock, MagicMock, call
+
+import pytest
+from mavsdk.plugins.action import ActionError, ActionResult
+from mavsdk.plugins.mavlink_direct import MavlinkMessage
+from mavsdk.plugins.offboard import OffboardError, OffboardResult, PositionGlobalYaw
+from mavsdk.plugins.param import ParamError, ParamResult
+from mavsdk.plugins.telemetry import (
+    Battery,
+    Heading,
+    Health,
+    HomePosition,
+    Position,
+    TelemetryError,
+    TelemetryResult,
+    VelocityNed,
+)
+from mavsdk.plugins.telemetry import FlightMode as MavsdkFlightMode
+
+from mapof_service.vehicle import mavsdk_logging, mavsdk_modes
+from mapof_service.vehicle.autopilot_params import staggered_rtl_altitude_m
+from mapof_service.vehicle.mavsdk_vehicle import (
+    ExecutorPort,
+    MavsdkLink,
+    MavsdkVehicle,
+    map_mavsdk_error,
+)
+from mapof_service.vehicle.protocol import (
+    NO_ARM_MODES,
+    FlightMode,
+    GotoSetpoint,
+    LinkLost,
+    PositionSetpoint,
+    Vehicle,
+    VehicleError,
+    VehicleRefused,
+    VehicleTimeout,
+    VelocitySetpoint,
+)
+
+HOME = (47.397742, 8.545594, 488.0)
+
+# MAVSDK's telemetry view of each ArduCopter mode (notes §2).
+MAVSDK_VIEW = {
+    FlightMode.STABILIZE: MavsdkFlightMode.STABILIZED,
+    FlightMode.GUIDED: MavsdkFlightMode.OFFBOARD,
+    FlightMode.LOITER: MavsdkFlightMode.HOLD,
+    FlightMode.BRAKE: MavsdkFlightMode.HOLD,
+    FlightMode.RTL: MavsdkFlightMode.RETURN_TO_LAUNCH,
+    FlightMode.LAND: MavsdkFlightMode.LAND,
+    FlightMode.AUTO: MavsdkFlightMode.MISSION,
+}
+
+
+class FakeStreams:
+    """Subscriptions as async generators, fed by the test through one queue per stream."""
+
+    def __init__(self) -> None:
+        self.queues: defaultdict[str, asyncio.Queue[Any]] = defaultdict(asyncio.Queue)
+        self.open_streams = 0
+
+    def push(self, name: str, item: Any) -> None:
+        self.queues[name].put_nowait(item)
+
+    def stream(self, name: str) -> Callable[..., AsyncIterator[Any]]:
+        async def gen(*_args: Any) -> AsyncIterator[Any]:
+            self.open_streams += 1
+            try:
+                while True:
+                    yield await self.queues[name].get()
+            finally:
+                self.open_streams -= 1
+
+        return gen
+
+    def __getattr__(self, attr: str) -> Any:
+        if attr.startswith("subscribe_"):
+            return self.stream(attr.removeprefix("subscribe_"))
+        raise AttributeError(attr)
+
+
+class FakeMavlinkStreams(FakeStreams):
+    """``subscribe_message(name)`` keyed by the message name."""
+
+    def subscribe_message(self, name: str) -> AsyncIterator[Any]:
+        return self.stream(name)()
+
+
+class FakeClock:
+    """A monotonic clock the test moves by hand."""
+
+    def __init__(self) -> None:
+        self.now_s = 1000.0
+
+    def __call__(self) -> float:
+        return self.now_s
+
+
+@dataclass
+class Fakes:
+    """Everything a test needs to drive and inspect the mocked MAVSDK."""
+
+    link: MavsdkLink
+    tel: FakeStreams
+    mav: FakeMavlinkStreams
+    conn: FakeStreams
+    manager: MagicMock
+    action: AsyncMock
+    offboard: AsyncMock
+    param: AsyncMock
+    mavlink_direct: AsyncMock
+    telemetry_rates: AsyncMock
+    offboard_sync: MagicMock
+    action_sync: MagicMock
+    telemetry_sync: MagicMock
+    destroy: MagicMock
+    clock: FakeClock
+    mode: FlightMode = FlightMode.STABILIZE
+    armed: bool = False
+
+    def heartbeat(
+        self,
+        mode: FlightMode | None = None,
+        *,
+        armed: bool | None = None,
+        system_id: int = 1,
+        component_id: int = 1,
+        fields: str | None = None,
+    ) -> None:
+        """Push one autopilot HEARTBEAT (and MAVSDK's derived mode/armed events)."""
+        if mode is not None:
+            self.mode = mode
+        if armed is not None:
+            self.armed = armed
+        number = mavsdk_modes.COPTER_MODE_NUMBERS[self.mode]
+        body = fields or json.dumps(
+            {"type": 2, "autopilot": 3, "base_mode": 1 | (128 if self.armed else 0),
+             "custom_mode": number, "system_status": 4, "mavlink_version": 3}
+        )
+        self.mav.push("HEARTBEAT", MavlinkMessage("HEARTBEAT", system_id, component_id, 0, 0, body))
+        self.tel.push("flight_mode", MAVSDK_VIEW.get(self.mode, MavsdkFlightMode.UNKNOWN))
+        self.tel.push("armed", self.armed)
+
+    def ready(self) -> None:
+        """Push health, home and a position: what wait_ready wants."""
+        self.tel.push("health", Health(True, True, True, True, True, True, True))
+        self.tel.push("home", HomePosition(0, *HOME, 0.0))
+        self.position(HOME[0], HOME[1], HOME[2], 0.0)
+
+    def position(self, lat: float, lon: float, amsl: float, rel: float) -> None:
+        self.tel.push("position", Position(lat, lon, amsl, rel))
+
+
+def make_fakes() -> Fakes:
+    tel, mav, conn = FakeStreams(), FakeMavlinkStreams(), FakeStreams()
+    manager = MagicMock()
+    action, offboard, param = AsyncMock(), AsyncMock(), AsyncMock()
+    mavlink_direct, telemetry_rates = AsyncMock(), AsyncMock()
+    offboard_sync, action_sync, telemetry_sync = MagicMock(), MagicMock(), MagicMock()
+    offboard_sync.is_active.return_value = False
+    telemetry_sync.home.return_value = HomePosition(0, float("nan"), float("nan"), float("nan"))
+    destroy = MagicMock()
+    for name, mock in {
+        "action": action, "offboard": offboard, "param": param,
+        "mavlink_direct": mavlink_direct, "telemetry_rates": telemetry_rates,
+        "offboard_sync": offboard_sync, "action_sync": action_sync, "destroy": destroy,
+    }.items():
+        manager.attach_mock(mock, name)
+    link = MavsdkLink(
+        system_id=1,
+        telemetry_streams=tel,
+        mavlink_streams=mav,
+        connection_states=conn.stream("connection"),
+        is_connected=lambda: True,
+        telemetry_sync=telemetry_sync,
+        offboard_sync=offboard_sync,
+        action_sync=action_sync,
+        action=action,
+        offboard=offboard,
+        param=param,
+        mavlink_direct=mavlink_direct,
+        telemetry_rates=telemetry_rates,
+        destroy=destroy,
+    )
+    fakes = Fakes(link, tel, mav, conn, manager, action, offboard, param, mavlink_direct,
+                  telemetry_rates, offboard_sync, action_sync, telemetry_sync, destroy, FakeClock())
+
+    # The autopilot side of DO_SET_MODE: accept, then the next heartbeat shows the new mode.
+    async def send_command(message: MavlinkMessage) -> MavlinkMessage:
+        fields = json.loads(message.fields_json)
+        assert fields["command"] == mavsdk_modes.MAV_CMD_DO_SET_MODE
+        number = int(fields["param2"])
+        fakes.heartbeat(mavsdk_modes.mode_from_custom_mode(number))
+        ack = json.dumps({"command": 176, "result": 0})
+        return MavlinkMessage("COMMAND_ACK", 1, 1, 1, 191, ack)
+
+    async def arm() -> None:
+        fakes.heartbeat(armed=True)
+
+    async def start() -> None:
+        offboard_sync.is_active.return_value = True
+
+    async def stop() -> None:
+        offboard_sync.is_active.return_value = False
+
+    mavlink_direct.send_command.side_effect = send_command
+    action.arm.side_effect = arm
+    offboard.start.side_effect = start
+    offboard.stop.side_effect = stop
+    return fakes
+
+
+async def settle() -> None:
+    """Let the stream tasks consume what was pushed."""
+    for _ in range(10):
+        await asyncio.sleep(0)
+
+
+@pytest.fixture
+async def fakes() -> Fakes:
+    return make_fakes()
+
+
+@pytest.fixture
+async def vehicle(fakes: Fakes) -> AsyncIterator[MavsdkVehicle]:
+    async def opener(
+        url: str, system_id: int, component_id: int, timeout_s: float, executor: Executor
+    ) -> MavsdkLink:
+        assert (url, system_id, component_id) == ("udpin://127.0.0.1:1", 1, 191)
+        return fakes.link
+
+    v = MavsdkVehicle(
+        "udpin://127.0.0.1:1",
+        command_timeout_s=0.3,
+        param_timeout_s=0.3,
+        mode_confirm_timeout_s=0.3,
+        link_opener=opener,
+        clock=fakes.clock,
+    )
+    await v.connect(timeout_s=1.0)
+    fakes.heartbeat(FlightMode.STABILIZE)
+    await settle()
+    yield v
+    await v.close()
+
+
+# ---------------------------------------------------------------- connect and telemetry
+
+
+async def test_implements_vehicle_protocol(vehicle: MavsdkVehicle) -> None:
+    """MavsdkVehicle satisfies the runtime-checkable Vehicle protocol."""
+    assert isinstance(vehicle, Vehicle)
+
+
+async def test_connect_requests_telemetry_rates(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """connect() asks for position at the configured rate plus in-air, battery, health, home."""
+    fakes.telemetry_rates.set_rate_position.assert_awaited_once_with(20.0)
+    for method in ("set_rate_in_air", "set_rate_battery", "set_rate_health", "set_rate_home"):
+        getattr(fakes.telemetry_rates, method).assert_awaited_once()
+    assert vehicle.counters.rate_request_failures == 0
+
+
+async def test_rate_request_failure_is_only_a_warning(
+    fakes: Fakes, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A refused set_rate_* is counted and logged, and connect() still succeeds."""
+    fakes.telemetry_rates.set_rate_position.side_effect = TelemetryError(
+        TelemetryResult.COMMAND_DENIED, "set_rate_position()"
+    )
+
+    async def opener(*_args: Any) -> MavsdkLink:
+        return fakes.link
+
+    v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
+    with caplog.at_level(logging.WARNING):
+        await v.connect(timeout_s=1.0)
+    assert v.counters.rate_request_failures == 1
+    assert "set_rate_position" in caplog.text
+    await v.close()
+
+
+async def test_connect_twice_refused(vehicle: MavsdkVehicle) -> None:
+    """A second connect() on a live vehicle is refused instead of leaking a link."""
+    with pytest.raises(VehicleRefused) as err:
+        await vehicle.connect(timeout_s=1.0)
+    assert err.value.result == "ALREADY_CONNECTED"
+
+
+async def test_telemetry_snapshot_follows_streams(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """Position, velocity, heading, battery, in-air and home from the streams reach telemetry()."""
+    fakes.ready()
+    fakes.tel.push("velocity_ned", VelocityNed(1.0, -2.0, 0.5))
+    fakes.tel.push("heading", Heading(370.0))
+    fakes.tel.push("battery", Battery(0, 20.0, 12.1, 1.0, 0.1, 76.0, 600.0, 0))
+    fakes.tel.push("in_air", True)
+    await settle()
+    t = vehicle.telemetry()
+    assert (t.lat_deg, t.lon_deg, t.alt_amsl_m) == HOME
+    assert (t.velocity_north_m_s, t.velocity_east_m_s, t.velocity_down_m_s) == (1.0, -2.0, 0.5)
+    assert t.heading_deg == pytest.approx(10.0)
+    assert t.battery_percent == 76.0
+    assert t.in_air is True
+    assert (t.home_lat_deg, t.home_lon_deg, t.home_alt_amsl_m) == HOME
+    assert t.position_stamp_s == fakes.clock.now_s
+    assert t.link_alive is True
+
+
+async def test_zero_zero_position_is_not_a_position(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """ArduPilot's (0, 0) before the EKF origin is ignored: the snapshot keeps NaN."""
+    fakes.position(0.0, 0.0, 0.0, 0.0)
+    await settle()
+    t = vehicle.telemetry()
+    assert t.lat_deg != t.lat_deg  # NaN
+    assert t.position_stamp_s != t.position_stamp_s
+
+
+async def test_nan_battery_is_none(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """A battery without a remaining estimate reads None, not NaN."""
+    fakes.tel.push("battery", Battery(0, 20.0, 12.1, 1.0, 0.1, float("nan"), 0.0, 0))
+    await settle()
+    assert vehicle.telemetry().battery_percent is None
+
+
+@pytest.mark.parametrize("mode", [FlightMode.LOITER, FlightMode.BRAKE, FlightMode.RTL])
+async def test_exact_mode_from_heartbeat(
+    vehicle: MavsdkVehicle, fakes: Fakes, mode: FlightMode
+) -> None:
+    """The mode comes from HEARTBEAT custom_mode, so LOITER and BRAKE (both MAVSDK HOLD) differ."""
+    fakes.heartbeat(mode)
+    await settle()
+    assert vehicle.telemetry().mode is mode
+
+
+async def test_unnamed_custom_mode_is_other(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """An ArduCopter mode we do not name (e.g. 21 SMART_RTL) reads OTHER."""
+    fakes.heartbeat(fields=json.dumps({"type": 2, "autopilot": 3, "base_mode": 1,
+                                       "custom_mode": 21}))
+    await settle()
+    assert vehicle.telemetry().mode is FlightMode.OTHER
+
+
+async def test_foreign_heartbeats_ignored(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """HEARTBEATs from a GCS or another component do not change the mode; they are counted."""
+    gcs = json.dumps({"type": 6, "autopilot": 8, "base_mode": 0, "custom_mode": 17})
+    fakes.heartbeat(fields=gcs, system_id=255, component_id=190)
+    fakes.heartbeat(fields=gcs, system_id=1, component_id=1)
+    await settle()
+    assert vehicle.telemetry().mode is FlightMode.STABILIZE
+    assert vehicle.counters.foreign_heartbeats == 2
+
+
+async def test_bad_heartbeat_dropped_and_counted(
+    vehicle: MavsdkVehicle, fakes: Fakes, caplog: pytest.LogCaptureFixture
+) -> None:
+    """An unreadable HEARTBEAT is dropped with a counter and a log line naming the field."""
+    with caplog.at_level(logging.WARNING):
+        fakes.heartbeat(fields=json.dumps({"type": 2, "autopilot": 3, "base_mode": 1}))
+        await settle()
+    assert vehicle.counters.bad_heartbeats == 1
+    assert "custom_mode" in caplog.text
+    assert vehicle.telemetry().mode is FlightMode.STABILIZE
+
+
+async def test_mavsdk_mode_is_fallback_before_first_heartbeat(fakes: Fakes) -> None:
+    """Until an autopilot HEARTBEAT is seen, MAVSDK's mode is used (HOLD → BRAKE, the safe read)."""
+    async def opener(*_args: Any) -> MavsdkLink:
+        return fakes.link
+
+    v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
+    await v.connect(timeout_s=1.0)
+    fakes.tel.push("flight_mode", MavsdkFlightMode.HOLD)
+    await settle()
+    assert v.telemetry().mode is FlightMode.BRAKE
+    await v.close()
+
+
+async def test_link_down_when_disconnected(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """MAVSDK's is_connected going False makes link_alive False."""
+    fakes.conn.push("connection", False)
+    await settle()
+    assert vehicle.telemetry().link_alive is False
+
+
+async def test_link_down_when_heartbeat_old(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """A heartbeat older than heartbeat_timeout_s means link down, even if MAVSDK says connected."""
+    fakes.clock.now_s += vehicle.heartbeat_timeout_s + 0.1
+    assert vehicle.telemetry().link_alive is False
+    fakes.heartbeat()
+    await settle()
+    assert vehicle.telemetry().link_alive is True
+
+
+async def test_link_down_when_position_old(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """Telemetry older than telemetry_timeout_s (heartbeats still fine) means link down too."""
+    fakes.ready()
+    await settle()
+    fakes.clock.now_s += vehicle.telemetry_timeout_s + 0.1
+    fakes.heartbeat()
+    await settle()
+    assert vehicle.telemetry().link_alive is False
+
+
+async def test_reconnect_requests_rates_again(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """After a disconnect and reconnect (a rebooted FCU forgets intervals), rates are re-sent."""
+    fakes.conn.push("connection", False)
+    fakes.conn.push("connection", True)
+    await settle()
+    await settle()
+    assert fakes.telemetry_rates.set_rate_position.await_count == 2
+
+
+async def test_wait_ready_waits_for_every_flag(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """wait_ready returns only once position, home and armable are all there."""
+    waiter = asyncio.create_task(vehicle.wait_ready(timeout_s=2.0))
+    fakes.tel.push("health", Health(True, True, True, True, True, True, False))
+    await settle()
+    assert not waiter.done()
+    fakes.ready()
+    await asyncio.wait_for(waiter, 1.0)
+
+
+async def test_wait_ready_reads_home_getter(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """Home is taken from the cached getter when the home stream never fires (notes §1)."""
+    fakes.telemetry_sync.home.return_value = HomePosition(0, *HOME, 0.0)
+    fakes.tel.push("health", Health(True, True, True, True, True, True, True))
+    fakes.position(HOME[0], HOME[1], HOME[2], 0.0)
+    await vehicle.wait_ready(timeout_s=1.0)
+    assert vehicle.telemetry().home_alt_amsl_m == HOME[2]
+
+
+async def test_wait_ready_timeout_names_what_is_missing(vehicle: MavsdkVehicle) -> None:
+    """A wait_ready timeout raises VehicleTimeout listing the missing conditions."""
+    with pytest.raises(VehicleTimeout) as err:
+        await vehicle.wait_ready(timeout_s=0.1)
+    assert "armable" in str(err.value) and "home" in str(err.value)
+
+
+# ---------------------------------------------------------------- modes and arming
+
+
+async def test_set_guided_sends_do_set_mode_and_waits(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """set_guided sends COMMAND_LONG DO_SET_MODE(1, 4) to 1/1 and returns once GUIDED is seen."""
+    await vehicle.set_guided()
+    (message,), _ = fakes.mavlink_direct.send_command.await_args
+    assert message.message_name == "COMMAND_LONG"
+    assert (message.target_system_id, message.target_component_id) == (1, 1)
+    fields = json.loads(message.fields_json)
+    assert (fields["command"], fields["param1"], fields["param2"]) == (176, 1.0, 4.0)
+    assert vehicle.telemetry().mode is FlightMode.GUIDED
+
+
+async def test_set_guided_when_guided_sends_nothing(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """set_guided in GUIDED is a no-op (no command on the link)."""
+    fakes.heartbeat(FlightMode.GUIDED)
+    await settle()
+    await vehicle.set_guided()
+    fakes.mavlink_direct.send_command.assert_not_awaited()
+
+
+async def test_set_guided_denied_maps_result(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """A DENIED COMMAND_ACK raises VehicleError with the action and the MAV_RESULT name."""
+    fakes.mavlink_direct.send_command.side_effect = None
+    fakes.mavlink_direct.send_command.return_value = MavlinkMessage(
+        "COMMAND_ACK", 1, 1, 1, 191, json.dumps({"command": 176, "result": 2})
+    )
+    with pytest.raises(VehicleError) as err:
+        await vehicle.set_guided()
+    assert (err.value.action, err.value.result) == ("set_mode(GUIDED)", "DENIED")
+
+
+async def test_set_guided_without_ack_is_no_ack(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """An empty ack (MavlinkDirect's 'no final ack') raises VehicleError NO_ACK."""
+    fakes.mavlink_direct.send_command.side_effect = None
+    fakes.mavlink_direct.send_command.return_value = MavlinkMessage()
+    with pytest.raises(VehicleError) as err:
+        await vehicle.set_guided()
+    assert err.value.result == "NO_ACK"
+
+
+async def test_set_guided_unconfirmed_times_out(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """An accepted mode change that heartbeats never show raises VehicleTimeout NOT_CONFIRMED."""
+    fakes.mavlink_direct.send_command.side_effect = None
+    fakes.mavlink_direct.send_command.return_value = MavlinkMessage(
+        "COMMAND_ACK", 1, 1, 1, 191, json.dumps({"command": 176, "result": 0})
+    )
+    with pytest.raises(VehicleTimeout) as err:
+        await vehicle.set_guided()
+    assert err.value.result == "NOT_CONFIRMED"
+
+
+@pytest.mark.parametrize("mode", sorted(NO_ARM_MODES))
+async def test_arm_refused_in_no_arm_modes(
+    vehicle: MavsdkVehicle, fakes: Fakes, mode: FlightMode
+) -> None:
+    """In LAND/RTL/AUTO/BRAKE arm() raises VehicleRefused and sends nothing at all."""
+    fakes.heartbeat(mode)
+    await settle()
+    with pytest.raises(VehicleRefused):
+        await vehicle.arm()
+    fakes.action.arm.assert_not_called()
+    fakes.mavlink_direct.send_command.assert_not_called()
+
+
+async def test_arm_sets_guided_before_arm(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """From STABILIZE, arm() first switches to GUIDED (DO_SET_MODE), then calls MAVSDK arm()."""
+    await vehicle.arm()
+    names = [c[0] for c in fakes.manager.mock_calls if c[0] in {"mavlink_direct.send_command",
+                                                              "action.arm"}]
+    assert names == ["mavlink_direct.send_command", "action.arm"]
+    assert vehicle.telemetry().armed is True
+
+
+async def test_arm_waits_for_mavsdk_view_to_leave_land(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """If MAVSDK still sees LAND (its pre-arm BRAKE switch = the abort path), arm() refuses."""
+    fakes.heartbeat(FlightMode.GUIDED)
+    await settle()
+    fakes.tel.push("flight_mode", MavsdkFlightMode.LAND)
+    await settle()
+    with pytest.raises(VehicleRefused) as err:
+        await vehicle.arm()
+    assert err.value.result == "MAVSDK_MODE_LAND"
+    fakes.action.arm.assert_not_called()
+
+
+async def test_arm_when_armed_is_noop(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """arm() on an armed vehicle sends nothing."""
+    fakes.heartbeat(FlightMode.GUIDED, armed=True)
+    await settle()
+    await vehicle.arm()
+    fakes.action.arm.assert_not_called()
+
+
+@pytest.mark.parametrize(
+    ("result", "exc_type"),
+    [
+        (ActionResult.COMMAND_DENIED, VehicleError),
+        (ActionResult.TIMEOUT, VehicleTimeout),
+        (ActionResult.NO_SYSTEM, LinkLost),
+    ],
+)
+async def test_arm_error_mapped(
+    vehicle: MavsdkVehicle, fakes: Fakes, result: ActionResult, exc_type: type[VehicleError]
+) -> None:
+    """An ActionError from arm() becomes our exception with action 'arm' and the result name."""
+    fakes.heartbeat(FlightMode.GUIDED)
+    await settle()
+    fakes.action.arm.side_effect = ActionError(result, "arm()")
+    with pytest.raises(exc_type) as err:
+        await vehicle.arm()
+    assert type(err.value) is exc_type
+    assert (err.value.action, err.value.result) == ("arm", result.name)
+
+
+async def test_hanging_call_hits_our_timeout(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """A MAVSDK call that never returns raises VehicleTimeout after command_timeout_s."""
+    fakes.heartbeat(FlightMode.GUIDED)
+    await settle()
+    never = asyncio.Event()
+
+    async def hang() -> None:
+        await never.wait()
+
+    fakes.action.arm.side_effect = hang
+    with pytest.raises(VehicleTimeout) as err:
+        await vehicle.arm()
+    assert (err.value.action, err.value.result) == ("arm", "TIMEOUT")
+
+
+async def test_arm_refused_when_link_down(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """arm() with the link down raises LinkLost without calling MAVSDK."""
+    fakes.heartbeat(FlightMode.GUIDED)
+    fakes.conn.push("connection", False)
+    await settle()
+    with pytest.raises(LinkLost):
+        await vehicle.arm()
+    fakes.action.arm.assert_not_called()
+
+
+async def test_takeoff_sets_altitude_every_time(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """Each takeoff sends set_takeoff_altitude(alt) right before takeoff()."""
+    fakes.heartbeat(FlightMode.GUIDED, armed=True)
+    await settle()
+    await vehicle.takeoff(5.0)
+    await vehicle.takeoff(7.5)
+    calls = [c for c in fakes.manager.mock_calls if c[0].startswith("action.")]
+    assert calls == [
+        call.action.set_takeoff_altitude(5.0),
+        call.action.takeoff(),
+        call.action.set_takeoff_altitude(7.5),
+        call.action.takeoff(),
+    ]
+
+
+@pytest.mark.parametrize(
+    ("mode", "armed", "in_air", "result"),
+    [
+        (FlightMode.GUIDED, False, False, "NOT_ARMED"),
+        (FlightMode.LOITER, True, False, "MODE_LOITER"),
+        (FlightMode.GUIDED, True, True, "IN_AIR"),
+    ],
+)
+async def test_takeoff_refused(
+    vehicle: MavsdkVehicle, fakes: Fakes, mode: FlightMode, armed: bool, in_air: bool, result: str
+) -> None:
+    """takeoff needs armed + GUIDED + on the ground; otherwise VehicleRefused, nothing sent."""
+    fakes.heartbeat(mode, armed=armed)
+    fakes.tel.push("in_air", in_air)
+    await settle()
+    with pytest.raises(VehicleRefused) as err:
+        await vehicle.takeoff(5.0)
+    assert err.value.result == result
+    fakes.action.takeoff.assert_not_called()
+
+
+async def test_takeoff_rejects_bad_altitude(vehicle: MavsdkVehicle) -> None:
+    """A non-positive takeoff altitude is a ValueError naming the argument."""
+    with pytest.raises(ValueError, match="altitude_rel_m"):
+        await vehicle.takeoff(-1.0)
+
+
+# ---------------------------------------------------------------- setpoints
+
+
+async def _guided_in_air(fakes: Fakes) -> None:
+    fakes.heartbeat(FlightMode.GUIDED, armed=True)
+    fakes.tel.push("in_air", True)
+    fakes.tel.push("heading", Heading(90.0))
+    fakes.ready()
+    await settle()
+
+
+async def test_velocity_setpoint_then_start(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """The first velocity setpoint is set, then offboard started (set before start, notes §2)."""
+    await _guided_in_air(fakes)
+    await vehicle.send_setpoint(VelocitySetpoint(1.0, 2.0, 0.0, 90.0))
+    names = [c[0] for c in fakes.manager.mock_calls
+             if c[0] in {"offboard_sync.set_velocity_ned", "offboard.start"}]
+    assert names == ["offboard_sync.set_velocity_ned", "offboard.start"]
+    sent = fakes.offboard_sync.set_velocity_ned.call_args.args[0]
+    assert (sent.north_m_s, sent.east_m_s, sent.down_m_s, sent.yaw_deg) == (1.0, 2.0, 0.0, 90.0)
+
+
+async def test_offboard_restarted_after_watchdog_drop(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """While active no start() is sent; after MAVSDK's watchdog drops it, start() is sent again."""
+    await _guided_in_air(fakes)
+    await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
+    await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
+    assert fakes.offboard.start.await_count == 1
+    fakes.offboard_sync.is_active.return_value = False  # the 3 s watchdog dropped the stream
+    await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
+    assert fakes.offboard.start.await_count == 2
+    assert vehicle.counters.offboard_restarts == 2
+
+
+async def test_offboard_start_error_mapped(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """An OffboardError from start() becomes VehicleError('offboard.start', result)."""
+    await _guided_in_air(fakes)
+    fakes.offboard.start.side_effect = OffboardError(OffboardResult.NO_SETPOINT_SET, "start()")
+    with pytest.raises(VehicleError) as err:
+        await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
+    assert (err.value.action, err.value.result) == ("offboard.start", "NO_SETPOINT_SET")
+
+
+async def test_position_setpoint_is_rel_home(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """A position setpoint goes out as set_position_global with REL_HOME altitude and our yaw."""
+    await _guided_in_air(fakes)
+    await vehicle.send_setpoint(PositionSetpoint(47.4, 8.5, 5.0, 90.0))
+    sent = fakes.offboard_sync.set_position_global.call_args.args[0]
+    assert (sent.lat_deg, sent.lon_deg, sent.alt_m, sent.yaw_deg) == (47.4, 8.5, 5.0, 90.0)
+    assert sent.altitude_type == PositionGlobalYaw.AltitudeType.REL_HOME
+
+
+@pytest.mark.parametrize("mode", [FlightMode.LOITER, FlightMode.RTL, FlightMode.LAND])
+async def test_setpoint_refused_outside_guided(
+    vehicle: MavsdkVehicle, fakes: Fakes, mode: FlightMode
+) -> None:
+    """After a pilot/failsafe mode change no setpoint is sent and offboard is not restarted."""
+    await _guided_in_air(fakes)
+    fakes.heartbeat(mode)
+    await settle()
+    with pytest.raises(VehicleRefused):
+        await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
+    fakes.offboard_sync.set_velocity_ned.assert_not_called()
+    fakes.offboard.start.assert_not_called()
+
+
+async def test_non_finite_setpoint_rejected(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """A NaN in a setpoint is a ValueError and nothing is sent."""
+    await _guided_in_air(fakes)
+    with pytest.raises(ValueError, match="non-finite"):
+        await vehicle.send_setpoint(VelocitySetpoint(float("nan"), 0.0, 0.0, 90.0))
+    fakes.offboard_sync.set_velocity_ned.assert_not_called()
+
+
+async def test_goto_uses_amsl_altitude(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """A goto setpoint is one goto_location(lat, lon, AMSL, yaw) round trip."""
+    await _guided_in_air(fakes)
+    await vehicle.send_setpoint(GotoSetpoint(47.4, 8.5, HOME[2] + 5.0, 90.0))
+    fakes.action.goto_location.assert_awaited_once_with(47.4, 8.5, HOME[2] + 5.0, 90.0)
+
+
+async def test_goto_below_home_refused(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """A goto altitude below home AMSL (a relative altitude by mistake) is refused."""
+    await _guided_in_air(fakes)
+    with pytest.raises(VehicleRefused) as err:
+        await vehicle.send_setpoint(GotoSetpoint(47.4, 8.5, 5.0, 90.0))
+    assert err.value.result == "BELOW_HOME"
+    fakes.action.goto_location.assert_not_called()
+
+
+async def test_goto_stops_offboard_stream_first(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """A goto while offboard streams stops the stream first (it would fight DO_REPOSITION)."""
+    await _guided_in_air(fakes)
+    await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
+    await vehicle.send_setpoint(GotoSetpoint(47.4, 8.5, HOME[2] + 5.0, 90.0))
+    names = [c[0] for c in fakes.manager.mock_calls
+             if c[0] in {"offboard.stop", "action.goto_location"}]
+    assert names == ["offboard.stop", "action.goto_location"]
+
+
+# ---------------------------------------------------------------- stopping
+
+
+async def test_hold_zeroes_velocity_then_stops_offboard(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """hold() while streaming: zero velocity at the current heading first, then offboard.stop."""
+    await _guided_in_air(fakes)
+    await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0))
+    await vehicle.hold()
+    tail = [c for c in fakes.manager.mock_calls
+            if c[0] in {"offboard_sync.set_velocity_ned", "offboard.stop", "action.hold"}][-2:]
+    assert [c[0] for c in tail] == ["offboard_sync.set_velocity_ned", "offboard.stop"]
+    zero = tail[0].args[0]
+    assert (zero.north_m_s, zero.east_m_s, zero.down_m_s, zero.yaw_deg) == (0.0, 0.0, 0.0, 90.0)
+    fakes.action.hold.assert_not_called()
+
+
+async def test_hold_without_stream_uses_action_hold(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """hold() with no offboard stream zeroes the setpoint and calls action.hold (BRAKE)."""
+    await _guided_in_air(fakes)
+    await vehicle.hold()
+    names = [c[0] for c in fakes.manager.mock_calls
+             if c[0] in {"offboard_sync.set_velocity_ned", "action.hold"}]
+    assert names == ["offboard_sync.set_velocity_ned", "action.hold"]
+
+
+async def test_hold_falls_back_when_offboard_stop_fails(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """If offboard.stop fails, hold() still commands action.hold."""
+    await _guided_in_air(fakes)
+    await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0))
+    fakes.offboard.stop.side_effect = OffboardError(OffboardResult.TIMEOUT, "stop()")
+    await vehicle.hold()
+    fakes.action.hold.assert_awaited_once()
+
+
+async def test_hold_error_mapped(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """A refused hold raises VehicleError('hold', 'COMMAND_DENIED')."""
+    fakes.action.hold.side_effect = ActionError(ActionResult.COMMAND_DENIED, "hold()")
+    with pytest.raises(VehicleError) as err:
+        await vehicle.hold()
+    assert (err.value.action, err.value.result) == ("hold", "COMMAND_DENIED")
+
+
+@pytest.mark.parametrize(("verb", "method"), [("land", "land"), ("rtl", "return_to_launch")])
+async def test_land_and_rtl_zero_stream_first(
+    vehicle: MavsdkVehicle, fakes: Fakes, verb: str, method: str
+) -> None:
+    """land()/rtl() while streaming zero the re-sent velocity, then send the action."""
+    await _guided_in_air(fakes)
+    await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0))
+    await getattr(vehicle, verb)()
+    names = [c[0] for c in fakes.manager.mock_calls
+             if c[0] in {"offboard_sync.set_velocity_ned", f"action.{method}"}][-2:]
+    assert names == ["offboard_sync.set_velocity_ned", f"action.{method}"]
+    assert fakes.offboard_sync.set_velocity_ned.call_args.args[0].north_m_s == 0.0
+
+
+async def test_emergency_hold_sync_from_another_thread(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """emergency_hold_sync works from a plain thread with sync plugins only: zero, then stop."""
+    await _guided_in_air(fakes)
+    await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0))
+    fakes.manager.reset_mock()
+    errors: list[BaseException] = []
+
+    def watchdog() -> None:
+        try:
+            vehicle.emergency_hold_sync()
+        except BaseException as exc:
+            errors.append(exc)
+
+    thread = threading.Thread(target=watchdog)
+    thread.start()
+    thread.join(5.0)
+    assert not errors
+    names = [c[0] for c in fakes.manager.mock_calls if not c[0].endswith("is_active")]
+    assert names == ["offboard_sync.set_velocity_ned", "offboard_sync.stop"]
+    fakes.offboard.stop.assert_not_called()  # the async port (event loop) is not used
+
+
+async def test_emergency_hold_sync_without_stream_brakes(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """emergency_hold_sync with no offboard stream calls the sync action.hold()."""
+    await asyncio.to_thread(vehicle.emergency_hold_sync)
+    fakes.action_sync.hold.assert_called_once_with()
+
+
+async def test_emergency_hold_sync_error_mapped(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """A failing sync hold raises VehicleError('emergency_hold', result)."""
+    fakes.action_sync.hold.side_effect = ActionError(ActionResult.COMMAND_DENIED, "hold()")
+    with pytest.raises(VehicleError) as err:
+        await asyncio.to_thread(vehicle.emergency_hold_sync)
+    assert (err.value.action, err.value.result) == ("emergency_hold", "COMMAND_DENIED")
+
+
+async def test_emergency_hold_before_connect_is_link_lost() -> None:
+    """emergency_hold_sync on an unconnected vehicle raises LinkLost."""
+    with pytest.raises(LinkLost):
+        MavsdkVehicle("udpin://127.0.0.1:1").emergency_hold_sync()
+
+
+async def test_close_stops_streams_and_destroys(fakes: Fakes) -> None:
+    """close() zeroes an active stream, closes every subscription and destroys MAVSDK once."""
+    async def opener(*_args: Any) -> MavsdkLink:
+        return fakes.link
+
+    v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
+    await v.connect(timeout_s=1.0)
+    await settle()
+    assert fakes.tel.open_streams == 9 and fakes.mav.open_streams == 1
+    fakes.offboard_sync.is_active.return_value = True
+    await v.close()
+    assert fakes.tel.open_streams == 0 and fakes.mav.open_streams == 0
+    assert fakes.conn.open_streams == 0
+    fakes.offboard_sync.set_velocity_ned.assert_called_once()
+    fakes.destroy.assert_called_once_with()
+    await v.close()  # idempotent
+    fakes.destroy.assert_called_once_with()
+
+
+# ---------------------------------------------------------------- parameters
+
+
+class FakeParams:
+    """ArduPilot-like parameter store behind the Param port: name → (is_int, value)."""
+
+    def __init__(self, params: dict[str, tuple[bool, float]], *, absent: str = "DOES_NOT_EXIST"):
+        self.params = dict(params)
+        self.absent = ParamResult[absent]
+        self.write_offset = 0.0
+
+    def _get(self, name: str, want_int: bool, origin: str) -> tuple[bool, float]:
+        if name not in self.params:
+            raise ParamError(self.absent, origin, name)
+        is_int, value = self.params[name]
+        if is_int != want_int:
+            raise ParamError(ParamResult.WRONG_TYPE, origin, name)
+        return is_int, value
+
+    def attach(self, port: AsyncMock) -> None:
+        async def get_float(name: str) -> float:
+            return self._get(name, False, "get_param_float()")[1]
+
+        async def get_int(name: str) -> int:
+            return int(self._get(name, True, "get_param_int()")[1])
+
+        async def set_float(name: str, value: float) -> None:
+            self._get(name, False, "set_param_float()")
+            self.params[name] = (False, value + self.write_offset)
+
+        async def set_int(name: str, value: int) -> None:
+            self._get(name, True, "set_param_int()")
+            self.params[name] = (True, float(value))
+
+        port.get_param_float.side_effect = get_float
+        port.get_param_int.side_effect = get_int
+        port.set_param_float.side_effect = set_float
+        port.set_param_int.side_effect = set_int
+
+
+async def test_configure_autopilot_new_names(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """On ArduPilot 4.7 names, WP_SPD (m/s), GUID_TIMEOUT (s), RTL_ALT_M (m) are written."""
+    store = FakeParams({"WP_SPD": (False, 10.0), "GUID_TIMEOUT": (False, 3.0),
+                        "RTL_ALT_M": (False, 15.0)})
+    store.attach(fakes.param)
+    await vehicle.configure_autopilot(max_speed_m_s=2.5, guided_timeout_s=1.0, rtl_altitude_m=22.0)
+    assert store.params == {"WP_SPD": (False, 2.5), "GUID_TIMEOUT": (False, 1.0),
+                            "RTL_ALT_M": (False, 22.0)}
+
+
+@pytest.mark.parametrize("absent", ["DOES_NOT_EXIST", "TIMEOUT"])
+async def test_configure_autopilot_falls_back_to_old_names(
+    vehicle: MavsdkVehicle, fakes: Fakes, absent: str
+) -> None:
+    """Without the new names, WPNAV_SPEED (cm/s float) and RTL_ALT (cm, integer) are written."""
+    store = FakeParams({"WPNAV_SPEED": (False, 1000.0), "GUID_TIMEOUT": (False, 3.0),
+                        "RTL_ALT": (True, 1500.0)}, absent=absent)
+    store.attach(fakes.param)
+    await vehicle.configure_autopilot(max_speed_m_s=2.5, guided_timeout_s=1.0, rtl_altitude_m=22.0)
+    assert store.params == {"WPNAV_SPEED": (False, 250.0), "GUID_TIMEOUT": (False, 1.0),
+                            "RTL_ALT": (True, 2200.0)}
+    fakes.param.set_param_int.assert_awaited_once_with("RTL_ALT", 2200)
+
+
+async def test_configure_autopilot_readback_mismatch(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """A value that does not read back raises VehicleError READBACK_MISMATCH naming the param."""
+    store = FakeParams({"WP_SPD": (False, 10.0), "GUID_TIMEOUT": (False, 3.0),
+                        "RTL_ALT_M": (False, 15.0)})
+    store.write_offset = 0.5
+    store.attach(fakes.param)
+    with pytest.raises(VehicleError) as err:
+        await vehicle.configure_autopilot(max_speed_m_s=2.5, guided_timeout_s=1.0,
+                                          rtl_altitude_m=22.0)
+    assert (err.value.action, err.value.result) == ("set_param(WP_SPD)", "READBACK_MISMATCH")
+
+
+async def test_configure_autopilot_no_name_exists(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """When neither generation's name exists the error names the setting and both params."""
+    FakeParams({"GUID_TIMEOUT": (False, 3.0)}).attach(fakes.param)
+    with pytest.raises(VehicleError) as err:
+        await vehicle.configure_autopilot(max_speed_m_s=2.5, guided_timeout_s=1.0,
+                                          rtl_altitude_m=22.0)
+    assert err.value.action == "configure_autopilot(max_speed_m_s)"
+    assert "WP_SPD" in str(err.value) and "WPNAV_SPEED" in str(err.value)
+
+
+async def test_configure_autopilot_other_param_error_not_swallowed(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """A param error other than 'absent' (e.g. READ_ONLY) is raised, not treated as fallback."""
+    fakes.param.get_param_float.side_effect = ParamError(ParamResult.READ_ONLY, "get()", "WP_SPD")
+    with pytest.raises(VehicleError) as err:
+        await vehicle.configure_autopilot(max_speed_m_s=2.5, guided_timeout_s=1.0,
+                                          rtl_altitude_m=22.0)
+    assert err.value.result == "READ_ONLY"
+    fakes.param.set_param_float.assert_not_called()
+
+
+async def test_configure_autopilot_validates_values(vehicle: MavsdkVehicle) -> None:
+    """A non-positive setting is a ValueError naming the argument."""
+    with pytest.raises(ValueError, match="guided_timeout_s"):
+        await vehicle.configure_autopilot(max_speed_m_s=2.0, guided_timeout_s=0.0,
+                                          rtl_altitude_m=20.0)
+
+
+# ---------------------------------------------------------------- building blocks
+
+
+async def test_executor_port_runs_in_given_executor() -> None:
+    """ExecutorPort runs the sync method on the given executor's threads, not the loop's."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    class Plugin:
+        def who(self, x: int) -> tuple[str, int]:
+            return threading.current_thread().name, x * 2
+
+    with ThreadPoolExecutor(2, thread_name_prefix="mavsdk-cmd") as pool:
+        name, value = await ExecutorPort(Plugin(), pool).who(21)
+    assert name.startswith("mavsdk-cmd") and value == 42
+
+
+def test_map_mavsdk_error_kinds() -> None:
+    """TIMEOUT → VehicleTimeout, NO_SYSTEM → LinkLost, others → VehicleError; text kept."""
+    t = map_mavsdk_error("land", ActionError(ActionResult.TIMEOUT, "land()"))
+    lost = map_mavsdk_error("land", ActionError(ActionResult.CONNECTION_ERROR, "land()"))
+    other = map_mavsdk_error("get_param_float(X)", ParamError(ParamResult.WRONG_TYPE, "g()", "X"))
+    assert type(t) is VehicleTimeout and t.result == "TIMEOUT" and "land()" in t.detail
+    assert type(lost) is LinkLost
+    assert type(other) is VehicleError and other.result == "WRONG_TYPE"
+
+
+def test_parse_heartbeat_and_errors() -> None:
+    """parse_heartbeat reads type/autopilot/base_mode/custom_mode and names a missing key."""
+    body = json.dumps({"type": 2, "autopilot": 3, "base_mode": 129, "custom_mode": 17})
+    assert mavsdk_modes.parse_heartbeat(body) == (2, 3, 129, 17)
+    with pytest.raises(mavsdk_modes.HeartbeatParseError, match="base_mode"):
+        mavsdk_modes.parse_heartbeat(json.dumps({"type": 2, "autopilot": 3, "custom_mode": 1}))
+    with pytest.raises(mavsdk_modes.HeartbeatParseError, match="not JSON"):
+        mavsdk_modes.parse_heartbeat("{")
+
+
+def test_set_mode_fields_armed_flag() -> None:
+    """DO_SET_MODE param1 carries SAFETY_ARMED when armed; OTHER has no number."""
+    armed = json.loads(mavsdk_modes.set_mode_command_fields(
+        FlightMode.BRAKE, armed=True, target_system=3, target_component=1))
+    assert (armed["param1"], armed["param2"], armed["target_system"]) == (129.0, 17.0, 3)
+    with pytest.raises(ValueError, match="OTHER"):
+        mavsdk_modes.set_mode_command_fields(FlightMode.OTHER, armed=False, target_system=1,
+                                             target_component=1)
+
+
+def test_every_named_mode_round_trips() -> None:
+    """custom_mode numbers and FlightMode map both ways for every mode we name."""
+    for mode, number in mavsdk_modes.COPTER_MODE_NUMBERS.items():
+        assert mavsdk_modes.mode_from_custom_mode(number) is mode
+
+
+def test_staggered_rtl_altitudes_distinct() -> None:
+    """RTL altitudes are base + index × step, distinct per drone; bad input names the argument."""
+    alts = [staggered_rtl_altitude_m(15.0, i, 3.0) for i in range(4)]
+    assert alts == [15.0, 18.0, 21.0, 24.0]
+    with pytest.raises(ValueError, match="vehicle_index"):
+        staggered_rtl_altitude_m(15.0, -1, 3.0)
+
+
+def test_core_log_routed_to_logging(caplog: pytest.LogCaptureFixture) -> None:
+    """MAVSDK core log lines arrive in the mapof_service.vehicle.mavsdk_core logger."""
+    with caplog.at_level(logging.DEBUG, logger="mapof_service.vehicle.mavsdk_core"):
+        suppressed = mavsdk_logging._on_core_log(2, "Vehicle type changed", "system_impl.cpp", 3)
+    assert suppressed is True
+    record = caplog.records[-1]
+    assert record.levelno == logging.WARNING and record.getMessage() == "Vehicle type changed"
