@@ -6,8 +6,8 @@ The local frame is east/north in metres (x = east, y = north), origin at the mis
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
-from typing import NamedTuple
+from collections.abc import Iterable, Sequence
+from typing import NamedTuple, overload
 
 
 class Vec2(NamedTuple):
@@ -55,3 +55,36 @@ def path_length(points: Iterable[tuple[float, float]]) -> float:
             total += math.hypot(point[0] - previous[0], point[1] - previous[1])
         previous = point
     return total
+
+
+class ObstacleArray(Sequence[Obstacle]):
+    """An immutable obstacle list that also holds its coordinates as numpy arrays.
+
+    For large obstacle sets (tens to hundreds) the law's nearest-obstacle search is vectorised
+    over these arrays, which beats a Python loop once the set is built; build it once when the set
+    changes, not per tick. Behaves as a ``Sequence[Obstacle]`` everywhere else.
+    """
+
+    __slots__ = ("_items", "radius_m", "x_m", "y_m")
+
+    def __init__(self, obstacles: Iterable[Obstacle | tuple[float, float, float]]) -> None:
+        self._items = tuple(Obstacle(*o) for o in obstacles)
+        import numpy as np
+
+        data = np.array([tuple(o) for o in self._items], dtype=float).reshape(-1, 3)
+        data.setflags(write=False)
+        self.x_m = data[:, 0]
+        self.y_m = data[:, 1]
+        self.radius_m = data[:, 2]
+
+    @overload
+    def __getitem__(self, index: int) -> Obstacle: ...
+
+    @overload
+    def __getitem__(self, index: slice) -> tuple[Obstacle, ...]: ...
+
+    def __getitem__(self, index: int | slice) -> Obstacle | tuple[Obstacle, ...]:
+        return self._items[index]
+
+    def __len__(self) -> int:
+        return len(self._items)

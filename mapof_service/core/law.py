@@ -23,9 +23,10 @@ import warnings
 from collections.abc import Sequence
 from typing import NamedTuple, Self
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from mapof_service.core.geometry import NonFiniteInputError, Obstacle, Vec2
+from mapof_service.core.geometry import NonFiniteInputError, Obstacle, ObstacleArray, Vec2
 
 REGION_ATTRACT = 1
 """Region 1: attraction to the goal (no obstacle in the way)."""
@@ -116,8 +117,19 @@ class Partition(NamedTuple):
     """r_d plus the obstacle's own radius, metres."""
 
 
-class LawResult(NamedTuple):
-    """One evaluation of the law."""
+class LawResult:
+    """One evaluation of the law (immutable; the partition is computed only when asked for)."""
+
+    __slots__ = (
+        "_goal",
+        "_obstacle",
+        "_params",
+        "clearance_m",
+        "force",
+        "goal_blocked",
+        "obstacle_index",
+        "region",
+    )
 
     force: Vec2
     """The force F_sigma, newtons (per the gains' units)."""
@@ -125,15 +137,58 @@ class LawResult(NamedTuple):
     """sigma: 1 attract, 2/3 avoid (p2/p1 side), 4 repel."""
     obstacle_index: int | None
     """Index in the input sequence of the obstacle in use (nearest inside r_d), else None."""
-    partition: Partition | None
-    """The partition around that obstacle (None when no obstacle is within r_d)."""
     goal_blocked: bool
     """The goal lies inside the security circle of the obstacle in use: no valid partition."""
     clearance_m: float | None
     """Distance from the UAV to that obstacle's edge (centre distance minus its radius), metres."""
 
+    def __init__(
+        self,
+        force: Vec2,
+        region: int,
+        obstacle_index: int | None,
+        goal_blocked: bool,
+        clearance_m: float | None,
+        goal: Vec2,
+        obstacle: Obstacle | None,
+        params: MapofParams,
+    ) -> None:
+        self.force = force
+        self.region = region
+        self.obstacle_index = obstacle_index
+        self.goal_blocked = goal_blocked
+        self.clearance_m = clearance_m
+        self._goal = goal
+        self._obstacle = obstacle
+        self._params = params
 
-def _check_finite(position: Vec2, goal: Vec2, obstacles: Sequence[Obstacle]) -> None:
+    @property
+    def partition(self) -> Partition | None:
+        """The partition around the obstacle in use (None when no obstacle is within r_d)."""
+        if self._obstacle is None:
+            return None
+        return partition_around(self._goal, self._obstacle, self._params)
+
+    def _key(self) -> tuple[object, ...]:
+        return (self.force, self.region, self.obstacle_index, self.goal_blocked, self.clearance_m)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, LawResult):
+            return NotImplemented
+        return self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
+
+    def __repr__(self) -> str:
+        return (
+            f"LawResult(force={self.force!r}, region={self.region}, "
+            f"obstacle_index={self.obstacle_index}, goal_blocked={self.goal_blocked}, "
+            f"clearance_m={self.clearance_m!r})"
+        )
+
+
+def _raise_non_finite(position: Vec2, goal: Vec2, obstacles: Sequence[Obstacle]) -> None:
     if not (math.isfinite(position[0]) and math.isfinite(position[1])):
         raise NonFiniteInputError("position", tuple(position))
     if not (math.isfinite(goal[0]) and math.isfinite(goal[1])):
@@ -142,6 +197,7 @@ def _check_finite(position: Vec2, goal: Vec2, obstacles: Sequence[Obstacle]) -> 
     for index, (ox, oy, radius) in enumerate(obstacles):
         if not (isfinite(ox) and isfinite(oy) and isfinite(radius)) or radius < 0.0:
             raise NonFiniteInputError(f"obstacles[{index}]", (ox, oy, radius))
+    raise NonFiniteInputError("input", "overflow")  # finite values whose sum overflowed
 
 
 def nearest_in_range(
@@ -151,28 +207,17 @@ def nearest_in_range(
 
     Returns (index, centre distance m, clearance m), or None when no obstacle's centre is closer
     than ``detection_radius_m + radius``. Ties (coincident obstacles) go to the lowest index.
+    Raises ``NonFiniteInputError`` on NaN/inf input.
     """
-    px, py = position
-    best_index = -1
-    best_clearance = math.inf
-    best_distance = 0.0
-    for index, (ox, oy, radius) in enumerate(obstacles):
-        dx = px - ox
-        dy = py - oy
-        reach = detection_radius_m + radius
-        distance_sq = dx * dx + dy * dy
-        if distance_sq < reach * reach:
-            distance = math.sqrt(distance_sq)
-            clearance = distance - radius
-            if clearance < best_clearance:
-                best_index, best_clearance, best_distance = index, clearance, distance
-    if best_index < 0:
-        return None
-    return best_index, best_distance, best_clearance
+    if type(obstacles) is ObstacleArray and len(obstacles) >= _VECTORISE_FROM:
+        found = _nearest_vectorised(position, position, obstacles, detection_radius_m)
+    else:
+        found = _nearest_loop(position, position, obstacles, detection_radius_m)
+    return None if found[0] < 0 else found
 
 
 def partition_around(goal: Vec2, obstacle: Obstacle, params: MapofParams) -> Partition:
-    """The partition geometry (mu, theta, p1, p2, g1*, g2*) of ``obstacle`` for ``goal``."""
+    """Compute the partition geometry (mu, theta, p1, p2, g1*, g2*) of ``obstacle`` for ``goal``."""
     ox, oy, radius = obstacle
     ux = goal[0] - ox
     uy = goal[1] - oy
@@ -213,28 +258,102 @@ def mapof_law(
     -> no partition (region 1, ``goal_blocked``), region 4 still applies; UAV exactly on the
     goal-obstacle line -> the previous side, else region 3.
     """
-    _check_finite(position, goal, obstacles)
+    if type(obstacles) is ObstacleArray and len(obstacles) >= _VECTORISE_FROM:
+        found = _nearest_vectorised(position, goal, obstacles, params.r_d)
+    else:
+        found = _nearest_loop(position, goal, obstacles, params.r_d)
+    best_index, best_distance, best_clearance = found
+    return _law_given_nearest(
+        position, goal, obstacles, params, previous, best_index, best_distance, best_clearance
+    )
+
+
+_VECTORISE_FROM = 48
+"""Obstacle count from which the numpy search beats the Python loop (measured, bench_law.py)."""
+
+
+def _nearest_vectorised(
+    position: Vec2, goal: Vec2, obstacles: ObstacleArray, r_d: float
+) -> tuple[int, float, float]:
+    px, py = position
+    distance = np.hypot(obstacles.x_m - px, obstacles.y_m - py)
+    clearance = distance - obstacles.radius_m
+    checksum = float(clearance.sum()) + px + py + goal[0] + goal[1]
+    if checksum - checksum != 0.0 or float(obstacles.radius_m.min()) < 0.0:
+        _raise_non_finite(position, goal, obstacles)
+    masked = np.where(clearance < r_d, clearance, np.inf)
+    index = int(masked.argmin())
+    if masked[index] == np.inf:
+        return -1, 0.0, math.inf
+    return index, float(distance[index]), float(clearance[index])
+
+
+def _nearest_loop(
+    position: Vec2, goal: Vec2, obstacles: Sequence[Obstacle], r_d: float
+) -> tuple[int, float, float]:
     px, py = position
     gx, gy = goal
-    found = nearest_in_range(position, obstacles, params.r_d)
-    if found is None:
+    # Finiteness of every input in one pass: a sum of floats is finite (x - x == 0) only if all
+    # terms are; the slow path then names the culprit. Negative radii are caught the same way.
+    checksum = px + py + gx + gy
+    best_index = -1
+    best_clearance = math.inf
+    best_distance = 0.0
+    min_radius = 0.0
+    sqrt = math.sqrt
+    for index, (ox, oy, radius) in enumerate(obstacles):
+        checksum += ox + oy + radius
+        min_radius = min(min_radius, radius)
+        dx = px - ox
+        dy = py - oy
+        reach = r_d + radius
+        distance_sq = dx * dx + dy * dy
+        if distance_sq < reach * reach:
+            distance = sqrt(distance_sq)
+            clearance = distance - radius
+            if clearance < best_clearance:
+                best_index, best_clearance, best_distance = index, clearance, distance
+    if checksum - checksum != 0.0 or min_radius < 0.0:
+        _raise_non_finite(position, goal, obstacles)
+    return best_index, best_distance, best_clearance
+
+
+def _law_given_nearest(
+    position: Vec2,
+    goal: Vec2,
+    obstacles: Sequence[Obstacle],
+    params: MapofParams,
+    previous: LawResult | None,
+    best_index: int,
+    best_distance: float,
+    best_clearance: float,
+) -> LawResult:
+    px, py = position
+    gx, gy = goal
+    sqrt = math.sqrt
+    if best_index < 0:
         return LawResult(
-            Vec2(params.k_eta * (gx - px), params.k_eta * (gy - py)), 1, None, None, False, None
+            Vec2(params.k_eta * (gx - px), params.k_eta * (gy - py)),
+            REGION_ATTRACT,
+            None,
+            False,
+            None,
+            goal,
+            None,
+            params,
         )
-    index, distance, clearance = found
-    obstacle = obstacles[index]
-    ox, oy, _ = obstacle
-    partition = partition_around(goal, obstacle, params)
-    security = partition.security_radius_m
+    obstacle = obstacles[best_index]
+    ox, oy, radius = obstacle
+    security = params.r_m + radius
     ux = gx - ox
     uy = gy - oy
-    goal_distance = math.hypot(ux, uy)
+    goal_distance = sqrt(ux * ux + uy * uy)
     goal_blocked = goal_distance <= security
     wx = px - ox
     wy = py - oy
 
-    if distance < security:
-        if distance > 0.0:
+    if best_distance < security:
+        if best_distance > 0.0:
             fx, fy = params.k_zeta * wx, params.k_zeta * wy
         else:
             # F4 = k_zeta (xi - zeta) vanishes at the centre; push out sideways instead.
@@ -244,41 +363,54 @@ def mapof_law(
                 nx, ny = 1.0, 0.0
             fx, fy = params.k_zeta * security * nx, params.k_zeta * security * ny
         return LawResult(
-            Vec2(fx, fy), REGION_REPEL, index, partition, goal_blocked, clearance
+            Vec2(fx, fy),
+            REGION_REPEL,
+            best_index,
+            goal_blocked,
+            best_clearance,
+            goal,
+            obstacle,
+            params,
         )
 
     if not goal_blocked:
         ex = ux / goal_distance
         ey = uy / goal_distance
         along = wx * ex + wy * ey
-        side = ey * -wx + ex * wy  # w . n with n = (-ey, ex)
+        side = ey * -wx + ex * wy  # w . n with n = (-ey, ex), the left normal
         # Shadow: behind the obstacle (seen from the goal) and inside the cone of half-angle
         # theta at the goal: |side| / (goal_distance - along) <= security / goal_distance.
         if along <= 0.0 and abs(side) * goal_distance <= (goal_distance - along) * security:
-            region = _avoid_side(side, index, previous, params.side_hysteresis_m)
-            target = partition.g2 if region == REGION_AVOID_P1 else partition.g1
+            region = _avoid_side(side, best_index, previous, params.side_hysteresis_m)
+            # Region 3 (p1's side, side > 0) pulls to g2* = zeta + D n, region 2 to g1*.
+            reach = params.temp_target_distance_m + radius
+            if region == REGION_AVOID_P2:
+                reach = -reach
+            k_g = params.k_g
             return LawResult(
-                Vec2(params.k_g * (target[0] - px), params.k_g * (target[1] - py)),
+                Vec2(k_g * (ox - reach * ey - px), k_g * (oy + reach * ex - py)),
                 region,
-                index,
-                partition,
+                best_index,
                 False,
-                clearance,
+                best_clearance,
+                goal,
+                obstacle,
+                params,
             )
 
     return LawResult(
         Vec2(params.k_eta * (gx - px), params.k_eta * (gy - py)),
         REGION_ATTRACT,
-        index,
-        partition,
+        best_index,
         goal_blocked,
-        clearance,
+        best_clearance,
+        goal,
+        obstacle,
+        params,
     )
 
 
-def _avoid_side(
-    side_m: float, index: int, previous: LawResult | None, hysteresis_m: float
-) -> int:
+def _avoid_side(side_m: float, index: int, previous: LawResult | None, hysteresis_m: float) -> int:
     if (
         previous is not None
         and previous.obstacle_index == index
