@@ -39,12 +39,14 @@ LABEL org.opencontainers.image.title="mapof-service" \
 RUN useradd --system --uid 10001 --gid dialout --home-dir /var/lib/mapof-service \
         --no-create-home --shell /usr/sbin/nologin mapof \
     && test "$(id -g mapof)" -eq 20 \
-    && install -d -o mapof -g dialout -m 0755 /run/mapof-service /var/lib/mapof-service \
+    && install -d -o mapof -g dialout -m 0755 /var/lib/mapof-service \
     && install -d -o root -g dialout -m 0750 /etc/mapof-service
 COPY --from=build /opt/mapof-service/venv /opt/mapof-service/venv
+# The health file is rewritten twice a second: keep it on /dev/shm, the one tmpfs every
+# container has (the image's own layers are disk).
 ENV PATH=/opt/mapof-service/venv/bin:$PATH \
     PYTHONFAULTHANDLER=1 \
-    MAPOF_HEALTH_FILE=/run/mapof-service/health.json
+    MAPOF_HEALTH_FILE=/dev/shm/mapof-service/health.json
 # Numeric ids (mapof:dialout) so the runtime needs no passwd lookup.
 USER 10001:20
 WORKDIR /var/lib/mapof-service
