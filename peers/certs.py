@@ -133,6 +133,10 @@ def make_node_cert(
     return key, cert
 
 
+def _subject_ids(nodes: Sequence[str]) -> list[str]:
+    return [f"{kind}_{node}" for node in nodes for kind in ("node", "user")]
+
+
 def acl_config(fleet: str, gcs_ids: Sequence[str], drone_ids: Sequence[str]) -> dict[str, Any]:
     """The Zenoh ``access_control`` section for a fleet (subjects by certificate CN and user).
 
@@ -170,8 +174,8 @@ def acl_config(fleet: str, gcs_ids: Sequence[str], drone_ids: Sequence[str]) -> 
         },
     ]
     policies: list[dict[str, Any]] = [
-        {"rules": ["read_fleet", "egress_fleet"], "subjects": [f"node_{n}" for n in everyone]},
-        {"rules": ["gcs_commands"], "subjects": [f"node_{g}" for g in gcs_ids]},
+        {"rules": ["read_fleet", "egress_fleet"], "subjects": _subject_ids(everyone)},
+        {"rules": ["gcs_commands"], "subjects": _subject_ids(gcs_ids)},
     ]
     for gcs_id in gcs_ids:
         rules.append({
@@ -181,7 +185,7 @@ def acl_config(fleet: str, gcs_ids: Sequence[str], drone_ids: Sequence[str]) -> 
             "permission": "allow",
             "key_exprs": [keys.gcs_alive(fleet, gcs_id)],
         })
-        policies.append({"rules": [f"own_{gcs_id}"], "subjects": [f"node_{gcs_id}"]})
+        policies.append({"rules": [f"own_{gcs_id}"], "subjects": _subject_ids([gcs_id])})
     for drone_id in drone_ids:
         rules.append({
             "id": f"own_{drone_id}",
@@ -194,10 +198,16 @@ def acl_config(fleet: str, gcs_ids: Sequence[str], drone_ids: Sequence[str]) -> 
                 keys.uav_alive(fleet, drone_id),
             ],
         })
-        policies.append({"rules": [f"own_{drone_id}"], "subjects": [f"node_{drone_id}"]})
+        policies.append({"rules": [f"own_{drone_id}"], "subjects": _subject_ids([drone_id])})
+    # Attributes inside one subject are ANDed by Zenoh, so certificate CN and usrpwd user are
+    # separate subjects; a policy names both.
     subjects = [
-        {"id": f"node_{node}", "cert_common_names": [node], "usernames": [node]}
+        subject
         for node in everyone
+        for subject in (
+            {"id": f"node_{node}", "cert_common_names": [node]},
+            {"id": f"user_{node}", "usernames": [node]},
+        )
     ]
     return {
         "enabled": True,

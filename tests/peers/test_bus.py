@@ -73,7 +73,7 @@ async def test_gcs_presence_none_then_present_then_lost(gcs_keys: Keys, port: in
 
 
 async def test_signed_command_to_all_is_acked_by_every_drone(gcs_keys: Keys, port: int) -> None:
-    """start to "all" reaches both drones' handlers and both acks come back accepted."""
+    """A start to "all" reaches both drones' handlers and both acks come back accepted."""
     p2 = free_tcp_port()
     async with (
         open_drone("uav1", loopback_zenoh_config(port), gcs_keys.signing("uav1")) as (_, h1),
