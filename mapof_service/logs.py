@@ -40,8 +40,9 @@ def log_event(
     """Log one structured event: ``event=<event>`` followed by the fields."""
     if not logger.isEnabledFor(level):
         return
-    extra: dict[str, Any] = {_FIELDS_ATTR: {"event": event, **fields}}
-    logger.log(level, "%s", event, extra=extra)
+    all_fields = {"event": event, **fields}
+    extra: dict[str, Any] = {_FIELDS_ATTR: all_fields}
+    logger.log(level, "%s", format_fields(all_fields), extra=extra)
 
 
 class StructuredFormatter(logging.Formatter):

@@ -118,8 +118,16 @@ async def run_service(
     return service
 
 
-async def run_from_config(config: ServiceConfig) -> int:
-    """The ``run`` command's main: signals → stop, systemd hooks, the service; exit code."""
+async def run_from_config(
+    config: ServiceConfig,
+    vehicle: Vehicle | None = None,
+    *,
+    service_ready: asyncio.Future[MissionService] | None = None,
+) -> int:
+    """The ``run`` command's main: signals → stop, systemd hooks, the service; exit code.
+
+    ``vehicle`` defaults to the one ``config.fcu.kind`` names (tests pass their own).
+    """
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
 
@@ -133,7 +141,13 @@ async def run_from_config(config: ServiceConfig) -> int:
     health = HealthFile(config.health_file_path or default_health_path())
     hooks = DeploymentHooks(notifier, health)
     try:
-        await run_service(config, build_vehicle(config), stop, hooks=hooks)
+        await run_service(
+            config,
+            vehicle or build_vehicle(config),
+            stop,
+            hooks=hooks,
+            service_ready=service_ready,
+        )
     finally:
         for sig in (signal.SIGTERM, signal.SIGINT):
             with contextlib.suppress(Exception):

@@ -173,7 +173,7 @@ class MissionService:
         self._expected_modes: frozenset[FlightMode] | None = None
         self._previous_law: LawResult | None = None
         self._autopilot_configured = False
-        self._link_ok = True
+        self._link_ok = False
         self._takeoff_started_s = 0.0
         self._gcs_lost_since_s: float | None = None
         self._gcs_action_done = False
@@ -712,7 +712,7 @@ class MissionService:
                     self._tg.create_task(self._zero_setpoint(telemetry.heading_deg))
                 self._transition(S.FAILSAFE, "fcu link lost: setpoint zeroed, not commanding")
             return
-        log_event(_log, "fcu_link_restored", state=self.state.value)
+        log_event(_log, "fcu_link_up", state=self.state.value)
         if self.state == S.FAILSAFE and telemetry.in_air:
             self._do("hold", "fcu link restored: holding for the GCS (never resumes on its own)")
 
