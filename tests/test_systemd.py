@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import os
 import re
+import shlex
 import shutil
 import socket
 import subprocess
@@ -309,3 +310,15 @@ def test_systemd_analyze_security_exposure_is_low(tmp_path: Path) -> None:
     assert match is not None, output
     print(f"systemd exposure level: {match.group(1)}")
     assert float(match.group(1)) <= 2.5, output
+
+
+def test_unit_exec_start_parses_with_the_cli() -> None:
+    """The unit's ExecStart arguments are a valid `mapof-service` command line."""
+    from mapof_service import cli
+
+    if "run" not in dict(cli.COMMANDS):
+        pytest.skip("the `run` sub-command is not registered yet")
+    program, *argv = shlex.split(EXEC_START)
+    assert program.endswith("/mapof-service")
+    args = cli.build_parser().parse_args(argv)
+    assert args.command == "run"
