@@ -29,6 +29,8 @@ _MODE_BY_NUMBER: Mapping[int, FlightMode] = {n: m for m, n in COPTER_MODE_NUMBER
 
 #: MAVLink constants used by the mode helpers.
 MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAVLINK_MSG_ID_SYS_STATUS = 1
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_AUTOPILOT_INVALID = 8
@@ -115,6 +117,32 @@ def set_mode_command_fields(
             "confirmation": 0,
             "param1": float(base_mode),
             "param2": float(COPTER_MODE_NUMBERS[mode]),
+            "param3": 0.0,
+            "param4": 0.0,
+            "param5": 0.0,
+            "param6": 0.0,
+            "param7": 0.0,
+        }
+    )
+
+
+def message_interval_command_fields(
+    message_id: int, rate_hz: float, *, target_system: int, target_component: int
+) -> str:
+    """Return the COMMAND_LONG ``fields_json`` of SET_MESSAGE_INTERVAL(``message_id``, rate).
+
+    Raises ``ValueError`` for a non-positive ``rate_hz``.
+    """
+    if not rate_hz > 0.0:
+        raise ValueError(f"rate_hz={rate_hz!r} must be positive")
+    return json.dumps(
+        {
+            "target_system": target_system,
+            "target_component": target_component,
+            "command": MAV_CMD_SET_MESSAGE_INTERVAL,
+            "confirmation": 0,
+            "param1": float(message_id),
+            "param2": 1e6 / rate_hz,  # interval, microseconds
             "param3": 0.0,
             "param4": 0.0,
             "param5": 0.0,

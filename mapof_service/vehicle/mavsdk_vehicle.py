@@ -160,6 +160,9 @@ class MavsdkLink:
     """Async port: ``set_rate_*``."""
     destroy: Callable[[], None]
     """Release the MAVSDK instance (and every plugin with it)."""
+    keepalive: tuple[Any, ...] = ()
+    """Objects that must live as long as the link: mavsdk's asyncio plugin wrappers destroy
+    their synchronous plugin in ``__del__``, so dropping one kills the plugin we still use."""
 
 
 LinkOpener = Callable[[str, int, int, float, Executor], Awaitable[MavsdkLink]]
@@ -223,6 +226,7 @@ async def open_mavsdk_link(
         mavlink_direct=ExecutorPort(mavlink._plugin, executor),
         telemetry_rates=ExecutorPort(telemetry._plugin, executor),
         destroy=sdk.destroy,
+        keepalive=(sdk, system, telemetry, action, offboard, param, mavlink),
     )
 
 
@@ -231,7 +235,8 @@ class MavsdkVehicleCounters:
     """Things the adapter noticed and did not act on, exposed for logs and the state message."""
 
     offboard_restarts: int = 0
-    """Offboard was found inactive while GUIDED and restarted (MAVSDK's 3 s watchdog)."""
+    """Offboard streams started: the first setpoint, then each restart after MAVSDK's
+    watchdog dropped the stream (a mode change it saw)."""
     rate_request_failures: int = 0
     """``set_rate_*`` requests that failed (treated as warnings)."""
     stream_errors: int = 0
@@ -430,7 +435,6 @@ class MavsdkVehicle:
             ("set_rate_position", self.position_rate_hz),
             ("set_rate_in_air", 2.0),
             ("set_rate_battery", 1.0),
-            ("set_rate_health", 1.0),
             ("set_rate_home", 0.5),
         )
         for method, rate_hz in requests:
@@ -439,6 +443,21 @@ class MavsdkVehicle:
             except VehicleError as exc:
                 self.counters.rate_request_failures += 1
                 _log.warning("rate request %s(%.1f Hz) failed: %s", method, rate_hz, exc)
+        # Health/armable come from SYS_STATUS; MAVSDK 4.1's set_rate_health answers UNKNOWN
+        # without sending anything (measured), so ask with our own SET_MESSAGE_INTERVAL.
+        try:
+            await self._send_command_long(
+                "set_message_interval(SYS_STATUS)",
+                mavsdk_modes.message_interval_command_fields(
+                    mavsdk_modes.MAVLINK_MSG_ID_SYS_STATUS,
+                    1.0,
+                    target_system=self.system_id,
+                    target_component=AUTOPILOT_COMPONENT_ID,
+                ),
+            )
+        except VehicleError as exc:
+            self.counters.rate_request_failures += 1
+            _log.warning("rate request SYS_STATUS(1 Hz) failed: %s", exc)
 
     async def close(self) -> None:
         """Zero any streamed velocity, stop the telemetry tasks and release MAVSDK.
@@ -727,19 +746,24 @@ class MavsdkVehicle:
             target_system=link.system_id,
             target_component=AUTOPILOT_COMPONENT_ID,
         )
-        command = MavlinkMessage(
-            "COMMAND_LONG", 0, 0, link.system_id, AUTOPILOT_COMPONENT_ID, fields
-        )
-        ack = await self._call(action, link.mavlink_direct.send_command, command)
-        result, result_name = mavsdk_modes.ack_result(getattr(ack, "fields_json", ""))
-        if result != 0:
-            raise VehicleError(action, result_name, "DO_SET_MODE not accepted")
+        await self._send_command_long(action, fields)
         if not await self._wait_for(
             lambda: self._state.heartbeat_mode is mode, self.mode_confirm_timeout_s
         ):
             raise VehicleTimeout(
                 action, "NOT_CONFIRMED", f"accepted, but heartbeats still show {self._mode()}"
             )
+
+    async def _send_command_long(self, action: str, fields_json: str) -> None:
+        """Send a COMMAND_LONG through MavlinkDirect; raise unless the ack says ACCEPTED."""
+        link = self._require_link(action)
+        command = MavlinkMessage(
+            "COMMAND_LONG", 0, 0, link.system_id, AUTOPILOT_COMPONENT_ID, fields_json
+        )
+        ack = await self._call(action, link.mavlink_direct.send_command, command)
+        result, result_name = mavsdk_modes.ack_result(getattr(ack, "fields_json", ""))
+        if result != 0:
+            raise VehicleError(action, result_name, "COMMAND_ACK not ACCEPTED")
 
     async def arm(self) -> None:
         """Arm in GUIDED; refuses (``VehicleRefused``) in LAND/RTL/AUTO/BRAKE, not calling MAVSDK.
@@ -826,15 +850,17 @@ class MavsdkVehicle:
             send = link.offboard_sync.set_position_global
         else:
             raise TypeError(f"unknown setpoint type {type(setpoint).__name__}")
+        # is_active() means "MAVSDK is streaming": any set_* turns it on (measured), so it is
+        # read *before* the set. Inactive = first setpoint, or MAVSDK's offboard watchdog
+        # dropped the stream (heartbeats not GUIDED): start() right after the set (within 3 s).
+        was_streaming = bool(link.offboard_sync.is_active())
         try:
             send(message)  # queues the message; no round trip
         except MavsdkError as exc:
             raise map_mavsdk_error(action, exc) from exc
-        if not link.offboard_sync.is_active():
-            # First setpoint, or MAVSDK's offboard watchdog dropped the stream: start again right
-            # after the setpoint (start() must follow a set_* within 3 s).
+        if not was_streaming:
             self.counters.offboard_restarts += 1
-            _log.info("offboard inactive: starting it (%d)", self.counters.offboard_restarts)
+            _log.info("offboard stream (re)started (%d)", self.counters.offboard_restarts)
             await self._call("offboard.start", link.offboard.start)
 
     async def _goto(self, link: MavsdkLink, setpoint: GotoSetpoint) -> None:

@@ -206,17 +206,25 @@ def make_fakes() -> Fakes:
     # The autopilot side of DO_SET_MODE: accept, then the next heartbeat shows the new mode.
     async def send_command(message: MavlinkMessage) -> MavlinkMessage:
         fields = json.loads(message.fields_json)
-        assert fields["command"] == mavsdk_modes.MAV_CMD_DO_SET_MODE
-        number = int(fields["param2"])
-        fakes.heartbeat(mavsdk_modes.mode_from_custom_mode(number))
+        if fields["command"] == mavsdk_modes.MAV_CMD_DO_SET_MODE:
+            number = int(fields["param2"])
+            fakes.heartbeat(mavsdk_modes.mode_from_custom_mode(number))
+        else:
+            assert fields["command"] == mavsdk_modes.MAV_CMD_SET_MESSAGE_INTERVAL
         ack = json.dumps({"command": 176, "result": 0})
         return MavlinkMessage("COMMAND_ACK", 1, 1, 1, 191, ack)
 
     async def arm() -> None:
         fakes.heartbeat(armed=True)
 
-    async def start() -> None:
+    def streaming(_setpoint: Any) -> None:  # like MAVSDK: any set_* starts the stream
         offboard_sync.is_active.return_value = True
+
+    offboard_sync.set_velocity_ned.side_effect = streaming
+    offboard_sync.set_position_global.side_effect = streaming
+
+    async def start() -> None:
+        pass
 
     async def stop() -> None:
         offboard_sync.is_active.return_value = False
@@ -273,8 +281,12 @@ async def test_implements_vehicle_protocol(vehicle: MavsdkVehicle) -> None:
 async def test_connect_requests_telemetry_rates(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
     """connect() asks for position at the configured rate plus in-air, battery, health, home."""
     fakes.telemetry_rates.set_rate_position.assert_awaited_once_with(20.0)
-    for method in ("set_rate_in_air", "set_rate_battery", "set_rate_health", "set_rate_home"):
+    for method in ("set_rate_in_air", "set_rate_battery", "set_rate_home"):
         getattr(fakes.telemetry_rates, method).assert_awaited_once()
+    # SYS_STATUS (health) through our own SET_MESSAGE_INTERVAL: MAVSDK's set_rate_health fails
+    (message,), _ = fakes.mavlink_direct.send_command.await_args
+    fields = json.loads(message.fields_json)
+    assert (fields["command"], fields["param1"], fields["param2"]) == (511, 1.0, 1e6)
     assert vehicle.counters.rate_request_failures == 0
 
 
@@ -471,6 +483,7 @@ async def test_set_guided_when_guided_sends_nothing(vehicle: MavsdkVehicle, fake
     """set_guided in GUIDED is a no-op (no command on the link)."""
     fakes.heartbeat(FlightMode.GUIDED)
     await settle()
+    fakes.mavlink_direct.send_command.reset_mock()
     await vehicle.set_guided()
     fakes.mavlink_direct.send_command.assert_not_awaited()
 
@@ -516,11 +529,12 @@ async def test_arm_refused_in_no_arm_modes(
     with pytest.raises(VehicleRefused):
         await vehicle.arm()
     fakes.action.arm.assert_not_called()
-    fakes.mavlink_direct.send_command.assert_not_called()
+    assert fakes.mavlink_direct.send_command.await_count == 1  # only connect's SYS_STATUS rate
 
 
 async def test_arm_sets_guided_before_arm(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
     """From STABILIZE, arm() first switches to GUIDED (DO_SET_MODE), then calls MAVSDK arm()."""
+    fakes.manager.reset_mock()
     await vehicle.arm()
     names = [c[0] for c in fakes.manager.mock_calls if c[0] in {"mavlink_direct.send_command",
                                                               "action.arm"}]
@@ -622,7 +636,7 @@ async def test_takeoff_sets_altitude_every_time(vehicle: MavsdkVehicle, fakes: F
 async def test_takeoff_refused(
     vehicle: MavsdkVehicle, fakes: Fakes, mode: FlightMode, armed: bool, in_air: bool, result: str
 ) -> None:
-    """takeoff needs armed + GUIDED + on the ground; otherwise VehicleRefused, nothing sent."""
+    """Takeoff needs armed + GUIDED + on the ground; otherwise VehicleRefused, nothing sent."""
     fakes.heartbeat(mode, armed=armed)
     fakes.tel.push("in_air", in_air)
     await settle()
@@ -756,13 +770,24 @@ async def test_hold_zeroes_velocity_then_stops_offboard(
     fakes.action.hold.assert_not_called()
 
 
-async def test_hold_without_stream_uses_action_hold(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
-    """hold() with no offboard stream zeroes the setpoint and calls action.hold (BRAKE)."""
+async def test_hold_without_stream_zeroes_then_stops(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """hold() with no stream: the zero setpoint starts MAVSDK's stream, offboard.stop ends it."""
     await _guided_in_air(fakes)
     await vehicle.hold()
     names = [c[0] for c in fakes.manager.mock_calls
-             if c[0] in {"offboard_sync.set_velocity_ned", "action.hold"}]
-    assert names == ["offboard_sync.set_velocity_ned", "action.hold"]
+             if c[0] in {"offboard_sync.set_velocity_ned", "offboard.stop", "action.hold"}]
+    assert names == ["offboard_sync.set_velocity_ned", "offboard.stop"]
+
+
+async def test_hold_uses_action_hold_when_zero_fails(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """If the zero setpoint cannot be set (no stream), hold() still brakes with action.hold."""
+    await _guided_in_air(fakes)
+    fakes.offboard_sync.set_velocity_ned.side_effect = OffboardError(
+        OffboardResult.CONNECTION_ERROR, "set_velocity_ned()"
+    )
+    await vehicle.hold()
+    fakes.action.hold.assert_awaited_once_with()
+    fakes.offboard.stop.assert_not_called()
 
 
 async def test_hold_falls_back_when_offboard_stop_fails(
@@ -777,7 +802,8 @@ async def test_hold_falls_back_when_offboard_stop_fails(
 
 
 async def test_hold_error_mapped(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
-    """A refused hold raises VehicleError('hold', 'COMMAND_DENIED')."""
+    """If offboard.stop and hold are both refused, VehicleError('hold', 'COMMAND_DENIED')."""
+    fakes.offboard.stop.side_effect = OffboardError(OffboardResult.COMMAND_DENIED, "stop()")
     fakes.action.hold.side_effect = ActionError(ActionResult.COMMAND_DENIED, "hold()")
     with pytest.raises(VehicleError) as err:
         await vehicle.hold()
@@ -822,16 +848,22 @@ async def test_emergency_hold_sync_from_another_thread(
     fakes.offboard.stop.assert_not_called()  # the async port (event loop) is not used
 
 
-async def test_emergency_hold_sync_without_stream_brakes(
+async def test_emergency_hold_sync_brakes_even_if_zero_fails(
     vehicle: MavsdkVehicle, fakes: Fakes
 ) -> None:
-    """emergency_hold_sync with no offboard stream calls the sync action.hold()."""
+    """If the zero setpoint fails and nothing streams, emergency_hold_sync calls sync hold()."""
+    fakes.offboard_sync.set_velocity_ned.side_effect = OffboardError(
+        OffboardResult.CONNECTION_ERROR, "set_velocity_ned()"
+    )
     await asyncio.to_thread(vehicle.emergency_hold_sync)
     fakes.action_sync.hold.assert_called_once_with()
 
 
 async def test_emergency_hold_sync_error_mapped(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
     """A failing sync hold raises VehicleError('emergency_hold', result)."""
+    fakes.offboard_sync.set_velocity_ned.side_effect = OffboardError(
+        OffboardResult.CONNECTION_ERROR, "set_velocity_ned()"
+    )
     fakes.action_sync.hold.side_effect = ActionError(ActionResult.COMMAND_DENIED, "hold()")
     with pytest.raises(VehicleError) as err:
         await asyncio.to_thread(vehicle.emergency_hold_sync)

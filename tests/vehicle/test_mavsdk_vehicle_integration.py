@@ -1,0 +1,259 @@
+"""Integration tests: MavsdkVehicle with the REAL mavsdk library against the project's simulator.
+
+Every test runs a ``CopterSimulator`` (pymavlink, ArduCopter semantics) on a free loopback UDP
+port and flies it through ``MavsdkVehicle`` exactly as the service would. Waits are bounded
+polls of the vehicle's telemetry or the simulator's snapshot; no test asserts a duration.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import AsyncIterator, Callable
+from contextlib import asynccontextmanager
+from typing import Any
+
+import pymap3d
+import pytest
+
+from mapof_service.vehicle.autopilot_params import ParamName
+from mapof_service.vehicle.mavsdk_vehicle import MavsdkVehicle
+from mapof_service.vehicle.protocol import (
+    FlightMode,
+    GotoSetpoint,
+    PositionSetpoint,
+    VehicleRefused,
+    VehicleTimeout,
+    VelocitySetpoint,
+)
+from mapof_service.vehicle.sim import CopterSimulator, SimulatorSnapshot
+from mapof_service.vehicle.sim.testing import running_simulator
+
+pytestmark = pytest.mark.timeout(90)
+
+
+@asynccontextmanager
+async def connected(**sim_overrides: Any) -> AsyncIterator[tuple[CopterSimulator, MavsdkVehicle]]:
+    """A running simulator and a MavsdkVehicle connected to it (closed afterwards)."""
+    sim_overrides.setdefault("ready_after_s", 1.0)
+    async with running_simulator(**sim_overrides) as sim:
+        vehicle = MavsdkVehicle(sim.mavsdk_url, system_id=sim.config.system_id)
+        await vehicle.connect(timeout_s=10.0)
+        try:
+            yield sim, vehicle
+        finally:
+            await vehicle.close()
+
+
+async def eventually(predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
+    """Poll ``predicate`` every 50 ms until it holds; fail naming ``what`` after ``timeout_s``."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout_s
+    while not predicate():
+        if loop.time() > deadline:
+            pytest.fail(f"not within {timeout_s} s: {what}")
+        await asyncio.sleep(0.05)
+
+
+async def stream(
+    vehicle: MavsdkVehicle, make: Callable[[], Any], until: Callable[[], bool], timeout_s: float
+) -> None:
+    """Send ``make()`` at 10 Hz until ``until()`` holds (bounded by ``timeout_s``)."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout_s
+    while not until():
+        if loop.time() > deadline:
+            pytest.fail(f"setpoint stream did not reach its goal within {timeout_s} s")
+        await vehicle.send_setpoint(make())
+        await asyncio.sleep(0.1)
+
+
+def horizontal_m(a: SimulatorSnapshot, b: SimulatorSnapshot) -> float:
+    return math.hypot(a.east_m - b.east_m, a.north_m - b.north_m)
+
+
+async def take_off(sim: CopterSimulator, vehicle: MavsdkVehicle, altitude_m: float) -> None:
+    """The service's start sequence: ready, limits, GUIDED, arm, takeoff, wait for altitude."""
+    await vehicle.wait_ready(timeout_s=15.0)
+    await vehicle.configure_autopilot(max_speed_m_s=3.0, guided_timeout_s=1.0, rtl_altitude_m=5.0)
+    await vehicle.set_guided()
+    await vehicle.arm()
+    await vehicle.takeoff(altitude_m)
+    await eventually(
+        lambda: vehicle.telemetry().alt_rel_m > altitude_m - 0.3, 15.0, "takeoff altitude"
+    )
+    assert sim.snapshot().mode == "GUIDED"
+
+
+def offset(vehicle: MavsdkVehicle, east_m: float, north_m: float) -> tuple[float, float]:
+    """Lat/lon ``east_m``/``north_m`` from home (pymap3d)."""
+    t = vehicle.telemetry()
+    assert t.home_lat_deg is not None and t.home_lon_deg is not None
+    lat, lon, _ = pymap3d.enu2geodetic(east_m, north_m, 0.0, t.home_lat_deg, t.home_lon_deg, 0.0)
+    return float(lat), float(lon)
+
+
+# ---------------------------------------------------------------- on the ground
+
+
+async def test_connect_and_wait_ready_waits_out_the_not_ready_period() -> None:
+    """Before the simulated EKF is up wait_ready times out naming what is missing; then succeeds."""
+    async with connected(ready_after_s=2.5) as (sim, vehicle):
+        t = vehicle.telemetry()
+        assert t.link_alive and math.isnan(t.lat_deg)  # (0, 0) positions are not positions
+        with pytest.raises(VehicleTimeout) as err:
+            await vehicle.wait_ready(timeout_s=0.3)
+        assert "armable" in str(err.value)
+        await vehicle.wait_ready(timeout_s=15.0)
+        assert sim.snapshot().ready
+        t = vehicle.telemetry()
+        assert t.home_alt_amsl_m == pytest.approx(sim.config.home_alt_amsl_m, abs=0.1)
+        assert t.lat_deg == pytest.approx(sim.config.home_lat_deg, abs=1e-5)
+        assert t.mode.value == sim.snapshot().mode  # exact mode from HEARTBEAT custom_mode
+        assert vehicle.counters.rate_request_failures == 0
+
+
+@pytest.mark.parametrize(
+    ("generation", "speed", "rtl"),
+    [("4.7", ("WP_SPD", 2.5), ("RTL_ALT_M", 17.0)),
+     ("4.6", ("WPNAV_SPEED", 250.0), ("RTL_ALT", 1700.0))],
+)
+async def test_configure_autopilot_both_generations(
+    generation: str, speed: tuple[str, float], rtl: tuple[str, float]
+) -> None:
+    """configure_autopilot writes the 4.7 SI names, or falls back to the 4.6 cm names."""
+    async with connected(param_generation=generation) as (sim, vehicle):
+        await vehicle.configure_autopilot(
+            max_speed_m_s=2.5, guided_timeout_s=1.5, rtl_altitude_m=17.0
+        )
+        assert sim.param(speed[0]) == pytest.approx(speed[1])
+        assert sim.param(rtl[0]) == pytest.approx(rtl[1])
+        assert sim.param("GUID_TIMEOUT") == pytest.approx(1.5)
+
+
+async def test_integer_parameter_written_as_int() -> None:
+    """An INT16 parameter (LAND_SPEED, cm/s) goes through the integer path and reads back."""
+    async with connected() as (sim, vehicle):
+        used = await vehicle.set_param_any_generation(
+            "land_speed_m_s", (ParamName("LAND_SPEED", 100.0),), 1.2
+        )
+        assert used == "LAND_SPEED"
+        assert sim.param("LAND_SPEED") == 120.0
+
+
+async def test_set_guided_on_the_ground() -> None:
+    """set_guided switches the disarmed copter to GUIDED; the exact mode shows in telemetry."""
+    async with connected() as (sim, vehicle):
+        await vehicle.set_guided()
+        assert vehicle.telemetry().mode is FlightMode.GUIDED
+        assert sim.snapshot().mode == "GUIDED"
+
+
+async def test_arm_refused_in_brake_without_calling_arm() -> None:
+    """In BRAKE (MAVSDK says HOLD) arm() is refused by the adapter; no arm reaches the copter."""
+    async with connected() as (sim, vehicle):
+        await vehicle.wait_ready(timeout_s=15.0)
+        sim.force_mode("BRAKE")
+        await eventually(lambda: vehicle.telemetry().mode is FlightMode.BRAKE, 5.0, "BRAKE seen")
+        commands_before = sim.snapshot().counters.get("commands", 0)
+        with pytest.raises(VehicleRefused):
+            await vehicle.arm()
+        snap = sim.snapshot()
+        assert not snap.armed and snap.mode == "BRAKE"
+        assert snap.counters.get("arms", 0) == 0
+        assert snap.counters.get("commands", 0) == commands_before
+
+
+async def test_link_loss_detected_and_recovered() -> None:
+    """A silent link reads link_alive False within ~3 s, and True again once it talks again."""
+    async with connected() as (sim, vehicle):
+        await vehicle.wait_ready(timeout_s=15.0)
+        assert vehicle.telemetry().link_alive
+        sim.silence_link(4.0)
+        await eventually(lambda: not vehicle.telemetry().link_alive, 3.5, "link loss seen")
+        await eventually(lambda: vehicle.telemetry().link_alive, 10.0, "link back")
+
+
+# ---------------------------------------------------------------- flying
+
+
+async def test_velocity_setpoints_move_and_hold_stops_then_land() -> None:
+    """Takeoff, velocity setpoints fly north, hold() stops it for good (BRAKE), land() lands."""
+    async with connected() as (sim, vehicle):
+        await take_off(sim, vehicle, 3.0)
+        start = sim.snapshot()
+        heading = vehicle.telemetry().heading_deg
+        await stream(
+            vehicle,
+            lambda: VelocitySetpoint(2.0, 0.0, 0.0, heading),
+            lambda: sim.snapshot().north_m - start.north_m > 3.0,
+            15.0,
+        )
+        assert sim.snapshot().velocity_north_m_s > 1.0
+        assert abs(sim.snapshot().heading_deg - heading) < 5.0  # yaw = current heading
+        await vehicle.hold()
+        await eventually(lambda: sim.snapshot().horizontal_speed_m_s < 0.1, 10.0, "stopped")
+        stopped = sim.snapshot()
+        assert stopped.mode == "BRAKE"
+        await asyncio.sleep(1.5)  # MAVSDK's re-sent setpoint must not move it again
+        assert horizontal_m(sim.snapshot(), stopped) < 0.3
+        await vehicle.set_param_any_generation(
+            "land_speed_m_s", (ParamName("LAND_SPEED", 100.0),), 2.0
+        )
+        await vehicle.land()
+        await eventually(lambda: sim.snapshot().landed, 20.0, "touchdown")
+        await eventually(lambda: vehicle.telemetry().mode is FlightMode.LAND, 3.0, "LAND seen")
+
+
+async def test_position_setpoints_pilot_mode_change_and_rtl() -> None:
+    """Position targets fly; pilot LOITER is seen and stops setpoints; set_guided restarts; RTL."""
+    async with connected() as (sim, vehicle):
+        await take_off(sim, vehicle, 3.0)
+        lat, lon = offset(vehicle, 0.0, 6.0)
+        heading = vehicle.telemetry().heading_deg
+        await stream(
+            vehicle,
+            lambda: PositionSetpoint(lat, lon, 3.0, heading),
+            lambda: abs(sim.snapshot().north_m - sim.config.start_north_m - 6.0) < 0.5,
+            20.0,
+        )
+        sim.force_mode("LOITER", reason="pilot switch")
+        await eventually(lambda: vehicle.telemetry().mode is FlightMode.LOITER, 3.0, "LOITER")
+        with pytest.raises(VehicleRefused):
+            await vehicle.send_setpoint(PositionSetpoint(lat, lon, 3.0, heading))
+        assert sim.snapshot().mode == "LOITER"  # the adapter did not take GUIDED back
+        await vehicle.set_guided()
+        lat2, lon2 = offset(vehicle, 4.0, 6.0)
+        await stream(
+            vehicle,
+            lambda: PositionSetpoint(lat2, lon2, 3.0, heading),
+            lambda: abs(sim.snapshot().east_m - sim.config.start_east_m - 4.0) < 0.5,
+            20.0,
+        )
+        assert vehicle.counters.offboard_restarts >= 2
+        await vehicle.rtl()
+        await eventually(lambda: vehicle.telemetry().mode is FlightMode.RTL, 3.0, "RTL seen")
+        assert sim.snapshot().mode == "RTL"
+        await eventually(
+            lambda: math.hypot(sim.snapshot().east_m - sim.config.start_east_m,
+                               sim.snapshot().north_m - sim.config.start_north_m) < 1.0,
+            30.0,
+            "back over home",
+        )
+
+
+async def test_goto_and_emergency_hold_from_a_thread() -> None:
+    """A goto (DO_REPOSITION, AMSL) flies east; emergency_hold_sync from a plain thread brakes."""
+    async with connected() as (sim, vehicle):
+        await take_off(sim, vehicle, 3.0)
+        lat, lon = offset(vehicle, 10.0, 0.0)
+        home_amsl = vehicle.telemetry().home_alt_amsl_m
+        assert home_amsl is not None
+        await vehicle.send_setpoint(GotoSetpoint(lat, lon, home_amsl + 3.0, 0.0))
+        await eventually(
+            lambda: sim.snapshot().east_m - sim.config.start_east_m > 3.0, 15.0, "moving east"
+        )
+        await asyncio.to_thread(vehicle.emergency_hold_sync)
+        await eventually(lambda: sim.snapshot().mode == "BRAKE", 3.0, "BRAKE")
+        await eventually(lambda: sim.snapshot().horizontal_speed_m_s < 0.1, 10.0, "stopped")
+        assert sim.snapshot().east_m - sim.config.start_east_m < 9.0  # it did not fly on
