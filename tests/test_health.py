@@ -174,6 +174,17 @@ def test_write_failure_is_counted_and_logged_not_raised(
     assert health.write_failure_count == 2
     assert health.write_count == 0
     assert "not-a-dir" in caplog.text
+    assert len(caplog.records) == 1  # logging is rate-limited; the counter has every failure
+
+
+def test_failed_write_is_retried_at_the_normal_rate(tmp_path: Path) -> None:
+    """A failing write is not retried on every tick: the next attempt waits min_interval_s."""
+    blocker = tmp_path / "not-a-dir"
+    blocker.write_text("")
+    health = HealthFile(blocker / "health.json", min_interval_s=3600.0)
+    assert not health.update("flying", 1)
+    assert not health.update("flying", 2)
+    assert health.write_failure_count == 1
 
 
 def test_default_path_honours_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -184,6 +184,7 @@ def test_unreachable_manager_is_counted_and_logged_not_raised(
     assert notifier.send_failure_count == 2
     assert notifier.sent_count == 0
     assert "gone.sock" in caplog.text
+    assert len(caplog.records) == 1  # logging is rate-limited; the counter has every failure
 
 
 @pytest.mark.parametrize(

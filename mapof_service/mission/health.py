@@ -34,6 +34,8 @@ DEFAULT_HEALTH_FILE: Final = Path("/run/mapof-service/health.json")
 DEFAULT_MAX_AGE_S: Final = 5.0
 #: State written by :meth:`HealthFile.mark_stopped`; :func:`check_health` fails on it.
 STOPPED_STATE: Final = "stopped"
+#: Least time between two log lines about failed writes, seconds.
+_FAILURE_LOG_INTERVAL_S: Final = 10.0
 
 
 def default_health_path() -> Path:
@@ -62,8 +64,9 @@ class HealthFile:
     """Writer side: the control loop reports ``(state, tick)``, the file follows.
 
     Writes are small (about 150 bytes) and rate-limited; an error (directory missing, disk
-    full, permissions) is counted in :attr:`write_failure_count` and logged, never raised,
-    so a broken health file can never stop the control loop.
+    full, permissions) is counted in :attr:`write_failure_count` and logged (at most every
+    10 s), never raised, so a broken health file can never stop the control loop. A failed
+    write is retried at the normal rate, not on every tick.
     """
 
     def __init__(self, path: Path | str, *, min_interval_s: float = 0.5) -> None:
@@ -72,11 +75,12 @@ class HealthFile:
             raise ValueError(f"min_interval_s={min_interval_s!r} must be >= 0")
         self.path = Path(path)
         self.min_interval_s = min_interval_s
-        self._last_write_s: float | None = None
-        self._last_state: str | None = None
+        self._last_attempt_s: float | None = None
+        self._last_attempt_state: str | None = None
+        self._last_failure_log_s: float | None = None
         #: Records written successfully.
         self.write_count = 0
-        #: Writes that failed (each logged).
+        #: Writes that failed.
         self.write_failure_count = 0
 
     def update(self, state: str, tick: int) -> bool:
@@ -86,9 +90,9 @@ class HealthFile:
         """
         now_s = time.monotonic()
         if (
-            state == self._last_state
-            and self._last_write_s is not None
-            and now_s - self._last_write_s < self.min_interval_s
+            state == self._last_attempt_state
+            and self._last_attempt_s is not None
+            and now_s - self._last_attempt_s < self.min_interval_s
         ):
             return False
         return self._write(
@@ -103,11 +107,13 @@ class HealthFile:
 
     def mark_stopped(self, tick: int) -> bool:
         """Write the final :data:`STOPPED_STATE` record on a clean shutdown."""
-        self._last_state = None  # force the write
+        self._last_attempt_state = None  # force the write
         return self.update(STOPPED_STATE, tick)
 
     def _write(self, record: HealthRecord) -> bool:
         payload = record.model_dump_json().encode()
+        self._last_attempt_s = record.monotonic_s
+        self._last_attempt_state = record.state
         tmp_name: str | None = None
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -120,18 +126,21 @@ class HealthFile:
             os.replace(tmp_name, self.path)
         except OSError as error:
             self.write_failure_count += 1
-            _LOG.warning(
-                "health file %s not written (%s); %d failure(s) so far",
-                self.path,
-                error,
-                self.write_failure_count,
-            )
+            if (
+                self._last_failure_log_s is None
+                or record.monotonic_s - self._last_failure_log_s >= _FAILURE_LOG_INTERVAL_S
+            ):
+                self._last_failure_log_s = record.monotonic_s
+                _LOG.warning(
+                    "health file %s not written (%s); %d failure(s) so far",
+                    self.path,
+                    error,
+                    self.write_failure_count,
+                )
             if tmp_name is not None:
                 with contextlib.suppress(OSError):
                     os.unlink(tmp_name)
             return False
-        self._last_write_s = record.monotonic_s
-        self._last_state = record.state
         self.write_count += 1
         return True
 

@@ -28,6 +28,8 @@ NOTIFY_SOCKET_ENV = "NOTIFY_SOCKET"
 WATCHDOG_USEC_ENV = "WATCHDOG_USEC"
 #: Environment variable with the pid the watchdog applies to (optional).
 WATCHDOG_PID_ENV = "WATCHDOG_PID"
+#: Least time between two log lines about failed sends, seconds.
+_FAILURE_LOG_INTERVAL_S = 10.0
 
 
 def _socket_address(notify_socket: str) -> str | bytes:
@@ -90,6 +92,7 @@ class SystemdNotifier:
         self._watchdog_interval_s = _watchdog_interval_s(env) if notify_socket is not None else None
         self._sock: socket.socket | None = None
         self._last_watchdog_s: float | None = None
+        self._last_failure_log_s: float | None = None
         #: Datagrams handed to the kernel.
         self.sent_count = 0
         #: Datagrams that could not be sent (counted and logged, never raised).
@@ -114,7 +117,7 @@ class SystemdNotifier:
         """Send ``KEY=VALUE`` fields in one datagram; True if handed to the kernel.
 
         A no-op returning False when not under systemd. Errors are counted in
-        :attr:`send_failure_count` and logged, never raised.
+        :attr:`send_failure_count` and logged (at most every 10 s), never raised.
         """
         if self._address is None:
             return False
@@ -130,12 +133,19 @@ class SystemdNotifier:
             self._sock.sendto(payload, self._address)
         except OSError as error:
             self.send_failure_count += 1
-            _LOG.warning(
-                "sd_notify to %s failed (%s); %d failure(s) so far",
-                self._notify_socket,
-                error,
-                self.send_failure_count,
-            )
+            now_s = time.monotonic()
+            if (
+                self._last_failure_log_s is None
+                or now_s - self._last_failure_log_s >= _FAILURE_LOG_INTERVAL_S
+            ):
+                self._last_failure_log_s = now_s
+                _LOG.warning(
+                    "sd_notify %s to %s failed (%s); %d failure(s) so far",
+                    fields[0] if fields else "",
+                    self._notify_socket,
+                    error,
+                    self.send_failure_count,
+                )
             return False
         self.sent_count += 1
         return True
