@@ -1,0 +1,632 @@
+"""The simulated ArduCopter's flight logic: modes, arming rules, GUIDED targets, RTL, LAND.
+
+No sockets and no clocks here: :class:`SimulatedAutopilot` advances by explicit time steps and
+answers decoded commands with MAVLink result codes, so the wire side
+(:mod:`mapof_service.vehicle.sim.simulator`) only translates messages. Motion comes from the pure
+:mod:`mapof_service.core.copter` model.
+
+Positions inside the autopilot are what its *estimate* says (true position + GPS error + any
+injected glitch), in the simulator's east/north/up frame; the controller flies the estimate, so a
+GPS glitch physically moves the vehicle, as on a real copter.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import random
+from dataclasses import dataclass, replace
+from typing import Literal
+
+from mapof_service.core.copter import (
+    CopterLimits,
+    CopterState,
+    GustState,
+    MotionCommand,
+    step,
+    step_gust,
+    step_position_error,
+)
+from mapof_service.vehicle.sim.config import SimulatorConfig
+from mapof_service.vehicle.sim.params import ParamStore
+
+# MAV_RESULT values.
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_FAILED = 4
+
+# MAV_SEVERITY values used in STATUSTEXT.
+SEVERITY_CRITICAL = 2
+SEVERITY_WARNING = 4
+SEVERITY_NOTICE = 5
+SEVERITY_INFO = 6
+
+ARM_FORCE_MAGIC = 21196.0
+"""param2 of COMPONENT_ARM_DISARM that skips checks (MAVSDK's ``arm_force``/``kill``)."""
+
+LAND_DETECT_S = 1.0
+"""Seconds on the ground before LAND/RTL count as landed and disarm (ArduCopter's detector)."""
+
+
+class CopterMode(enum.IntEnum):
+    """ArduCopter flight mode numbers (HEARTBEAT ``custom_mode``)."""
+
+    STABILIZE = 0
+    ACRO = 1
+    ALT_HOLD = 2
+    AUTO = 3
+    GUIDED = 4
+    LOITER = 5
+    RTL = 6
+    CIRCLE = 7
+    LAND = 9
+    DRIFT = 11
+    SPORT = 13
+    FLIP = 14
+    AUTOTUNE = 15
+    POSHOLD = 16
+    BRAKE = 17
+    THROW = 18
+    AVOID_ADSB = 19
+    GUIDED_NOGPS = 20
+    SMART_RTL = 21
+    FLOWHOLD = 22
+    FOLLOW = 23
+    ZIGZAG = 24
+    SYSTEMID = 25
+    AUTOROTATE = 26
+    AUTO_RTL = 27
+    TURTLE = 28
+
+
+#: ArduCopter refuses to arm in these modes (``allows_arming() == false``).
+NO_ARM_MODES: frozenset[CopterMode] = frozenset(
+    {CopterMode.AUTO, CopterMode.RTL, CopterMode.LAND, CopterMode.BRAKE, CopterMode.SMART_RTL}
+)
+
+#: Modes the simulator flies. RTL-like ones are RTL; AUTO (no missions here), STABILIZE, ALT_HOLD
+#: and POSHOLD hold position like LOITER (centred sticks).
+SUPPORTED_MODES: frozenset[CopterMode] = frozenset(
+    {
+        CopterMode.STABILIZE,
+        CopterMode.ALT_HOLD,
+        CopterMode.AUTO,
+        CopterMode.GUIDED,
+        CopterMode.LOITER,
+        CopterMode.RTL,
+        CopterMode.LAND,
+        CopterMode.POSHOLD,
+        CopterMode.BRAKE,
+        CopterMode.SMART_RTL,
+    }
+)
+
+#: Modes that need a position estimate to be entered (GUIDED is accepted before, arming waits).
+POSITION_MODES: frozenset[CopterMode] = frozenset(
+    {
+        CopterMode.AUTO,
+        CopterMode.LOITER,
+        CopterMode.RTL,
+        CopterMode.POSHOLD,
+        CopterMode.BRAKE,
+        CopterMode.SMART_RTL,
+    }
+)
+
+
+def parse_mode(mode: str | int) -> CopterMode:
+    """An ArduCopter mode from its name (case-insensitive) or number; ValueError names the input."""
+    if isinstance(mode, int):
+        try:
+            return CopterMode(mode)
+        except ValueError:
+            raise ValueError(f"unknown ArduCopter mode number {mode!r}") from None
+    try:
+        return CopterMode[mode.strip().upper()]
+    except KeyError:
+        raise ValueError(f"unknown ArduCopter mode name {mode!r}") from None
+
+
+@dataclass(frozen=True, slots=True)
+class GuidedTarget:
+    """The current GUIDED target, in the simulator frame (east/north/up metres, m/s)."""
+
+    kind: Literal["position", "velocity", "position_velocity"]
+    """What is followed; velocity parts time out after GUID_TIMEOUT, positions never."""
+    east_m: float = math.nan
+    north_m: float = math.nan
+    up_m: float = math.nan
+    """Target height above ground, m (``nan`` = keep the current one)."""
+    velocity_east_m_s: float = 0.0
+    velocity_north_m_s: float = 0.0
+    velocity_up_m_s: float = 0.0
+    heading_deg: float | None = None
+    """Commanded heading, deg (``None`` = keep)."""
+    updated_s: float = 0.0
+    """Simulation time the target was last set, s."""
+
+
+@dataclass(slots=True)
+class Home:
+    """Home and EKF origin in the simulator frame (east/north metres, ground altitude AMSL)."""
+
+    east_m: float
+    north_m: float
+    alt_amsl_m: float
+
+
+class SimulatedAutopilot:
+    """ArduCopter-like flight controller state machine for one simulated copter."""
+
+    def __init__(self, config: SimulatorConfig) -> None:
+        self.config = config
+        self.params = ParamStore(
+            config.param_generation,
+            {
+                "system_id": config.system_id,
+                "speed_m_s": config.speed_limit_m_s,
+                "accel_m_s2": config.accel_limit_m_s2,
+            },
+        )
+        self.time_s = 0.0
+        self.state = CopterState(
+            east_m=config.start_east_m,
+            north_m=config.start_north_m,
+            heading_deg=config.start_heading_deg,
+        )
+        self.mode = CopterMode.STABILIZE
+        self.armed = False
+        self.landed = True
+        self.ready = False
+        self.home: Home | None = None
+        self.origin: Home | None = None
+        self.home_changed = False
+        """Set when home moves; the wire side sends HOME_POSITION and clears it."""
+        self.guided: GuidedTarget | None = None
+        self.takeoff_up_m: float | None = None
+        self.speed_override_m_s: float | None = None
+        self.battery_percent = config.battery_start_percent
+        self.consumed_mah = 0.0
+        self.statustexts: list[tuple[int, str]] = []
+        """STATUSTEXTs to send (severity, text); the wire side drains it."""
+        self.counters: dict[str, int] = {}
+        self._rng = random.Random(config.seed)
+        self._gust = GustState()
+        self._gps_error = (0.0, 0.0)
+        self._glitch = (0.0, 0.0)
+        self._glitch_until_s = -math.inf
+        self._hold: tuple[float, float] | None = None
+        self._hold_up_m = 0.0
+        self._rtl_phase: Literal["climb", "return", "loiter", "land"] = "climb"
+        self._rtl_alt_m = 0.0
+        self._phase_started_s = 0.0
+        self._landed_since_s = 0.0
+        self._last_motion = MotionCommand()
+
+    # ----------------------------------------------------------------- derived quantities
+    def count(self, name: str) -> None:
+        """Increment the named event counter."""
+        self.counters[name] = self.counters.get(name, 0) + 1
+
+    def say(self, severity: int, text: str) -> None:
+        """Queue a STATUSTEXT."""
+        self.statustexts.append((severity, text[:50]))
+
+    @property
+    def estimate_offset_m(self) -> tuple[float, float]:
+        """Estimate minus truth, m (east, north): GPS error plus any active glitch."""
+        glitch = self._glitch if self.time_s < self._glitch_until_s else (0.0, 0.0)
+        return self._gps_error[0] + glitch[0], self._gps_error[1] + glitch[1]
+
+    @property
+    def estimate(self) -> CopterState:
+        """What the autopilot believes its state is (the true state shifted by the GPS error)."""
+        offset_east, offset_north = self.estimate_offset_m
+        return replace(
+            self.state,
+            east_m=self.state.east_m + offset_east,
+            north_m=self.state.north_m + offset_north,
+        )
+
+    @property
+    def glitch_active(self) -> bool:
+        """A GPS glitch is being injected now."""
+        return self.time_s < self._glitch_until_s
+
+    @property
+    def gust(self) -> GustState:
+        """The current wind gust."""
+        return self._gust
+
+    def limits(self) -> CopterLimits:
+        """Controller limits from the current parameters."""
+        return CopterLimits(
+            speed_limit_m_s=self.params.value("speed_m_s"),
+            accel_limit_m_s2=self.params.value("accel_m_s2"),
+            climb_rate_m_s=self.params.value("climb_rate_m_s"),
+            descent_rate_m_s=self.params.value("descent_rate_m_s"),
+        )
+
+    @property
+    def landed_state(self) -> int:
+        """MAV_LANDED_STATE: 1 on ground, 2 in air, 3 taking off, 4 landing."""
+        if self.landed:
+            return 1
+        if self.takeoff_up_m is not None:
+            return 3
+        if self.mode == CopterMode.LAND or (
+            self.mode in (CopterMode.RTL, CopterMode.SMART_RTL) and self._rtl_phase == "land"
+        ):
+            return 4
+        return 2
+
+    # ----------------------------------------------------------------- fault injection
+    def gps_glitch(self, offset_east_m: float, offset_north_m: float, duration_s: float) -> None:
+        """Shift the position estimate by the offset for ``duration_s`` seconds."""
+        for name, value in (
+            ("offset_east_m", offset_east_m),
+            ("offset_north_m", offset_north_m),
+            ("duration_s", duration_s),
+        ):
+            if not math.isfinite(value):
+                raise ValueError(f"gps_glitch {name} must be finite, got {value!r}")
+        if duration_s < 0:
+            raise ValueError(f"gps_glitch duration_s must be >= 0, got {duration_s!r}")
+        self._glitch = (offset_east_m, offset_north_m)
+        self._glitch_until_s = self.time_s + duration_s
+        self.count("gps_glitches")
+
+    # ----------------------------------------------------------------- modes
+    def set_mode(self, mode: CopterMode, *, reason: str | None = None) -> int:
+        """Enter ``mode`` if ArduCopter would; returns a MAV_RESULT."""
+        if mode not in SUPPORTED_MODES:
+            self.say(SEVERITY_WARNING, f"Flight mode change failed: {mode.name} not simulated")
+            return MAV_RESULT_FAILED
+        if mode in POSITION_MODES and not self.ready:
+            self.say(SEVERITY_WARNING, "Flight mode change failed")
+            return MAV_RESULT_FAILED
+        if mode == self.mode:
+            return MAV_RESULT_ACCEPTED
+        self._enter(mode)
+        if reason:
+            self.say(SEVERITY_CRITICAL, reason)
+        return MAV_RESULT_ACCEPTED
+
+    def _enter(self, mode: CopterMode) -> None:
+        estimate = self.estimate
+        self.mode = mode
+        self._hold = None
+        self._hold_up_m = estimate.up_m
+        self.speed_override_m_s = None
+        self.guided = None
+        self.takeoff_up_m = None
+        self._phase_started_s = self.time_s
+        if mode in (CopterMode.RTL, CopterMode.SMART_RTL):
+            self._rtl_phase = "climb"
+            self._rtl_alt_m = max(estimate.up_m, self.params.value("rtl_alt_m"))
+        self.count(f"mode_{mode.name}")
+
+    # ----------------------------------------------------------------- arming
+    def arm(self, force: bool) -> int:
+        """COMPONENT_ARM_DISARM(1); returns a MAV_RESULT (with a STATUSTEXT on refusal)."""
+        if self.armed:
+            return MAV_RESULT_ACCEPTED
+        if self.mode in NO_ARM_MODES:
+            self.say(SEVERITY_CRITICAL, "Arm: Mode not armable")
+            return MAV_RESULT_FAILED
+        if not force and not self.ready:
+            self.say(SEVERITY_CRITICAL, "PreArm: Need Position Estimate")
+            return MAV_RESULT_FAILED
+        if not self.landed:
+            self.say(SEVERITY_CRITICAL, "Arm: vehicle not on the ground")
+            return MAV_RESULT_FAILED
+        self.armed = True
+        self._landed_since_s = self.time_s
+        self.say(SEVERITY_INFO, "Arming motors")
+        self.count("arms")
+        return MAV_RESULT_ACCEPTED
+
+    def disarm(self, force: bool) -> int:
+        """COMPONENT_ARM_DISARM(0); in the air only with the force magic (then it falls)."""
+        if not self.armed:
+            return MAV_RESULT_ACCEPTED
+        if not self.landed and not force:
+            self.say(SEVERITY_CRITICAL, "Disarm: not landed")
+            return MAV_RESULT_FAILED
+        self._disarm("Disarming motors")
+        return MAV_RESULT_ACCEPTED
+
+    def _disarm(self, text: str) -> None:
+        self.armed = False
+        self.takeoff_up_m = None
+        self.guided = None
+        self.say(SEVERITY_INFO, text)
+        self.count("disarms")
+
+    # ----------------------------------------------------------------- GUIDED
+    def takeoff(self, up_m: float) -> int:
+        """NAV_TAKEOFF: only armed, in GUIDED and landed; climbs to ``up_m`` above home."""
+        if not (math.isfinite(up_m) and up_m > 0.0):
+            self.say(SEVERITY_WARNING, f"Takeoff: bad altitude {up_m!r}")
+            return MAV_RESULT_FAILED
+        if self.mode != CopterMode.GUIDED or not self.armed or not self.landed:
+            self.say(SEVERITY_WARNING, "Takeoff: need armed, GUIDED and landed")
+            return MAV_RESULT_FAILED
+        estimate = self.estimate
+        self.takeoff_up_m = up_m
+        self.landed = False
+        self.guided = GuidedTarget(
+            kind="position",
+            east_m=estimate.east_m,
+            north_m=estimate.north_m,
+            up_m=up_m,
+            updated_s=self.time_s,
+        )
+        self.count("takeoffs")
+        return MAV_RESULT_ACCEPTED
+
+    def set_guided_target(self, target: GuidedTarget) -> bool:
+        """Follow ``target`` if in GUIDED (else it is ignored and counted, like ArduCopter)."""
+        if self.mode != CopterMode.GUIDED:
+            self.count("setpoints_ignored_not_guided")
+            return False
+        if self.takeoff_up_m is not None and target.kind != "velocity":
+            # A new position target ends the takeoff phase; the target's own height applies.
+            self.takeoff_up_m = None
+        self.guided = replace(target, updated_s=self.time_s)
+        self.count("setpoints_accepted")
+        return True
+
+    def set_speed(self, speed_m_s: float) -> int:
+        """DO_CHANGE_SPEED: horizontal speed for the current mode (not the parameter)."""
+        if not (math.isfinite(speed_m_s) and speed_m_s > 0.0):
+            return MAV_RESULT_FAILED
+        self.speed_override_m_s = speed_m_s
+        return MAV_RESULT_ACCEPTED
+
+    def set_heading(self, heading_deg: float) -> int:
+        """CONDITION_YAW in GUIDED: turn to ``heading_deg``."""
+        if self.mode != CopterMode.GUIDED or not math.isfinite(heading_deg):
+            return MAV_RESULT_FAILED
+        current = self.guided or GuidedTarget(
+            kind="position",
+            east_m=self.estimate.east_m,
+            north_m=self.estimate.north_m,
+            up_m=self.estimate.up_m,
+        )
+        self.guided = replace(current, heading_deg=heading_deg % 360.0)
+        return MAV_RESULT_ACCEPTED
+
+    # ----------------------------------------------------------------- home
+    def set_home_here(self) -> None:
+        """Home (and, the first time, the EKF origin) at the current estimated position."""
+        estimate = self.estimate
+        self.home = Home(estimate.east_m, estimate.north_m, self.config.home_alt_amsl_m)
+        self.home_changed = True
+
+    def _become_ready(self) -> None:
+        self.ready = True
+        if self.config.home_at_start:
+            estimate = self.estimate
+            self.origin = Home(estimate.east_m, estimate.north_m, self.config.home_alt_amsl_m)
+        else:
+            self.origin = Home(0.0, 0.0, self.config.home_alt_amsl_m)
+        self.home = replace(self.origin)
+        self.home_changed = True
+        self.say(SEVERITY_INFO, "EKF3 IMU0 is using GPS")
+
+    # ----------------------------------------------------------------- stepping
+    def step(self, dt_s: float) -> None:
+        """Advance the whole vehicle by ``dt_s`` seconds."""
+        self.time_s += dt_s
+        if not self.ready and self.time_s >= self.config.ready_after_s:
+            self._become_ready()
+        self._step_environment(dt_s)
+
+        estimate = self.estimate
+        command = self._motion_command(estimate)
+        self._last_motion = command
+        limits = self.limits()
+        new_estimate = step(
+            estimate,
+            command,
+            dt_s,
+            limits,
+            disturbance_east_m_s=self._gust.east_m_s if not self.landed else 0.0,
+            disturbance_north_m_s=self._gust.north_m_s if not self.landed else 0.0,
+        )
+        offset_east, offset_north = self.estimate_offset_m
+        self.state = replace(
+            new_estimate,
+            east_m=new_estimate.east_m - offset_east,
+            north_m=new_estimate.north_m - offset_north,
+        )
+        self._after_motion(new_estimate, dt_s)
+
+    def _step_environment(self, dt_s: float) -> None:
+        config = self.config
+        if config.wind_gust_m_s > 0.0:
+            self._gust = step_gust(
+                self._gust,
+                self._rng.gauss(0.0, 1.0),
+                self._rng.gauss(0.0, 1.0),
+                dt_s,
+                config.wind_gust_m_s,
+            )
+        if config.gps_cep_m > 0.0:
+            if self.time_s <= dt_s * 1.5:
+                # Start from the stationary distribution, not from a perfect fix.
+                sigma = config.gps_cep_m / math.sqrt(2.0 * math.log(2.0))
+                self._gps_error = (self._rng.gauss(0.0, sigma), self._rng.gauss(0.0, sigma))
+            self._gps_error = step_position_error(
+                self._gps_error[0],
+                self._gps_error[1],
+                self._rng.gauss(0.0, 1.0),
+                self._rng.gauss(0.0, 1.0),
+                dt_s,
+                config.gps_cep_m,
+            )
+        if self.armed and config.battery_drain_percent_per_min > 0.0:
+            self.battery_percent = max(
+                0.0, self.battery_percent - config.battery_drain_percent_per_min * dt_s / 60.0
+            )
+            self.consumed_mah += self.current_a * dt_s / 3.6
+
+    @property
+    def current_a(self) -> float:
+        """Battery current, A (a plausible figure for a 2 kg quad: 15 A hover, 1 A idle)."""
+        if not self.armed:
+            return 0.5
+        return 1.0 if self.landed else 15.0 + 2.0 * self.state.horizontal_speed_m_s
+
+    @property
+    def voltage_v(self) -> float:
+        """Battery voltage, V (a 4S pack: 16.8 V full to 13.2 V empty, linear in charge)."""
+        return 13.2 + 3.6 * self.battery_percent / 100.0
+
+    def _hold_command(self, estimate: CopterState, up_m: float) -> MotionCommand:
+        """Brake to a stop, then hold where it stopped, at ``up_m``."""
+        if self._hold is None:
+            if estimate.horizontal_speed_m_s > 0.05:
+                return MotionCommand(horizontal="brake", vertical="altitude", up_m=up_m)
+            self._hold = (estimate.east_m, estimate.north_m)
+        return MotionCommand(
+            horizontal="position",
+            vertical="altitude",
+            east_m=self._hold[0],
+            north_m=self._hold[1],
+            up_m=up_m,
+        )
+
+    def _land_rate_m_s(self, estimate: CopterState) -> float:
+        if estimate.up_m > self.params.value("land_alt_low_m"):
+            return self.params.value("descent_rate_m_s")
+        return self.params.value("land_speed_m_s")
+
+    def _motion_command(self, estimate: CopterState) -> MotionCommand:
+        if not self.armed:
+            return MotionCommand(vertical="fall" if estimate.up_m > 0.0 else "ground")
+        if self.landed:
+            return MotionCommand(vertical="ground")
+        mode = self.mode
+        if mode == CopterMode.GUIDED:
+            return self._guided_command(estimate)
+        if mode == CopterMode.LAND:
+            hold = self._hold_command(estimate, estimate.up_m)
+            return replace(
+                hold, vertical="climb_rate", velocity_up_m_s=-self._land_rate_m_s(estimate)
+            )
+        if mode in (CopterMode.RTL, CopterMode.SMART_RTL):
+            return self._rtl_command(estimate)
+        return self._hold_command(estimate, self._hold_up_m)
+
+    def _guided_command(self, estimate: CopterState) -> MotionCommand:
+        target = self.guided
+        speed = self.speed_override_m_s
+        if target is None:
+            return self._hold_command(estimate, self._hold_up_m)
+        up_m = target.up_m if math.isfinite(target.up_m) else self._hold_up_m
+        if target.kind != "position":
+            timeout_s = self.params.value("guided_timeout_s")
+            if self.time_s - target.updated_s > timeout_s:
+                self.count("guided_velocity_timeouts")
+                if target.kind == "velocity":
+                    self._hold = None
+                    self._hold_up_m = estimate.up_m
+                    self.guided = None
+                    return self._hold_command(estimate, self._hold_up_m)
+                target = replace(
+                    target,
+                    kind="position",
+                    velocity_east_m_s=0.0,
+                    velocity_north_m_s=0.0,
+                    velocity_up_m_s=0.0,
+                )
+                self.guided = target
+        if target.kind == "velocity":
+            self._hold_up_m = estimate.up_m
+            return MotionCommand(
+                horizontal="velocity",
+                vertical="climb_rate",
+                velocity_east_m_s=target.velocity_east_m_s,
+                velocity_north_m_s=target.velocity_north_m_s,
+                velocity_up_m_s=target.velocity_up_m_s,
+                heading_deg=target.heading_deg,
+                speed_limit_m_s=speed,
+            )
+        self._hold_up_m = up_m
+        return MotionCommand(
+            horizontal="position" if target.kind == "position" else "position_velocity",
+            vertical="altitude",
+            east_m=target.east_m,
+            north_m=target.north_m,
+            up_m=up_m,
+            velocity_east_m_s=target.velocity_east_m_s,
+            velocity_north_m_s=target.velocity_north_m_s,
+            heading_deg=target.heading_deg,
+            speed_limit_m_s=speed,
+        )
+
+    def _rtl_command(self, estimate: CopterState) -> MotionCommand:
+        home = self.home or Home(estimate.east_m, estimate.north_m, self.config.home_alt_amsl_m)
+        speed = self.speed_override_m_s or self.params.value("rtl_speed_m_s") or None
+        if self._rtl_phase == "climb":
+            if estimate.up_m >= self._rtl_alt_m - 0.2:
+                self._rtl_phase = "return"
+                self._phase_started_s = self.time_s
+            else:
+                return self._hold_command(estimate, self._rtl_alt_m)
+        if self._rtl_phase == "return":
+            distance = math.hypot(home.east_m - estimate.east_m, home.north_m - estimate.north_m)
+            if distance < 0.3 and estimate.horizontal_speed_m_s < 0.3:
+                self._rtl_phase = "loiter"
+                self._phase_started_s = self.time_s
+            return MotionCommand(
+                horizontal="position",
+                vertical="altitude",
+                east_m=home.east_m,
+                north_m=home.north_m,
+                up_m=self._rtl_alt_m,
+                speed_limit_m_s=speed,
+            )
+        if self._rtl_phase == "loiter" and (
+            self.time_s - self._phase_started_s >= self.params.value("rtl_loiter_time_s")
+        ):
+            self._rtl_phase = "land"
+            self.say(SEVERITY_INFO, "RTL: landing")
+        command = MotionCommand(
+            horizontal="position",
+            vertical="altitude",
+            east_m=home.east_m,
+            north_m=home.north_m,
+            up_m=self._rtl_alt_m,
+        )
+        if self._rtl_phase == "land":
+            command = replace(
+                command, vertical="climb_rate", velocity_up_m_s=-self._land_rate_m_s(estimate)
+            )
+        return command
+
+    def _after_motion(self, estimate: CopterState, dt_s: float) -> None:
+        del dt_s
+        if self.takeoff_up_m is not None and estimate.up_m >= self.takeoff_up_m - 0.1:
+            self.takeoff_up_m = None
+            self.count("takeoffs_complete")
+        on_ground = estimate.up_m <= 0.0 and estimate.velocity_up_m_s <= 0.0
+        if on_ground and not self.landed and self.takeoff_up_m is None:
+            self.landed = True
+            self._landed_since_s = self.time_s
+            self.guided = None
+            self.count("touchdowns")
+        if not self.armed or not self.landed:
+            return
+        on_ground_s = self.time_s - self._landed_since_s
+        if self.mode in (CopterMode.LAND, CopterMode.RTL, CopterMode.SMART_RTL):
+            if on_ground_s >= LAND_DETECT_S:
+                self._disarm("Land complete: disarming")
+            return
+        delay_s = self.params.value("disarm_delay_s")
+        if delay_s > 0.0 and on_ground_s >= delay_s:
+            self._disarm("Auto disarm: landed for DISARM_DELAY")

@@ -1,0 +1,115 @@
+"""Configuration of one simulated ArduCopter (pydantic, every field with its unit)."""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class SimulatorConfig(BaseModel):
+    """How one simulated copter boots, where it stands, how it flies and talks.
+
+    The local frame of :meth:`CopterSimulator.snapshot` is east/north/up metres around the
+    geodetic reference ``home_lat_deg``/``home_lon_deg``/``home_alt_amsl_m`` (flat ground at
+    ``home_alt_amsl_m``). The vehicle boots at (``start_east_m``, ``start_north_m``) in that frame.
+    Like ArduPilot, the autopilot's own home (HOME_POSITION, RTL destination) and EKF origin
+    (LOCAL_POSITION_NED) are set where the vehicle stands when it becomes ready, unless
+    ``home_at_start`` is False (then both are the reference point).
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    system_id: int = Field(1, ge=1, le=255, description="MAVLink system id (SYSID_THISMAV).")
+    component_id: int = Field(1, ge=1, le=255, description="MAVLink component id (1 = autopilot).")
+    udp_port: int = Field(
+        14540,
+        ge=1,
+        le=65535,
+        description="UDP port on 127.0.0.1 the simulator sends to (MAVSDK listens with udpin).",
+    )
+    udp_host: Literal["127.0.0.1"] = Field(
+        "127.0.0.1", description="Peer address; loopback only by design."
+    )
+    home_lat_deg: float = Field(
+        47.397742, ge=-90.0, le=90.0, description="Reference latitude, deg."
+    )
+    home_lon_deg: float = Field(
+        8.545594, ge=-180.0, le=180.0, description="Reference longitude, deg."
+    )
+    home_alt_amsl_m: float = Field(488.0, description="Ground altitude AMSL at the reference, m.")
+    start_east_m: float = Field(0.0, description="Boot position east of the reference, m.")
+    start_north_m: float = Field(0.0, description="Boot position north of the reference, m.")
+    start_heading_deg: float = Field(0.0, ge=0.0, lt=360.0, description="Boot heading, deg.")
+    home_at_start: bool = Field(
+        True,
+        description="Home and EKF origin at the boot position (as ArduPilot), else the reference.",
+    )
+    ready_after_s: float = Field(
+        2.0,
+        ge=0.0,
+        description=(
+            "Seconds after start with no position estimate (lat = lon = 0, no home, not armable, "
+            "'PreArm: Need Position Estimate'); ArduCopter needs ~40 s."
+        ),
+    )
+    speed_limit_m_s: float = Field(
+        10.0, gt=0.0, description="Initial WPNAV_SPEED / WP_SPD, m/s (ArduCopter default 10)."
+    )
+    accel_limit_m_s2: float = Field(
+        2.5, gt=0.0, description="Initial WPNAV_ACCEL / WP_ACC, m/s² (ArduCopter default 2.5)."
+    )
+    gps_cep_m: float = Field(
+        0.0, ge=0.0, description="GPS position error, circular error probable, m (0 = perfect)."
+    )
+    wind_gust_m_s: float = Field(
+        0.0, ge=0.0, description="Standard deviation of the wind gust velocity per axis, m/s."
+    )
+    seed: int = Field(0, description="Seed of the GPS-error and gust random generator.")
+    battery_drain_percent_per_min: float = Field(
+        2.0, ge=0.0, description="Battery drain while armed, % of capacity per minute."
+    )
+    battery_start_percent: float = Field(
+        100.0, ge=0.0, le=100.0, description="Battery charge at boot, %."
+    )
+    rate_hz: float = Field(
+        100.0, ge=10.0, le=400.0, description="Physics/control loop rate, Hz (real time)."
+    )
+    position_rate_hz: float = Field(
+        10.0,
+        ge=0.0,
+        le=100.0,
+        description=(
+            "Initial stream rate of GLOBAL_POSITION_INT and LOCAL_POSITION_NED, Hz (as if SRn_ "
+            "params were set; 0 = silent until SET_MESSAGE_INTERVAL, like a stock ArduPilot)."
+        ),
+    )
+    status_rate_hz: float = Field(
+        2.0,
+        ge=0.0,
+        le=50.0,
+        description=(
+            "Initial rate of SYS_STATUS, EXTENDED_SYS_STATE, BATTERY_STATUS, GPS_RAW_INT and "
+            "ATTITUDE, Hz (0 = only on request)."
+        ),
+    )
+    param_generation: Literal["both", "4.6", "4.7"] = Field(
+        "both",
+        description=(
+            "Which parameter names exist: 4.6 (WPNAV_SPEED cm/s, RTL_ALT cm, SYSID_THISMAV), "
+            "4.7 (adds WP_SPD m/s, RTL_ALT_M, MAV_SYSID, drops SYSID_THISMAV), or both."
+        ),
+    )
+
+    @model_validator(mode="after")
+    def _finite(self) -> SimulatorConfig:
+        for name, value in self.model_dump().items():
+            if isinstance(value, float) and not math.isfinite(value):
+                raise ValueError(f"SimulatorConfig.{name} must be finite, got {value!r}")
+        return self
+
+    @property
+    def mavsdk_url(self) -> str:
+        """The MAVSDK connection URL that receives this simulator."""
+        return f"udpin://{self.udp_host}:{self.udp_port}"
