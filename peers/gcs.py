@@ -466,6 +466,9 @@ def _load_settings(args: argparse.Namespace) -> GcsSettings:
     zenoh_data = dict(data.get("zenoh") or {})
     if args.connect:
         zenoh_data["connect_endpoints"] = args.connect
+        # A one-shot tool must fail loudly rather than report an empty fleet.
+        zenoh_data.setdefault("exit_on_failure", True)
+        zenoh_data.setdefault("connect_timeout_ms", 3000)
     if args.listen:
         zenoh_data["listen_endpoints"] = args.listen
     if args.mode:
@@ -594,20 +597,20 @@ async def _run_async(args: argparse.Namespace, settings: GcsSettings) -> int:
     assert main_task is not None
     with contextlib.suppress(NotImplementedError, RuntimeError):
         loop.add_signal_handler(signal.SIGTERM, main_task.cancel)
+    goal = None
+    obstacles = None
+    if args.verb == "start" and args.goal:
+        goal = GeoGoal(lat_deg=args.goal[0], lon_deg=args.goal[1], alt_rel_m=args.goal[2])
+    elif args.verb == "goal":
+        goal = GeoGoal(lat_deg=args.lat_deg, lon_deg=args.lon_deg, alt_rel_m=args.alt_rel_m)
+    elif args.verb == "obstacles":
+        obstacles = _load_obstacles(args.file)  # before connecting: bad files fail fast
+    targets: Literal["all"] | list[str] = (
+        "all" if args.targets == "all" else [t for t in args.targets.split(",") if t]
+    )
     async with _make_client(settings) as client:
         if args.verb == "status":
             return await _run_status(client, args)
-        targets: Literal["all"] | list[str] = (
-            "all" if args.targets == "all" else [t for t in args.targets.split(",") if t]
-        )
-        goal = None
-        obstacles = None
-        if args.verb == "start" and args.goal:
-            goal = GeoGoal(lat_deg=args.goal[0], lon_deg=args.goal[1], alt_rel_m=args.goal[2])
-        elif args.verb == "goal":
-            goal = GeoGoal(lat_deg=args.lat_deg, lon_deg=args.lon_deg, alt_rel_m=args.alt_rel_m)
-        elif args.verb == "obstacles":
-            obstacles = _load_obstacles(args.file)
         if targets == "all":
             # Give the liveliness history a moment so "all" knows whom to expect.
             await asyncio.sleep(0.2)
