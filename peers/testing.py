@@ -234,7 +234,9 @@ def _main(argv: Sequence[str] | None = None) -> int:
     drone.add_argument("--duration-s", type=float, default=None)
     args = parser.parse_args(argv)
     logging.basicConfig(
-        stream=sys.stderr, level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+        stream=sys.stderr,
+        level=logging.INFO,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
     zenoh = ZenohConfig(
         listen_endpoints=args.listen,

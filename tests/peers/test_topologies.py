@@ -105,7 +105,9 @@ async def test_sigterm_closes_a_drone_process_cleanly(gcs_keys: Keys, port: int)
                 child.join(5.0)
 
 
-def _spawn_test_drone(uav_id: str, listen: int, connect: list[int], keys: Keys) -> subprocess.Popen[str]:
+def _spawn_test_drone(
+    uav_id: str, listen: int, connect: list[int], keys: Keys
+) -> subprocess.Popen[str]:
     argv = [sys.executable, "-m", "peers.testing", "drone", "--fleet", FLEET, "--uav-id", uav_id,
             "--listen", f"tcp/127.0.0.1:{listen}",
             "--public-key", str(keys.public_path),
@@ -121,7 +123,8 @@ def _gcs(keys: Keys, ports: list[int], *args: str) -> subprocess.CompletedProces
             "--key", str(keys.private_path), "--counter-file", str(keys.counter_dir / "cli.ctr")]
     for port in ports:
         argv += ["--connect", f"tcp/127.0.0.1:{port}"]
-    return subprocess.run([*argv, *args], cwd=REPO, capture_output=True, text=True, timeout=60)
+    return subprocess.run([*argv, *args], cwd=REPO, capture_output=True, text=True, timeout=60,
+                          check=False)
 
 
 @pytest.fixture
@@ -206,7 +209,8 @@ def test_make_certs_cli(tmp_path: Path) -> None:
     """`mapof-gcs make-certs DIR --gcs gcs --drones uav1,uav2` writes the fleet material."""
     done = subprocess.run(
         [sys.executable, "-m", "peers.gcs", "make-certs", str(tmp_path / "m"), "--gcs", "gcs",
-         "--drones", "uav1,uav2"], cwd=REPO, capture_output=True, text=True, timeout=60)
+         "--drones", "uav1,uav2"], cwd=REPO, capture_output=True, text=True, timeout=60,
+                          check=False)
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "m" / "uav2.pem").is_file()
     assert (tmp_path / "m" / "gcs-command.pub.pem").is_file()
