@@ -119,11 +119,15 @@ class MissionService:
     ) -> None:
         self.config = config
         self.vehicle = vehicle
-        self.peer_table = peer_table or PeerTable(
+        self.peer_table = (
+            peer_table
+            if peer_table is not None
+            else PeerTable(
             config.fleet,
             config.uav_id,
             stale_after_s=config.peer_stale_after_s,
             forget_after_s=config.peer_forget_after_s,
+            )
         )
         self._clock = clock
         self._wall_clock = wall_clock
