@@ -17,6 +17,7 @@ from typing import Protocol, cast
 COMMANDS: tuple[tuple[str, str], ...] = (
     ("simulate", "simulate"),
     ("health", "health"),
+    ("sim-vehicle", "sim_vehicle"),
 )
 
 
