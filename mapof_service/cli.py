@@ -18,6 +18,10 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("simulate", "simulate"),
     ("health", "health"),
     ("sim-vehicle", "sim_vehicle"),
+    ("run", "run"),
+    ("check-config", "check_config"),
+    ("schema", "schema"),
+    ("plot", "plot"),
 )
 
 

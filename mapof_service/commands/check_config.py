@@ -1,0 +1,93 @@
+"""``mapof-service check-config FILE``: validate a config; every error with its path and value."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from pydantic import ValidationError
+
+    from mapof_service.config import ServiceConfig
+
+HELP = "Validate a service config: print every error (field path, value) or a summary."
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the command's arguments."""
+    parser.add_argument("file", type=Path, help="service YAML config")
+
+
+def _shown(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def format_errors(path: Path, error: ValidationError) -> str:
+    """One line per error: ``FILE: field.path: message (value: ...)``."""
+    lines = [f"{path}: {error.error_count()} error(s)"]
+    for item in error.errors(include_url=False):
+        location = ".".join(str(part) for part in item["loc"]) or "(config)"
+        message = item["msg"]
+        if item["type"] == "missing":
+            lines.append(f"  {location}: {message}")
+        elif location == "(config)":
+            lines.append(f"  {location}: {message}")
+        else:
+            lines.append(f"  {location}: {message} (value: {_shown(item.get('input'))})")
+    return "\n".join(lines)
+
+
+def summary(config: ServiceConfig) -> str:
+    """A short human summary of a valid config."""
+    from mapof_service.config import largest_safe_speed_m_s, latency_budget_s
+
+    goal = config.goal
+    goal_text = "none (from the start command)"
+    if goal is not None:
+        goal_text = (f"({goal.x_m}, {goal.y_m}) m" if goal.is_local
+                     else f"({goal.lat_deg}, {goal.lon_deg}) deg")
+    c, f = config.control, config.failsafe
+    return "\n".join([
+        f"ok: {config.fleet}/{config.uav_id}, fcu {config.fcu.kind} {config.fcu.url}",
+        f"  origin ({config.origin.lat_deg}, {config.origin.lon_deg}), "
+        f"altitude {config.flight.altitude_m} m, goal {goal_text}, "
+        f"{len(config.obstacles)} static obstacle(s)",
+        f"  mapof r_m {config.mapof.r_m} m, r_d {config.mapof.r_d} m; control {c.rate_hz:g} Hz, "
+        f"output {c.output_mode}, max speed {c.max_speed_m_s} m/s "
+        f"(largest safe {largest_safe_speed_m_s(config):.2f} m/s, latency budget "
+        f"{latency_budget_s(config):.2f} s)",
+        f"  failsafes: gcs lost {f.gcs_lost_action} after {f.gcs_lost_grace_s} s, stuck "
+        f"{f.stuck_time_s} s, geofence {f.geofence_max_distance_m} m/{f.geofence_max_altitude_m} "
+        f"m → {f.geofence_action}, battery ≤{f.low_battery_percent} % → rtl, shutdown "
+        f"{f.shutdown_action}, RTL altitude {f.rtl_altitude_effective_m} m",
+        f"  zenoh {config.zenoh.mode}, listen {config.zenoh.listen_endpoints}, connect "
+        f"{config.zenoh.connect_endpoints}; signing "
+        f"{'OFF (insecure)' if config.signing.insecure else 'on'}",
+    ])
+
+
+def run(args: argparse.Namespace) -> int:
+    """Exit 0 with a summary, 2 with every error."""
+    import sys
+    import warnings
+
+    from pydantic import ValidationError
+
+    from mapof_service.config import ConfigFileError, load_config
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            config = load_config(args.file)
+        except ConfigFileError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except ValidationError as exc:
+            print(format_errors(args.file, exc), file=sys.stderr)
+            return 2
+    print(summary(config))
+    for warning in caught:
+        print(f"  warning: {warning.message}")
+    return 0

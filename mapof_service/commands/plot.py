@@ -1,0 +1,89 @@
+"""``mapof-service plot LOG.jsonl -o out.png``: the flown path like the paper's Figs. 5-6."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+HELP = "Plot a flight log: path, obstacles with r_m/r_d circles, peers, region switch points."
+
+_REGION_COLOURS = {1: "tab:blue", 2: "tab:orange", 3: "tab:green", 4: "tab:red"}
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the command's arguments."""
+    parser.add_argument("log", type=Path, help="flight recorder JSONL file")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="PNG to write")
+    parser.add_argument("--title", help="figure title (default: the log's name)")
+
+
+def plot_log(records: list[dict[str, Any]], output: Path, title: str) -> int:
+    """Draw ``records`` into ``output``; return the number of ticks drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
+
+    header = next((r for r in records if r.get("type") == "mission"), None)
+    ticks = [r for r in records if r.get("type") == "tick" and r.get("x_m") is not None]
+    if not ticks:
+        raise ValueError("the log holds no tick records")
+    figure, axes = plt.subplots(figsize=(8, 6))
+    xs = [t["x_m"] for t in ticks]
+    ys = [t["y_m"] for t in ticks]
+    axes.plot(xs, ys, "-", color="black", linewidth=1.2, label="flown path")
+    previous = None
+    labelled: set[int] = set()
+    for tick in ticks:
+        sigma = tick.get("sigma")
+        if sigma is not None and previous is not None and sigma != previous:
+            axes.plot(tick["x_m"], tick["y_m"], "o", color=_REGION_COLOURS.get(sigma, "grey"),
+                      markersize=5,
+                      label=None if sigma in labelled else f"switch to σ={sigma}")
+            labelled.add(sigma)
+        if sigma is not None:
+            previous = sigma
+    axes.plot(xs[0], ys[0], "s", color="tab:purple", label="start")
+    if header is not None:
+        r_m, r_d = float(header["r_m"]), float(header["r_d"])
+        for index, (ox, oy, radius) in enumerate(header.get("obstacles") or []):
+            axes.plot(ox, oy, "x", color="tab:red", label="obstacle" if index == 0 else None)
+            axes.add_patch(Circle((ox, oy), r_m + radius, fill=False, color="tab:red",
+                                  linestyle="-", label="r_m" if index == 0 else None))
+            axes.add_patch(Circle((ox, oy), r_d + radius, fill=False, color="tab:red",
+                                  linestyle="--", label="r_d" if index == 0 else None))
+        goal = header.get("goal")
+        if goal:
+            axes.plot(goal[0], goal[1], "*", color="tab:olive", markersize=14, label="goal")
+    peer_points = [(p[0], p[1]) for t in ticks for p in t.get("peers") or []]
+    if peer_points:
+        axes.plot([p[0] for p in peer_points], [p[1] for p in peer_points], ".",
+                  color="tab:gray", markersize=2, label="peers")
+    axes.set_xlabel("east (m)")
+    axes.set_ylabel("north (m)")
+    axes.set_aspect("equal", adjustable="datalim")
+    axes.grid(True, linewidth=0.3)
+    axes.legend(loc="best", fontsize=8)
+    axes.set_title(title)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(output, dpi=120, bbox_inches="tight")
+    plt.close(figure)
+    return len(ticks)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Exit 0 after writing the PNG, 2 on an unreadable or empty log."""
+    import sys
+
+    from mapof_service.mission.recorder import read_records
+
+    try:
+        records = read_records(args.log)
+        count = plot_log(records, args.output, args.title or args.log.name)
+    except (OSError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.output} ({count} ticks)")
+    return 0
