@@ -257,3 +257,84 @@ async def test_goto_and_emergency_hold_from_a_thread() -> None:
         await eventually(lambda: sim.snapshot().mode == "BRAKE", 3.0, "BRAKE")
         await eventually(lambda: sim.snapshot().horizontal_speed_m_s < 0.1, 10.0, "stopped")
         assert sim.snapshot().east_m - sim.config.start_east_m < 9.0  # it did not fly on
+
+
+# ---------------------------------------------------------------- the service dies (SIGKILL)
+
+# A stand-in for the service: configures the autopilot-side failsafe settings, takes off, streams
+# setpoints north at 2 m/s (velocity) or a target 4 m ahead (position: v_max 2 m/s × lookahead
+# 2 s), says STREAMING and keeps the stream up until it is killed.
+_SERVICE_CHILD = r"""
+import asyncio, sys
+import pymap3d
+from mapof_service.vehicle.mavsdk_vehicle import MavsdkVehicle
+from mapof_service.vehicle.protocol import PositionSetpoint, VelocitySetpoint
+
+async def main(url: str, mode: str) -> None:
+    v = MavsdkVehicle(url)
+    await v.connect(10.0)
+    await v.wait_ready(15.0)
+    await v.configure_autopilot(max_speed_m_s=2.0, guided_timeout_s=1.0, rtl_altitude_m=5.0)
+    await v.set_guided()
+    await v.arm()
+    await v.takeoff(3.0)
+    while v.telemetry().alt_rel_m < 2.7:
+        await asyncio.sleep(0.05)
+    heading = v.telemetry().heading_deg
+    for tick in range(1000):
+        t = v.telemetry()
+        if mode == "velocity":
+            setpoint = VelocitySetpoint(2.0, 0.0, 0.0, heading)
+        else:
+            lat, lon, _ = pymap3d.enu2geodetic(0.0, 4.0, 0.0, t.lat_deg, t.lon_deg, 0.0)
+            setpoint = PositionSetpoint(float(lat), float(lon), 3.0, heading)
+        await v.send_setpoint(setpoint)
+        if tick == 30:
+            print("STREAMING", flush=True)
+        await asyncio.sleep(0.1)
+
+asyncio.run(main(sys.argv[1], sys.argv[2]))
+"""
+
+
+@pytest.mark.parametrize(("mode", "max_travel_m"), [("velocity", 3.3), ("position", 4.5)])
+async def test_after_sigkill_the_autopilot_stops_by_itself(mode: str, max_travel_m: float) -> None:
+    """After the service is SIGKILLed mid-stream, the copter stops within the bound per mode.
+
+    Velocity: GUID_TIMEOUT (set to 1 s by configure_autopilot) ends the target: travel ≤
+    v·T + v²/(2a) = 2·1 + 4/5 = 2.8 m (+0.5 m margin); with ArduCopter's default 3 s it would be
+    6.8 m. Position: the last target (≤ 4 m ahead) is flown to and held, GUIDED, for ever.
+    """
+    import os
+    import signal
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[2]
+    async with running_simulator(ready_after_s=1.0) as sim:
+        env = dict(os.environ, PYTHONPATH=str(repo))
+        child = await asyncio.create_subprocess_exec(
+            sys.executable, "-c", _SERVICE_CHILD, sim.mavsdk_url, mode,
+            cwd=repo, env=env, stdout=asyncio.subprocess.PIPE,
+        )
+        try:
+            assert child.stdout is not None
+            line = await asyncio.wait_for(child.stdout.readline(), 45.0)
+            assert line.strip() == b"STREAMING", line
+            at_kill = sim.snapshot()
+            assert at_kill.velocity_north_m_s > 1.0  # flying north when killed
+            child.send_signal(signal.SIGKILL)
+            await asyncio.wait_for(child.wait(), 10.0)
+        finally:
+            if child.returncode is None:
+                child.kill()
+                await child.wait()
+        await eventually(lambda: sim.snapshot().horizontal_speed_m_s < 0.05, 20.0, "stopped")
+        stopped = sim.snapshot()
+        travel_m = horizontal_m(stopped, at_kill)
+        assert travel_m <= max_travel_m, f"{mode}: flew {travel_m:.2f} m after the kill"
+        assert stopped.mode == "GUIDED" and stopped.armed and not stopped.landed
+        timeouts = stopped.counters.get("guided_velocity_timeouts", 0)
+        assert (timeouts >= 1) if mode == "velocity" else (timeouts == 0)
+        await asyncio.sleep(1.0)  # and it stays put
+        assert horizontal_m(sim.snapshot(), stopped) < 0.1
