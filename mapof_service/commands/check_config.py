@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -10,6 +11,10 @@ if TYPE_CHECKING:
     from pydantic import ValidationError
 
     from mapof_service.config import ServiceConfig
+
+_FIELD_FIRST = re.compile(
+    r"^(?:Value error, )?(?P<field>[a-z_]+(?:\.[a-z_0-9]+)+) = (?P<value>\S+)"
+)
 
 HELP = "Validate a service config: print every error (field path, value) or a summary."
 
@@ -28,11 +33,17 @@ def format_errors(path: Path, error: ValidationError) -> str:
     """One line per error: ``FILE: field.path: message (value: ...)``."""
     lines = [f"{path}: {error.error_count()} error(s)"]
     for item in error.errors(include_url=False):
-        location = ".".join(str(part) for part in item["loc"]) or "(config)"
+        location = ".".join(str(part) for part in item["loc"])
         message = item["msg"]
-        if item["type"] == "missing":
-            lines.append(f"  {location}: {message}")
-        elif location == "(config)":
+        if not location:
+            # Whole-config checks name their field first: "control.max_speed_m_s = 4.0 m/s ...".
+            match = _FIELD_FIRST.match(message)
+            if match is None:
+                lines.append(f"  (config): {message}")
+                continue
+            location, value = match.group("field"), match.group("value")
+            lines.append(f"  {location}: {message.removeprefix('Value error, ')} (value: {value})")
+        elif item["type"] == "missing":
             lines.append(f"  {location}: {message}")
         else:
             lines.append(f"  {location}: {message} (value: {_shown(item.get('input'))})")

@@ -167,10 +167,9 @@ async def test_service_killed_copter_stops_by_itself(fleet: Fleet, output_mode: 
     assert _speed(drone.vehicle) < 0.1
     travelled = math.dist(killed_at, drone.position())
     v_max = 1.5
-    if output_mode == "velocity":
-        bound = v_max * 0.5 + v_max * 0.2  # GUID_TIMEOUT plus the damping time constant m/k_d
-    else:
-        bound = v_max * 1.0  # the target is never farther than v_max × lookahead
+    # velocity: GUID_TIMEOUT plus the damping time constant m/k_d; position: the target is
+    # never farther than v_max × lookahead.
+    bound = v_max * (0.5 + 0.2) if output_mode == "velocity" else v_max * 1.0
     assert travelled <= bound + 0.1, (travelled, bound)
     await drone.vehicle.close()
 

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
 
 from mapof_service.mission.recorder import read_records
 from peers.wire import CommandVerb, MissionState
-from tests.mission.conftest import Fleet, geo_goal, wait_state
+from tests.mission.conftest import Fleet, wait_state
 
 S = MissionState
 
@@ -26,7 +27,7 @@ async def test_start_takeoff_avoid_arrive(fleet: Fleet) -> None:
     while drone.state == S.AVOIDING:
         x, y = drone.position()
         min_clearance = min(min_clearance, math.hypot(x - 6.0, y))
-        await __import__("asyncio").sleep(0.02)
+        await asyncio.sleep(0.02)
     assert drone.state == S.ARRIVED, drone.service.reason
     x, y = drone.position()
     assert math.hypot(x - 12.0, y - 0.3) < 0.8
@@ -39,5 +40,6 @@ async def test_start_takeoff_avoid_arrive(fleet: Fleet) -> None:
     records = read_records(log)
     ticks = [r for r in records if r["type"] == "tick"]
     assert records[0]["type"] == "mission"
-    assert {t["sigma"] for t in ticks if t["sigma"]} >= {1, 2} or {1, 3} <= {t["sigma"] for t in ticks if t["sigma"]}
+    regions = {t["sigma"] for t in ticks if t["sigma"]}
+    assert 1 in regions and regions & {2, 3}, regions
     assert all("period_error_ms" in t and "nearest" in t for t in ticks)
