@@ -9,8 +9,12 @@ from __future__ import annotations
 
 import asyncio
 import math
+import os
+import signal
+import sys
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
+from pathlib import Path
 from typing import Any
 
 import pymap3d
@@ -30,6 +34,8 @@ from mapof_service.vehicle.sim import CopterSimulator, SimulatorSnapshot
 from mapof_service.vehicle.sim.testing import running_simulator
 
 pytestmark = pytest.mark.timeout(90)
+
+_REPO = Path(__file__).resolve().parents[2]
 
 
 @asynccontextmanager
@@ -115,8 +121,10 @@ async def test_connect_and_wait_ready_waits_out_the_not_ready_period() -> None:
 
 @pytest.mark.parametrize(
     ("generation", "speed", "rtl"),
-    [("4.7", ("WP_SPD", 2.5), ("RTL_ALT_M", 17.0)),
-     ("4.6", ("WPNAV_SPEED", 250.0), ("RTL_ALT", 1700.0))],
+    [
+        ("4.7", ("WP_SPD", 2.5), ("RTL_ALT_M", 17.0)),
+        ("4.6", ("WPNAV_SPEED", 250.0), ("RTL_ALT", 1700.0)),
+    ],
 )
 async def test_configure_autopilot_both_generations(
     generation: str, speed: tuple[str, float], rtl: tuple[str, float]
@@ -235,8 +243,13 @@ async def test_position_setpoints_pilot_mode_change_and_rtl() -> None:
         await eventually(lambda: vehicle.telemetry().mode is FlightMode.RTL, 3.0, "RTL seen")
         assert sim.snapshot().mode == "RTL"
         await eventually(
-            lambda: math.hypot(sim.snapshot().east_m - sim.config.start_east_m,
-                               sim.snapshot().north_m - sim.config.start_north_m) < 1.0,
+            lambda: (
+                math.hypot(
+                    sim.snapshot().east_m - sim.config.start_east_m,
+                    sim.snapshot().north_m - sim.config.start_north_m,
+                )
+                < 1.0
+            ),
             30.0,
             "back over home",
         )
@@ -305,17 +318,18 @@ async def test_after_sigkill_the_autopilot_stops_by_itself(mode: str, max_travel
     v·T + v²/(2a) = 2·1 + 4/5 = 2.8 m (+0.5 m margin); with ArduCopter's default 3 s it would be
     6.8 m. Position: the last target (≤ 4 m ahead) is flown to and held, GUIDED, for ever.
     """
-    import os
-    import signal
-    import sys
-    from pathlib import Path
-
-    repo = Path(__file__).resolve().parents[2]
+    repo = _REPO
     async with running_simulator(ready_after_s=1.0) as sim:
         env = dict(os.environ, PYTHONPATH=str(repo))
         child = await asyncio.create_subprocess_exec(
-            sys.executable, "-c", _SERVICE_CHILD, sim.mavsdk_url, mode,
-            cwd=repo, env=env, stdout=asyncio.subprocess.PIPE,
+            sys.executable,
+            "-c",
+            _SERVICE_CHILD,
+            sim.mavsdk_url,
+            mode,
+            cwd=repo,
+            env=env,
+            stdout=asyncio.subprocess.PIPE,
         )
         try:
             assert child.stdout is not None

@@ -152,8 +152,14 @@ class Fakes:
             self.armed = armed
         number = mavsdk_modes.COPTER_MODE_NUMBERS[self.mode]
         body = fields or json.dumps(
-            {"type": 2, "autopilot": 3, "base_mode": 1 | (128 if self.armed else 0),
-             "custom_mode": number, "system_status": 4, "mavlink_version": 3}
+            {
+                "type": 2,
+                "autopilot": 3,
+                "base_mode": 1 | (128 if self.armed else 0),
+                "custom_mode": number,
+                "system_status": 4,
+                "mavlink_version": 3,
+            }
         )
         self.mav.push("HEARTBEAT", MavlinkMessage("HEARTBEAT", system_id, component_id, 0, 0, body))
         self.tel.push("flight_mode", MAVSDK_VIEW.get(self.mode, MavsdkFlightMode.UNKNOWN))
@@ -179,9 +185,14 @@ def make_fakes() -> Fakes:
     telemetry_sync.home.return_value = HomePosition(0, float("nan"), float("nan"), float("nan"))
     destroy = MagicMock()
     for name, mock in {
-        "action": action, "offboard": offboard, "param": param,
-        "mavlink_direct": mavlink_direct, "telemetry_rates": telemetry_rates,
-        "offboard_sync": offboard_sync, "action_sync": action_sync, "destroy": destroy,
+        "action": action,
+        "offboard": offboard,
+        "param": param,
+        "mavlink_direct": mavlink_direct,
+        "telemetry_rates": telemetry_rates,
+        "offboard_sync": offboard_sync,
+        "action_sync": action_sync,
+        "destroy": destroy,
     }.items():
         manager.attach_mock(mock, name)
     link = MavsdkLink(
@@ -200,8 +211,23 @@ def make_fakes() -> Fakes:
         telemetry_rates=telemetry_rates,
         destroy=destroy,
     )
-    fakes = Fakes(link, tel, mav, conn, manager, action, offboard, param, mavlink_direct,
-                  telemetry_rates, offboard_sync, action_sync, telemetry_sync, destroy, FakeClock())
+    fakes = Fakes(
+        link,
+        tel,
+        mav,
+        conn,
+        manager,
+        action,
+        offboard,
+        param,
+        mavlink_direct,
+        telemetry_rates,
+        offboard_sync,
+        action_sync,
+        telemetry_sync,
+        destroy,
+        FakeClock(),
+    )
 
     # The autopilot side of DO_SET_MODE: accept, then the next heartbeat shows the new mode.
     async def send_command(message: MavlinkMessage) -> MavlinkMessage:
@@ -363,8 +389,9 @@ async def test_exact_mode_from_heartbeat(
 
 async def test_unnamed_custom_mode_is_other(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
     """An ArduCopter mode we do not name (e.g. 21 SMART_RTL) reads OTHER."""
-    fakes.heartbeat(fields=json.dumps({"type": 2, "autopilot": 3, "base_mode": 1,
-                                       "custom_mode": 21}))
+    fakes.heartbeat(
+        fields=json.dumps({"type": 2, "autopilot": 3, "base_mode": 1, "custom_mode": 21})
+    )
     await settle()
     assert vehicle.telemetry().mode is FlightMode.OTHER
 
@@ -393,6 +420,7 @@ async def test_bad_heartbeat_dropped_and_counted(
 
 async def test_mavsdk_mode_is_fallback_before_first_heartbeat(fakes: Fakes) -> None:
     """Until an autopilot HEARTBEAT is seen, MAVSDK's mode is used (HOLD → BRAKE, the safe read)."""
+
     async def opener(*_args: Any) -> MavsdkLink:
         return fakes.link
 
@@ -536,8 +564,11 @@ async def test_arm_sets_guided_before_arm(vehicle: MavsdkVehicle, fakes: Fakes) 
     """From STABILIZE, arm() first switches to GUIDED (DO_SET_MODE), then calls MAVSDK arm()."""
     fakes.manager.reset_mock()
     await vehicle.arm()
-    names = [c[0] for c in fakes.manager.mock_calls if c[0] in {"mavlink_direct.send_command",
-                                                              "action.arm"}]
+    names = [
+        c[0]
+        for c in fakes.manager.mock_calls
+        if c[0] in {"mavlink_direct.send_command", "action.arm"}
+    ]
     assert names == ["mavlink_direct.send_command", "action.arm"]
     assert vehicle.telemetry().armed is True
 
@@ -667,8 +698,11 @@ async def test_velocity_setpoint_then_start(vehicle: MavsdkVehicle, fakes: Fakes
     """The first velocity setpoint is set, then offboard started (set before start, notes §2)."""
     await _guided_in_air(fakes)
     await vehicle.send_setpoint(VelocitySetpoint(1.0, 2.0, 0.0, 90.0))
-    names = [c[0] for c in fakes.manager.mock_calls
-             if c[0] in {"offboard_sync.set_velocity_ned", "offboard.start"}]
+    names = [
+        c[0]
+        for c in fakes.manager.mock_calls
+        if c[0] in {"offboard_sync.set_velocity_ned", "offboard.start"}
+    ]
     assert names == ["offboard_sync.set_velocity_ned", "offboard.start"]
     sent = fakes.offboard_sync.set_velocity_ned.call_args.args[0]
     assert (sent.north_m_s, sent.east_m_s, sent.down_m_s, sent.yaw_deg) == (1.0, 2.0, 0.0, 90.0)
@@ -747,8 +781,9 @@ async def test_goto_stops_offboard_stream_first(vehicle: MavsdkVehicle, fakes: F
     await _guided_in_air(fakes)
     await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
     await vehicle.send_setpoint(GotoSetpoint(47.4, 8.5, HOME[2] + 5.0, 90.0))
-    names = [c[0] for c in fakes.manager.mock_calls
-             if c[0] in {"offboard.stop", "action.goto_location"}]
+    names = [
+        c[0] for c in fakes.manager.mock_calls if c[0] in {"offboard.stop", "action.goto_location"}
+    ]
     assert names == ["offboard.stop", "action.goto_location"]
 
 
@@ -762,8 +797,11 @@ async def test_hold_zeroes_velocity_then_stops_offboard(
     await _guided_in_air(fakes)
     await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0))
     await vehicle.hold()
-    tail = [c for c in fakes.manager.mock_calls
-            if c[0] in {"offboard_sync.set_velocity_ned", "offboard.stop", "action.hold"}][-2:]
+    tail = [
+        c
+        for c in fakes.manager.mock_calls
+        if c[0] in {"offboard_sync.set_velocity_ned", "offboard.stop", "action.hold"}
+    ][-2:]
     assert [c[0] for c in tail] == ["offboard_sync.set_velocity_ned", "offboard.stop"]
     zero = tail[0].args[0]
     assert (zero.north_m_s, zero.east_m_s, zero.down_m_s, zero.yaw_deg) == (0.0, 0.0, 0.0, 90.0)
@@ -774,8 +812,11 @@ async def test_hold_without_stream_zeroes_then_stops(vehicle: MavsdkVehicle, fak
     """hold() with no stream: the zero setpoint starts MAVSDK's stream, offboard.stop ends it."""
     await _guided_in_air(fakes)
     await vehicle.hold()
-    names = [c[0] for c in fakes.manager.mock_calls
-             if c[0] in {"offboard_sync.set_velocity_ned", "offboard.stop", "action.hold"}]
+    names = [
+        c[0]
+        for c in fakes.manager.mock_calls
+        if c[0] in {"offboard_sync.set_velocity_ned", "offboard.stop", "action.hold"}
+    ]
     assert names == ["offboard_sync.set_velocity_ned", "offboard.stop"]
 
 
@@ -818,8 +859,11 @@ async def test_land_and_rtl_zero_stream_first(
     await _guided_in_air(fakes)
     await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0))
     await getattr(vehicle, verb)()
-    names = [c[0] for c in fakes.manager.mock_calls
-             if c[0] in {"offboard_sync.set_velocity_ned", f"action.{method}"}][-2:]
+    names = [
+        c[0]
+        for c in fakes.manager.mock_calls
+        if c[0] in {"offboard_sync.set_velocity_ned", f"action.{method}"}
+    ][-2:]
     assert names == ["offboard_sync.set_velocity_ned", f"action.{method}"]
     assert fakes.offboard_sync.set_velocity_ned.call_args.args[0].north_m_s == 0.0
 
@@ -878,6 +922,7 @@ async def test_emergency_hold_before_connect_is_link_lost() -> None:
 
 async def test_close_stops_streams_and_destroys(fakes: Fakes) -> None:
     """close() zeroes an active stream, closes every subscription and destroys MAVSDK once."""
+
     async def opener(*_args: Any) -> MavsdkLink:
         return fakes.link
 
@@ -937,12 +982,16 @@ class FakeParams:
 
 async def test_configure_autopilot_new_names(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
     """On ArduPilot 4.7 names, WP_SPD (m/s), GUID_TIMEOUT (s), RTL_ALT_M (m) are written."""
-    store = FakeParams({"WP_SPD": (False, 10.0), "GUID_TIMEOUT": (False, 3.0),
-                        "RTL_ALT_M": (False, 15.0)})
+    store = FakeParams(
+        {"WP_SPD": (False, 10.0), "GUID_TIMEOUT": (False, 3.0), "RTL_ALT_M": (False, 15.0)}
+    )
     store.attach(fakes.param)
     await vehicle.configure_autopilot(max_speed_m_s=2.5, guided_timeout_s=1.0, rtl_altitude_m=22.0)
-    assert store.params == {"WP_SPD": (False, 2.5), "GUID_TIMEOUT": (False, 1.0),
-                            "RTL_ALT_M": (False, 22.0)}
+    assert store.params == {
+        "WP_SPD": (False, 2.5),
+        "GUID_TIMEOUT": (False, 1.0),
+        "RTL_ALT_M": (False, 22.0),
+    }
 
 
 @pytest.mark.parametrize("absent", ["DOES_NOT_EXIST", "TIMEOUT"])
@@ -950,24 +999,31 @@ async def test_configure_autopilot_falls_back_to_old_names(
     vehicle: MavsdkVehicle, fakes: Fakes, absent: str
 ) -> None:
     """Without the new names, WPNAV_SPEED (cm/s float) and RTL_ALT (cm, integer) are written."""
-    store = FakeParams({"WPNAV_SPEED": (False, 1000.0), "GUID_TIMEOUT": (False, 3.0),
-                        "RTL_ALT": (True, 1500.0)}, absent=absent)
+    store = FakeParams(
+        {"WPNAV_SPEED": (False, 1000.0), "GUID_TIMEOUT": (False, 3.0), "RTL_ALT": (True, 1500.0)},
+        absent=absent,
+    )
     store.attach(fakes.param)
     await vehicle.configure_autopilot(max_speed_m_s=2.5, guided_timeout_s=1.0, rtl_altitude_m=22.0)
-    assert store.params == {"WPNAV_SPEED": (False, 250.0), "GUID_TIMEOUT": (False, 1.0),
-                            "RTL_ALT": (True, 2200.0)}
+    assert store.params == {
+        "WPNAV_SPEED": (False, 250.0),
+        "GUID_TIMEOUT": (False, 1.0),
+        "RTL_ALT": (True, 2200.0),
+    }
     fakes.param.set_param_int.assert_awaited_once_with("RTL_ALT", 2200)
 
 
 async def test_configure_autopilot_readback_mismatch(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
     """A value that does not read back raises VehicleError READBACK_MISMATCH naming the param."""
-    store = FakeParams({"WP_SPD": (False, 10.0), "GUID_TIMEOUT": (False, 3.0),
-                        "RTL_ALT_M": (False, 15.0)})
+    store = FakeParams(
+        {"WP_SPD": (False, 10.0), "GUID_TIMEOUT": (False, 3.0), "RTL_ALT_M": (False, 15.0)}
+    )
     store.write_offset = 0.5
     store.attach(fakes.param)
     with pytest.raises(VehicleError) as err:
-        await vehicle.configure_autopilot(max_speed_m_s=2.5, guided_timeout_s=1.0,
-                                          rtl_altitude_m=22.0)
+        await vehicle.configure_autopilot(
+            max_speed_m_s=2.5, guided_timeout_s=1.0, rtl_altitude_m=22.0
+        )
     assert (err.value.action, err.value.result) == ("set_param(WP_SPD)", "READBACK_MISMATCH")
 
 
@@ -975,8 +1031,9 @@ async def test_configure_autopilot_no_name_exists(vehicle: MavsdkVehicle, fakes:
     """When neither generation's name exists the error names the setting and both params."""
     FakeParams({"GUID_TIMEOUT": (False, 3.0)}).attach(fakes.param)
     with pytest.raises(VehicleError) as err:
-        await vehicle.configure_autopilot(max_speed_m_s=2.5, guided_timeout_s=1.0,
-                                          rtl_altitude_m=22.0)
+        await vehicle.configure_autopilot(
+            max_speed_m_s=2.5, guided_timeout_s=1.0, rtl_altitude_m=22.0
+        )
     assert err.value.action == "configure_autopilot(max_speed_m_s)"
     assert "WP_SPD" in str(err.value) and "WPNAV_SPEED" in str(err.value)
 
@@ -987,8 +1044,9 @@ async def test_configure_autopilot_other_param_error_not_swallowed(
     """A param error other than 'absent' (e.g. READ_ONLY) is raised, not treated as fallback."""
     fakes.param.get_param_float.side_effect = ParamError(ParamResult.READ_ONLY, "get()", "WP_SPD")
     with pytest.raises(VehicleError) as err:
-        await vehicle.configure_autopilot(max_speed_m_s=2.5, guided_timeout_s=1.0,
-                                          rtl_altitude_m=22.0)
+        await vehicle.configure_autopilot(
+            max_speed_m_s=2.5, guided_timeout_s=1.0, rtl_altitude_m=22.0
+        )
     assert err.value.result == "READ_ONLY"
     fakes.param.set_param_float.assert_not_called()
 
@@ -996,8 +1054,9 @@ async def test_configure_autopilot_other_param_error_not_swallowed(
 async def test_configure_autopilot_validates_values(vehicle: MavsdkVehicle) -> None:
     """A non-positive setting is a ValueError naming the argument."""
     with pytest.raises(ValueError, match="guided_timeout_s"):
-        await vehicle.configure_autopilot(max_speed_m_s=2.0, guided_timeout_s=0.0,
-                                          rtl_altitude_m=20.0)
+        await vehicle.configure_autopilot(
+            max_speed_m_s=2.0, guided_timeout_s=0.0, rtl_altitude_m=20.0
+        )
 
 
 # ---------------------------------------------------------------- building blocks
@@ -1038,12 +1097,16 @@ def test_parse_heartbeat_and_errors() -> None:
 
 def test_set_mode_fields_armed_flag() -> None:
     """DO_SET_MODE param1 carries SAFETY_ARMED when armed; OTHER has no number."""
-    armed = json.loads(mavsdk_modes.set_mode_command_fields(
-        FlightMode.BRAKE, armed=True, target_system=3, target_component=1))
+    armed = json.loads(
+        mavsdk_modes.set_mode_command_fields(
+            FlightMode.BRAKE, armed=True, target_system=3, target_component=1
+        )
+    )
     assert (armed["param1"], armed["param2"], armed["target_system"]) == (129.0, 17.0, 3)
     with pytest.raises(ValueError, match="OTHER"):
-        mavsdk_modes.set_mode_command_fields(FlightMode.OTHER, armed=False, target_system=1,
-                                             target_component=1)
+        mavsdk_modes.set_mode_command_fields(
+            FlightMode.OTHER, armed=False, target_system=1, target_component=1
+        )
 
 
 def test_every_named_mode_round_trips() -> None:
