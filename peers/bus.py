@@ -21,6 +21,7 @@ import logging
 import time
 from collections import Counter
 from collections.abc import Awaitable, Callable
+from concurrent.futures import ThreadPoolExecutor
 from types import TracebackType
 from typing import Any, Self
 
@@ -123,7 +124,8 @@ class FleetBus:
         self._open_timeout_s = open_timeout_s
         self._close_timeout_s = close_timeout_s
 
-        self._verifier: CommandVerifier | None = None
+        self._verifier = self._make_verifier()
+        self._io_executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="bus-io")
         self._session: zn.Session | None = None
         self._publisher: zn.Publisher | None = None
         self._declared: list[Any] = []
@@ -137,6 +139,26 @@ class FleetBus:
         self.gcs_presence_changed_at_s: float | None = None
         """Monotonic time GCS presence last changed (``None`` = never seen a GCS token)."""
         self._last_reject_log_s: dict[str, float] = {}
+
+    def _make_verifier(self) -> CommandVerifier:
+        """Load the GCS key and the replay store now, so bad files fail at construction."""
+        public_key = None
+        if not self.signing.insecure:
+            assert self.signing.gcs_public_key_path is not None  # checked by SigningConfig
+            public_key = load_public_key(self.signing.gcs_public_key_path)
+        else:
+            _log.warning(
+                "FleetBus %s/%s: INSECURE command mode, signatures are not checked",
+                self.fleet, self.uav_id,
+            )
+        store = CounterStore(self.signing.counter_store_path if public_key is not None else None)
+        return CommandVerifier(
+            public_key,
+            store,
+            clock_skew_tolerance_s=self.signing.clock_skew_tolerance_s,
+            max_command_age_s=self.signing.max_command_age_s,
+            wall_clock=self._wall_clock,
+        )
 
     # ------------------------------------------------------------------ properties
 
@@ -171,23 +193,6 @@ class FleetBus:
 
     async def __aenter__(self) -> Self:
         loop = asyncio.get_running_loop()
-        public_key = None
-        if not self.signing.insecure:
-            assert self.signing.gcs_public_key_path is not None  # checked by SigningConfig
-            public_key = load_public_key(self.signing.gcs_public_key_path)
-        else:
-            _log.warning(
-                "FleetBus %s/%s: INSECURE command mode, signatures are not checked",
-                self.fleet, self.uav_id,
-            )
-        store = CounterStore(self.signing.counter_store_path if public_key is not None else None)
-        self._verifier = CommandVerifier(
-            public_key,
-            store,
-            clock_skew_tolerance_s=self.signing.clock_skew_tolerance_s,
-            max_command_age_s=self.signing.max_command_age_s,
-            wall_clock=self._wall_clock,
-        )
         self._telemetry = DropOldestInbox(loop, self._telemetry_queue_size, name="state")
         self._commands = DropOldestInbox(
             loop, self._command_queue_size, name="cmd", on_evicted=self._reject_evicted
@@ -274,6 +279,7 @@ class FleetBus:
                     declared.undeclare()
             self._declared = []
             await close_session(session, timeout_s=self._close_timeout_s)
+            self._io_executor.shutdown(wait=False)
             _log.info("FleetBus %s/%s closed; counters %s", self.fleet, self.uav_id, self.counters)
 
     # ------------------------------------------------------------------ publishing
@@ -411,7 +417,6 @@ class FleetBus:
     async def _process_command(self, payload: bytes) -> CommandAck:
         """Verify, then hand to the handler; always returns the ack to reply."""
         verifier = self._verifier
-        assert verifier is not None
         try:
             command, raw = verifier.parse(payload)
         except CommandRejected as rejection:
@@ -428,7 +433,10 @@ class FleetBus:
                 )
             verifier.check_time(command)
             verifier.check_counter(command)
-            await asyncio.to_thread(verifier.commit_counter, command)
+            # Own single thread: fsync must not wait behind (or starve) the default executor.
+            await asyncio.get_running_loop().run_in_executor(
+                self._io_executor, verifier.commit_counter, command
+            )
         except CommandRejected as rejection:
             return self._reject(command.command_id, rejection)
         if verifier.fingerprint == "insecure":

@@ -122,7 +122,7 @@ class GcsClient:
         self._inbox: DropOldestInbox[tuple[str, bytes, float]] | None = None
         self.alive_uavs: set[str] = set()
         """Drones whose liveliness token is currently present."""
-        self.counters: dict[str, int] = {"state_invalid": 0, "ack_invalid": 0}
+        self.counters: dict[str, int] = {"state_invalid": 0, "ack_invalid": 0, "ack_valid": 0}
 
     @property
     def session(self) -> zn.Session:
@@ -197,15 +197,21 @@ class GcsClient:
         assert self._inbox is not None
         while True:
             for key, payload, received_at_s in await self._inbox.get_batch():
-                try:
-                    state = UavState.model_validate_json(payload)
-                except ValueError:
-                    self.counters["state_invalid"] += 1
-                    continue
-                if keys.parse_uav_key(self.fleet, key, "state") != state.uav_id:
-                    self.counters["state_invalid"] += 1
-                    continue
-                self.peer_table.update(state, received_at_s)
+                self.handle_state(key, payload, received_at_s)
+
+    def handle_state(self, key: str, payload: bytes, received_at_s: float) -> bool:
+        """Decode one state sample into the peer table; ``False`` (counted) if dropped."""
+        try:
+            state = UavState.model_validate_json(payload)
+        except Exception as exc:  # ValidationError, or anything a hostile payload triggers
+            self.counters["state_invalid"] += 1
+            _log.debug("invalid state on %s: %s", key, exc)
+            return False
+        if keys.parse_uav_key(self.fleet, key, "state") != state.uav_id:
+            self.counters["state_invalid"] += 1
+            _log.debug("state of %r on %s dropped", state.uav_id, key)
+            return False
+        return self.peer_table.update(state, received_at_s)
 
     # ------------------------------------------------------------------ reading
 
@@ -312,22 +318,9 @@ class GcsClient:
             replies = [reply for answers in per_target for reply in answers]
         acks: dict[str, CommandAck] = {}
         for key, data in replies:
-            uav_id = keys.parse_uav_key(self.fleet, key, "cmd")
-            try:
-                ack = CommandAck.model_validate_json(data)
-            except ValueError:
-                self.counters["ack_invalid"] += 1
-                _log.warning("invalid ack on %s", key)
-                continue
-            if uav_id is None or ack.uav_id != uav_id or ack.command_id not in (
-                command.command_id,
-                "",
-            ):
-                self.counters["ack_invalid"] += 1
-                _log.warning("ack on %s does not match (uav %s, id %s)", key, ack.uav_id,
-                             ack.command_id)
-                continue
-            acks[uav_id] = ack
+            ack = self.parse_ack(key, data, command.command_id)
+            if ack is not None:
+                acks[ack.uav_id] = ack
         results = []
         for uav_id in sorted(expected | set(acks)):
             found = acks.get(uav_id)
@@ -340,32 +333,76 @@ class GcsClient:
                 results.append(CommandResult(uav_id, outcome, found.reason, found.state, found))
         return results
 
+    def parse_ack(self, key: str, data: bytes, command_id: str) -> CommandAck | None:
+        """Decode one reply; ``None`` (counted, logged) unless it is a matching CommandAck."""
+        uav_id = keys.parse_uav_key(self.fleet, key, "cmd")
+        try:
+            ack = CommandAck.model_validate_json(data)
+        except Exception:
+            self.counters["ack_invalid"] += 1
+            _log.warning("invalid ack on %s", key)
+            return None
+        if uav_id is None or ack.uav_id != uav_id or ack.command_id not in (command_id, ""):
+            self.counters["ack_invalid"] += 1
+            _log.warning("ack on %s does not match (uav %s, id %s)", key, ack.uav_id,
+                         ack.command_id)
+            return None
+        self.counters["ack_valid"] += 1
+        return ack
+
     async def query(
         self, key: str, payload: bytes, timeout_s: float
     ) -> list[tuple[str, bytes]]:
-        """One Zenoh query (in a worker thread); the (key, payload) of every OK reply."""
-        session = self.session
+        """One Zenoh query; the (key, payload) of every OK reply, once the query is finalised.
 
-        def run() -> list[tuple[str, bytes]]:
-            out = []
-            replies = session.get(
-                key,
-                payload=payload,
-                encoding=zn.Encoding.APPLICATION_JSON,
-                timeout=timeout_s,
-                target=zn.QueryTarget.ALL,
-                consolidation=zn.ConsolidationMode.NONE,
-                congestion_control=zn.CongestionControl.BLOCK,
-                priority=zn.Priority.INTERACTIVE_HIGH,
-            )
-            for reply in replies:
-                if reply.ok is not None:
-                    out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
-                elif reply.err is not None:
-                    _log.warning("error reply on %s: %r", key, reply.err.payload.to_bytes())
-            return out
+        Non-blocking: Zenoh calls back on its threads, which only hand the copied bytes to the
+        loop; the query's drop (end) resolves the future.
+        """
+        loop = asyncio.get_running_loop()
+        replies: list[tuple[str, bytes]] = []
+        done: asyncio.Future[None] = loop.create_future()
 
-        return await asyncio.wait_for(asyncio.to_thread(run), timeout_s + 5.0)
+        def collect(item: tuple[str, bytes] | None, error: bytes | None) -> None:
+            if item is not None:
+                replies.append(item)
+            elif error is not None:
+                _log.warning("error reply on %s: %r", key, error[:200])
+
+        def on_reply(reply: zn.Reply) -> None:  # Zenoh thread
+            ok = reply.ok
+            args: tuple[tuple[str, bytes] | None, bytes | None]
+            if ok is not None:
+                args = ((str(ok.key_expr), ok.payload.to_bytes()), None)
+            else:
+                err = reply.err
+                args = (None, err.payload.to_bytes() if err is not None else b"")
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(collect, *args)
+
+        def finish() -> None:
+            if not done.done():
+                done.set_result(None)
+
+        def on_done() -> None:  # Zenoh thread, after the last reply
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(finish)
+
+        self.session.get(
+            key,
+            zn.handlers.Callback(on_reply, on_done),
+            payload=payload,
+            encoding=zn.Encoding.APPLICATION_JSON,
+            timeout=timeout_s,
+            target=zn.QueryTarget.ALL,
+            consolidation=zn.ConsolidationMode.NONE,
+            congestion_control=zn.CongestionControl.BLOCK,
+            priority=zn.Priority.INTERACTIVE_HIGH,
+        )
+        try:
+            await asyncio.wait_for(done, timeout_s + 5.0)
+        except TimeoutError:
+            _log.error("query on %s was not finalised within %.1f s", key, timeout_s + 5.0)
+        return replies
 
 
 # ---------------------------------------------------------------------- command line

@@ -262,7 +262,7 @@ class CommandVerifier:
         try:
             command = MissionCommand.model_validate_json(payload)
             raw = json.loads(payload, object_pairs_hook=_no_duplicate_keys)
-        except ValueError as exc:
+        except (ValueError, RecursionError) as exc:
             detail = str(exc).replace("\n", "; ")[:300]
             raise CommandRejected(RejectReason.INVALID_PAYLOAD, detail) from exc
         return command, raw
