@@ -204,6 +204,9 @@ class SimulatedAutopilot:
         self._phase_started_s = 0.0
         self._landed_since_s = 0.0
         self._last_motion = MotionCommand()
+        self._last_gcs_heartbeat_s: float | None = None
+        self._gcs_failsafe = False
+        self._battery_failsafe = False
 
     # ----------------------------------------------------------------- derived quantities
     def count(self, name: str) -> None:
@@ -261,6 +264,46 @@ class SimulatedAutopilot:
         ):
             return 4
         return 2
+
+    # ----------------------------------------------------------------- failsafes
+    def note_gcs_heartbeat(self) -> None:
+        """A HEARTBEAT from the GCS system id (``SYSID_MYGCS`` / ``MAV_GCS_SYSID``) arrived."""
+        self._last_gcs_heartbeat_s = self.time_s
+        if self._gcs_failsafe:
+            self._gcs_failsafe = False
+            self.say(SEVERITY_INFO, "GCS Failsafe Cleared")
+
+    def _check_failsafes(self) -> None:
+        flying = self.armed and not self.landed
+        enable = int(self.params.value("fs_gcs_enable"))
+        last = self._last_gcs_heartbeat_s
+        if (
+            enable
+            and flying
+            and last is not None
+            and not self._gcs_failsafe
+            and self.time_s - last > self.params.value("fs_gcs_timeout_s")
+        ):
+            self._gcs_failsafe = True
+            self.count("gcs_failsafes")
+            action = CopterMode.LAND if enable == 5 or self.home is None else CopterMode.RTL
+            if enable == 7:
+                action = CopterMode.BRAKE
+            if self.mode not in (CopterMode.LAND, action):
+                self._enter(action)
+            self.say(SEVERITY_CRITICAL, "GCS Failsafe")
+        threshold = self.config.battery_failsafe_percent
+        if (
+            threshold > 0.0
+            and flying
+            and not self._battery_failsafe
+            and self.battery_percent <= threshold
+        ):
+            self._battery_failsafe = True
+            self.count("battery_failsafes")
+            if self.mode != CopterMode.LAND:
+                self._enter(CopterMode.LAND)
+            self.say(SEVERITY_CRITICAL, "Battery 1 is low: failsafe LAND")
 
     # ----------------------------------------------------------------- fault injection
     def gps_glitch(self, offset_east_m: float, offset_north_m: float, duration_s: float) -> None:
@@ -444,6 +487,7 @@ class SimulatedAutopilot:
             north_m=new_estimate.north_m - offset_north,
         )
         self._after_motion(new_estimate, dt_s)
+        self._check_failsafes()
 
     def _step_environment(self, dt_s: float) -> None:
         config = self.config

@@ -70,6 +70,12 @@ class SimulatorConfig(BaseModel):
     battery_drain_percent_per_min: float = Field(
         2.0, ge=0.0, description="Battery drain while armed, % of capacity per minute."
     )
+    battery_failsafe_percent: float = Field(
+        0.0,
+        ge=0.0,
+        le=100.0,
+        description="Battery failsafe: LAND when the charge falls to this %, in flight (0 = off).",
+    )
     battery_start_percent: float = Field(
         100.0, ge=0.0, le=100.0, description="Battery charge at boot, %."
     )

@@ -685,6 +685,8 @@ class CopterSimulator:
             return
         if kind == "HEARTBEAT":
             ap.count("rx_heartbeat")
+            if message.get_srcSystem() == round(ap.params.value("gcs_system_id")):
+                ap.note_gcs_heartbeat()
         elif kind in ("COMMAND_LONG", "COMMAND_INT"):
             self._handle_command(message, kind == "COMMAND_INT")
         elif kind == "PARAM_REQUEST_READ":
