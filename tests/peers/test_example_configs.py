@@ -1,0 +1,33 @@
+"""The example Zenoh configs in configs/zenoh parse with Zenoh and match the generator."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from peers.certs import acl_config
+from peers.config import ZenohConfig
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "zenoh"
+SESSION_CONFIGS = sorted(p for p in CONFIGS.glob("*.json5") if not p.name.startswith("acl"))
+
+
+@pytest.mark.parametrize("path", SESSION_CONFIGS, ids=lambda p: p.name)
+def test_example_session_config_parses_and_accepts_overrides(path: Path) -> None:
+    """Each example is valid Zenoh JSON5 and can be the base of a ZenohConfig with overrides."""
+    zenoh.Config.from_file(str(path))
+    cfg = ZenohConfig(config_file=path, lease_ms=1234).to_zenoh_config()
+    assert json.loads(cfg.get_json("transport/link/tx/lease")) == 1234
+    assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False
+
+
+def test_acl_example_is_what_the_generator_writes() -> None:
+    """The ACL example equals acl_config for its fleet and ids, and Zenoh accepts it."""
+    text = (CONFIGS / "acl-example.json5").read_text()
+    body = re.sub(r"^//.*$", "", text, flags=re.M)
+    assert json.loads(body) == acl_config("alpha", ["gcs"], ["uav1", "uav2"])
+    zenoh.Config().insert_json5("access_control", body)
