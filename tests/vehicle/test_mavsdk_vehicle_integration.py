@@ -8,6 +8,7 @@ polls of the vehicle's telemetry or the simulator's snapshot; no test asserts a 
 from __future__ import annotations
 
 import asyncio
+import logging
 import math
 import os
 import signal
@@ -117,6 +118,18 @@ async def test_connect_and_wait_ready_waits_out_the_not_ready_period() -> None:
         assert t.lat_deg == pytest.approx(sim.config.home_lat_deg, abs=1e-5)
         assert t.mode.value == sim.snapshot().mode  # exact mode from HEARTBEAT custom_mode
         assert vehicle.counters.rate_request_failures == 0
+
+
+async def test_core_log_goes_to_logging_not_stdout(
+    caplog: pytest.LogCaptureFixture, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """MAVSDK's core log lines (e.g. the new-system line) reach `logging`, none reach stdout."""
+    with caplog.at_level(logging.DEBUG, logger="mapof_service.vehicle.mavsdk_core"):
+        async with connected():
+            await asyncio.sleep(0.2)
+    core = [r for r in caplog.records if r.name == "mapof_service.vehicle.mavsdk_core"]
+    assert core, "no MAVSDK core log line was routed into logging"
+    assert "MAVSDK" not in capfd.readouterr().out
 
 
 @pytest.mark.parametrize(
