@@ -356,9 +356,13 @@ class MavsdkVehicle:
     # ------------------------------------------------------------------ lifecycle
 
     async def connect(self, timeout_s: float) -> None:
-        """Open the link, wait for the autopilot, start telemetry and request stream rates."""
+        """Open the link, wait for the autopilot, start telemetry and request stream rates.
+
+        Already connected: returns at once (a caller retrying connect + wait_ready keeps the
+        link; MAVSDK reconnects by itself after a link loss).
+        """
         if self._link is not None:
-            raise VehicleRefused("connect", "ALREADY_CONNECTED", self.url)
+            return
         install_mavsdk_log_bridge()
         self._closing = False
         self._executor = ThreadPoolExecutor(

@@ -335,11 +335,11 @@ async def test_rate_request_failure_is_only_a_warning(
     await v.close()
 
 
-async def test_connect_twice_refused(vehicle: MavsdkVehicle) -> None:
-    """A second connect() on a live vehicle is refused instead of leaking a link."""
-    with pytest.raises(VehicleRefused) as err:
-        await vehicle.connect(timeout_s=1.0)
-    assert err.value.result == "ALREADY_CONNECTED"
+async def test_connect_when_connected_is_noop(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """A second connect() (the service retrying connect + wait_ready) keeps the one link."""
+    await vehicle.connect(timeout_s=1.0)
+    assert fakes.telemetry_rates.set_rate_position.await_count == 1
+    fakes.destroy.assert_not_called()
 
 
 async def test_telemetry_snapshot_follows_streams(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
