@@ -25,6 +25,33 @@ def free_udp_port() -> int:
         return int(sock.getsockname()[1])
 
 
+def free_consecutive_udp_ports(count: int, attempts: int = 50) -> int:
+    """First of ``count`` consecutive UDP ports on 127.0.0.1 that were all free a moment ago.
+
+    For ``sim-vehicle --instances N --port P``, which uses P … P + N − 1. Raises RuntimeError
+    after ``attempts`` unlucky tries.
+    """
+    if count < 1:
+        raise ValueError(f"count must be >= 1, got {count}")
+    for _ in range(attempts):
+        base = free_udp_port()
+        if base + count - 1 > 65535:
+            continue
+        sockets: list[socket.socket] = []
+        try:
+            for offset in range(count):
+                probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                sockets.append(probe)
+                probe.bind(("127.0.0.1", base + offset))
+        except OSError:
+            continue
+        finally:
+            for probe in sockets:
+                probe.close()
+        return base
+    raise RuntimeError(f"no {count} consecutive free UDP ports found in {attempts} attempts")
+
+
 @asynccontextmanager
 async def running_simulator(**cfg_overrides: Any) -> AsyncIterator[CopterSimulator]:
     """Start a :class:`CopterSimulator` (free port unless ``udp_port`` given) and stop it after.
