@@ -56,6 +56,9 @@ S = MissionState
 #: Upper bound on any single vehicle action (each adapter call also has its own timeout), s.
 ACTION_TIMEOUT_S = 15.0
 
+#: After an action, the mode from before it may still show this long (heartbeats are 1 Hz), s.
+MODE_CONFIRM_GRACE_S = 3.0
+
 
 class StatePublisher(Protocol):
     """What the service needs from the fleet bus (``peers.bus.FleetBus`` satisfies it)."""
@@ -175,6 +178,8 @@ class MissionService:
         self._action: asyncio.Task[None] | None = None
         self._epoch = 0
         self._expected_modes: frozenset[FlightMode] | None = None
+        self._stale_mode: FlightMode | None = None
+        self._stale_mode_until_s = 0.0
         self._previous_law: LawResult | None = None
         self._autopilot_configured = False
         self._link_ok = False
@@ -367,6 +372,7 @@ class MissionService:
             return
 
         async def runner() -> None:
+            mode_before = self.vehicle.telemetry().mode
             try:
                 await asyncio.wait_for(action(), ACTION_TIMEOUT_S)
             except (VehicleError, TimeoutError) as exc:
@@ -385,6 +391,10 @@ class MissionService:
                     self._fallback_hold(f"{state.value} action failed: {exc}")
                 return
             if epoch == self._epoch:
+                # The ack can arrive before a HEARTBEAT shows the new mode (1 Hz on ArduPilot):
+                # the mode from before the action is not a pilot's switch for a short while.
+                self._stale_mode = mode_before
+                self._stale_mode_until_s = self._clock() + MODE_CONFIRM_GRACE_S
                 self._expected_modes = expected
 
         if self._tg is None:
@@ -733,6 +743,9 @@ class MissionService:
             return
         mode = telemetry.mode
         if mode in expected or mode == FlightMode.UNKNOWN:
+            self._stale_mode = None
+            return
+        if mode == self._stale_mode and self._clock() < self._stale_mode_until_s:
             return
         self._count("stood_down")
         self._cancel_action()
