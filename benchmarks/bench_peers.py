@@ -51,6 +51,10 @@ class TimingTable(PeerTable):
     def __init__(self) -> None:
         super().__init__(FLEET, "rx", stale_after_s=0.5, forget_after_s=60.0)
         self.latencies_s: list[float] = []
+        self.wire_s: list[float] = []
+        """publish -> Zenoh callback (sender encode + Zenoh + receiver's pyo3 thread)."""
+        self.bridge_s: list[float] = []
+        """Zenoh callback -> PeerTable.update (inbox, loop wake-up, pydantic validation)."""
         self.last_seq: dict[str, int] = {}
         self.gaps = 0
 
@@ -59,6 +63,8 @@ class TimingTable(PeerTable):
         accepted = super().update(state, received_at_s)
         if accepted:
             self.latencies_s.append(now_s - state.stamp_s)
+            self.wire_s.append(received_at_s - state.stamp_s)
+            self.bridge_s.append(now_s - received_at_s)
             last = self.last_seq.get(state.uav_id)
             if last is not None and state.seq > last + 1:
                 self.gaps += state.seq - last - 1
@@ -158,6 +164,12 @@ async def bench_latency(rate_hz: float, count: int) -> None:
           f"p50={statistics.median(lat_ms):.3f} ms  p90={_percentile(lat_ms, 0.9):.3f} ms  "
           f"p99={_percentile(lat_ms, 0.99):.3f} ms  max={max(lat_ms):.3f} ms  "
           f"rx CPU={100 * cpu_s / wall_s:.1f} % of one core", flush=True)
+    wire_ms = [v * 1e3 for v in table.wire_s[10:]]
+    bridge_ms = [v * 1e3 for v in table.bridge_s[10:]]
+    print(f"   profile: publish->callback p50={statistics.median(wire_ms):.3f} ms "
+          f"p99={_percentile(wire_ms, 0.99):.3f} ms | callback->PeerTable "
+          f"p50={statistics.median(bridge_ms):.3f} ms p99={_percentile(bridge_ms, 0.99):.3f} ms",
+          flush=True)
 
 
 async def bench_fan_in(drones: int, rate_hz: float, duration_s: float) -> None:
