@@ -159,6 +159,6 @@ def ack_result(fields_json: str) -> tuple[int, str]:
     except json.JSONDecodeError:
         return -1, "NO_ACK"
     result = fields.get("result") if isinstance(fields, dict) else None
-    if not isinstance(result, int):
-        return -1, "NO_ACK"
+    if not isinstance(result, int) or isinstance(result, bool) or result < 0:
+        return -1, "NO_ACK"  # MAV_RESULT is a uint8: anything else is no usable ack
     return result, MAV_RESULT_NAMES.get(result, f"MAV_RESULT_{result}")

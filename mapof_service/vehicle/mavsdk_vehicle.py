@@ -21,6 +21,7 @@ Follows the measured notes (shared notes ``mavsdk-ardupilot.md``; summary in
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import enum
 import functools
 import logging
@@ -348,8 +349,9 @@ class MavsdkVehicle:
         self._executor: ThreadPoolExecutor | None = None
         self._link: MavsdkLink | None = None
         self._state = _State()
-        self._tasks: set[asyncio.Task[None]] = set()
+        self._tasks: set[asyncio.Task[Any]] = set()
         self._closing = False
+        self._rates_ok = False
         # Serialises the emergency path (any thread) against teardown.
         self._sync_lock = threading.Lock()
 
@@ -430,38 +432,62 @@ class MavsdkVehicle:
                 _log.exception("telemetry stream %s failed; restarting in 1 s", name)
                 await asyncio.sleep(1.0)
 
-    async def _request_rates(self) -> None:
-        """Ask the autopilot for the streams we use (ArduPilot streams little unless asked)."""
-        rates = self._link.telemetry_rates if self._link else None
-        if rates is None:
-            return
-        requests = (
-            ("set_rate_position", self.position_rate_hz),
-            ("set_rate_in_air", 2.0),
-            ("set_rate_battery", 1.0),
-            ("set_rate_home", 0.5),
-        )
-        for method, rate_hz in requests:
-            try:
-                await self._call(f"telemetry.{method}", getattr(rates, method), rate_hz)
-            except VehicleError as exc:
-                self.counters.rate_request_failures += 1
-                _log.warning("rate request %s(%.1f Hz) failed: %s", method, rate_hz, exc)
-        # Health/armable come from SYS_STATUS; MAVSDK 4.1's set_rate_health answers UNKNOWN
-        # without sending anything (measured), so ask with our own SET_MESSAGE_INTERVAL.
-        try:
-            await self._send_command_long(
+    async def _request_rates(self) -> bool:
+        """Ask the autopilot for the streams we use (ArduPilot streams little unless asked).
+
+        Failures are warnings (counted). After a timeout the rest is skipped — the link is bad
+        and each further request would cost another timeout; ``wait_ready`` and a reconnect ask
+        again. Returns True when every request was accepted.
+        """
+        link = self._link
+        if link is None:
+            return False
+        rates = link.telemetry_rates
+
+        def sys_status_interval() -> Awaitable[None]:
+            # Health/armable come from SYS_STATUS; mavsdk 4.1's set_rate_health answers UNKNOWN
+            # without sending anything (measured), so ask with our own SET_MESSAGE_INTERVAL.
+            return self._send_command_long(
                 "set_message_interval(SYS_STATUS)",
                 mavsdk_modes.message_interval_command_fields(
                     mavsdk_modes.MAVLINK_MSG_ID_SYS_STATUS,
                     1.0,
-                    target_system=self.system_id,
+                    target_system=link.system_id,
                     target_component=AUTOPILOT_COMPONENT_ID,
                 ),
             )
-        except VehicleError as exc:
-            self.counters.rate_request_failures += 1
-            _log.warning("rate request SYS_STATUS(1 Hz) failed: %s", exc)
+
+        requests: list[tuple[str, Callable[[], Awaitable[Any]]]] = [
+            (
+                f"set_rate_{name}({rate_hz:g} Hz)",
+                functools.partial(
+                    self._call,
+                    f"telemetry.set_rate_{name}",
+                    getattr(rates, f"set_rate_{name}"),
+                    rate_hz,
+                ),
+            )
+            for name, rate_hz in (
+                ("position", self.position_rate_hz),
+                ("in_air", 2.0),
+                ("battery", 1.0),
+                ("home", 0.5),
+            )
+        ]
+        requests.append(("SYS_STATUS(1 Hz)", sys_status_interval))
+        all_ok = True
+        for what, request in requests:
+            try:
+                await request()
+            except VehicleError as exc:
+                all_ok = False
+                self.counters.rate_request_failures += 1
+                _log.warning("rate request %s failed: %s", what, exc)
+                if isinstance(exc, VehicleTimeout | LinkLost):
+                    _log.warning("skipping the remaining rate requests until the link answers")
+                    break
+        self._rates_ok = all_ok
+        return all_ok
 
     async def close(self) -> None:
         """Zero any streamed velocity, stop the telemetry tasks and release MAVSDK.
@@ -676,7 +702,13 @@ class MavsdkVehicle:
                 self._poll_home(link)  # subscribe_home may never fire (notes §1): read the cache
             return not self._ready_missing()
 
-        if not await self._wait_for(ready, timeout_s):
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        if not self._rates_ok:  # the start-up requests failed: ask again (bounded by our timeout)
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(timeout_s):
+                    await self._request_rates()
+        if not await self._wait_for(ready, max(0.0, deadline - loop.time())):
             missing = ", ".join(self._ready_missing())
             raise VehicleTimeout(
                 "wait_ready", "TIMEOUT", f"after {timeout_s} s still missing: {missing}"

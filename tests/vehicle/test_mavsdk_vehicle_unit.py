@@ -19,6 +19,8 @@ from typing import Any
 from unittest.mock import AsyncMock, MagicMock, call
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from mavsdk.plugins.action import ActionError, ActionResult
 from mavsdk.plugins.mavlink_direct import MavlinkMessage
 from mavsdk.plugins.offboard import OffboardError, OffboardResult, PositionGlobalYaw
@@ -76,6 +78,7 @@ class FakeStreams:
     def __init__(self) -> None:
         self.queues: defaultdict[str, asyncio.Queue[Any]] = defaultdict(asyncio.Queue)
         self.open_streams = 0
+        self.fail_once: set[str] = set()  # streams whose next subscription raises
 
     def push(self, name: str, item: Any) -> None:
         self.queues[name].put_nowait(item)
@@ -84,6 +87,9 @@ class FakeStreams:
         async def gen(*_args: Any) -> AsyncIterator[Any]:
             self.open_streams += 1
             try:
+                if name in self.fail_once:
+                    self.fail_once.discard(name)
+                    raise RuntimeError(f"subscription {name} broke")
                 while True:
                     yield await self.queues[name].get()
             finally:
@@ -332,6 +338,52 @@ async def test_rate_request_failure_is_only_a_warning(
         await v.connect(timeout_s=1.0)
     assert v.counters.rate_request_failures == 1
     assert "set_rate_position" in caplog.text
+    await v.close()
+
+
+async def test_rate_timeout_skips_the_rest_and_wait_ready_asks_again(fakes: Fakes) -> None:
+    """A timed-out rate request skips the others (bad link); wait_ready requests them again."""
+    fakes.telemetry_rates.set_rate_position.side_effect = TelemetryError(
+        TelemetryResult.TIMEOUT, "set_rate_position()"
+    )
+
+    async def opener(*_args: Any) -> MavsdkLink:
+        return fakes.link
+
+    v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
+    await v.connect(timeout_s=1.0)
+    assert v.counters.rate_request_failures == 1
+    fakes.telemetry_rates.set_rate_in_air.assert_not_awaited()
+    fakes.telemetry_rates.set_rate_position.side_effect = None
+    fakes.heartbeat(FlightMode.STABILIZE)
+    fakes.ready()
+    await v.wait_ready(timeout_s=1.0)
+    assert fakes.telemetry_rates.set_rate_position.await_count == 2
+    fakes.telemetry_rates.set_rate_in_air.assert_awaited_once_with(2.0)
+    await v.close()
+
+
+async def test_broken_stream_is_counted_and_restarted(
+    fakes: Fakes, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A subscription that raises is logged, counted and resubscribed; telemetry flows again."""
+    fakes.tel.fail_once.add("position")
+
+    async def opener(*_args: Any) -> MavsdkLink:
+        return fakes.link
+
+    v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
+    with caplog.at_level(logging.ERROR):
+        await v.connect(timeout_s=1.0)
+        await settle()
+    assert v.counters.stream_errors == 1
+    assert "telemetry stream position failed" in caplog.text
+    fakes.position(HOME[0], HOME[1], HOME[2], 0.0)
+    for _ in range(40):  # the restart waits 1 s
+        await asyncio.sleep(0.05)
+        if v.telemetry().lat_deg == HOME[0]:
+            break
+    assert v.telemetry().lat_deg == HOME[0]
     await v.close()
 
 
@@ -1093,6 +1145,39 @@ def test_parse_heartbeat_and_errors() -> None:
         mavsdk_modes.parse_heartbeat(json.dumps({"type": 2, "autopilot": 3, "custom_mode": 1}))
     with pytest.raises(mavsdk_modes.HeartbeatParseError, match="not JSON"):
         mavsdk_modes.parse_heartbeat("{")
+
+
+@given(
+    st.text(max_size=200)
+    | st.dictionaries(
+        st.text(max_size=12),
+        st.integers() | st.text(max_size=5) | st.none() | st.booleans(),
+        max_size=6,
+    ).map(json.dumps)
+)
+def test_parse_heartbeat_fuzz_only_raises_parse_error(text: str) -> None:
+    """Any fields_json either parses to four ints or raises HeartbeatParseError (nothing else)."""
+    try:
+        values = mavsdk_modes.parse_heartbeat(text)
+    except mavsdk_modes.HeartbeatParseError:
+        return
+    assert len(values) == 4 and all(type(v) is int for v in values)
+
+
+@given(
+    st.text(max_size=100)
+    | st.dictionaries(
+        st.sampled_from(["result", "command", "x"]),
+        st.integers() | st.text(max_size=3) | st.none(),
+        max_size=3,
+    ).map(json.dumps)
+)
+def test_ack_result_fuzz_never_raises(text: str) -> None:
+    """Any ack fields_json gives a (result, name); non-integer results read NO_ACK."""
+    result, name = mavsdk_modes.ack_result(text)
+    assert isinstance(result, int) and isinstance(name, str) and name
+    if result == -1:
+        assert name == "NO_ACK"
 
 
 def test_set_mode_fields_armed_flag() -> None:
