@@ -1168,7 +1168,7 @@ def test_parse_heartbeat_fuzz_only_raises_parse_error(text: str) -> None:
     st.text(max_size=100)
     | st.dictionaries(
         st.sampled_from(["result", "command", "x"]),
-        st.integers() | st.text(max_size=3) | st.none(),
+        st.integers() | st.booleans() | st.text(max_size=3) | st.none(),
         max_size=3,
     ).map(json.dumps)
 )
