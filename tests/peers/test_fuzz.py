@@ -246,6 +246,21 @@ async def test_fuzz_through_real_zenoh_every_payload_accounted(gcs_keys: Keys, p
         gcs_inbox = gcs._inbox
         assert gcs_inbox is not None
         await wait_for(lambda: gcs_inbox.received == OVER_ZENOH_STATES, what="GCS samples")
+        await wait_for(lambda: len(gcs_inbox) == 0, what="GCS inbox drained")
+        await asyncio.sleep(0.2)
+        gcs_table = gcs.peer_table.counters
+        gcs_handled = gcs.counters["state_invalid"] + gcs_inbox.dropped + sum(
+            gcs_table[name] for name in ("accepted", "duplicate", "out_of_order", "retired_boot",
+                                         "other_fleet", "self"))
+        assert gcs_handled == OVER_ZENOH_STATES
+
+        # Liveliness subscriber: odd token keys inside the namespace are counted, not fatal.
+        odd_keys = ["mapof/test/alive/gcs", "mapof/test/alive/a/b/c", "mapof/test/alive/gcs/x/y"]
+        tokens = [attacker.liveliness().declare_token(key) for key in odd_keys]
+        await wait_for(lambda: bus.counters.get("alive_unknown_key", 0) == len(odd_keys),
+                       what="odd liveliness keys counted")
+        for token in tokens:
+            token.undeclare()
 
         command_payloads = list(payloads(rng, _command_seeds(gcs_keys), OVER_ZENOH_COMMANDS))
         answered = 0

@@ -214,3 +214,21 @@ def test_insecure_signing_logs_a_loud_warning(caplog: pytest.LogCaptureFixture) 
     """insecure: true logs a warning that commands are unauthenticated."""
     SigningConfig(insecure=True)
     assert any("insecure" in r.message.lower() and r.levelname == "WARNING" for r in caplog.records)
+
+
+async def test_drop_oldest_inbox_bounds_counts_and_reports_evictions() -> None:
+    """The callback inbox keeps the newest maxsize items, counts evictions and hands them over."""
+    import asyncio
+
+    from peers.session import DropOldestInbox
+
+    evicted: list[int] = []
+    inbox: DropOldestInbox[int] = DropOldestInbox(
+        asyncio.get_running_loop(), 4, name="t", on_evicted=evicted.append)
+    for item in range(10):
+        inbox.push(item)
+    assert await inbox.get_batch() == [6, 7, 8, 9]
+    await asyncio.sleep(0)
+    assert (inbox.received, inbox.dropped, evicted) == (10, 6, [0, 1, 2, 3, 4, 5])
+    with pytest.raises(ValueError, match="queue size"):
+        DropOldestInbox(asyncio.get_running_loop(), 0, name="bad")
