@@ -22,6 +22,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("check-config", "check_config"),
     ("schema", "schema"),
     ("plot", "plot"),
+    ("demo", "demo"),
 )
 
 

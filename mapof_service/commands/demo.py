@@ -1,0 +1,69 @@
+"""``mapof-service demo``: fly a simulated fleet through the real service, MAVSDK and Zenoh."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = "Fly simulated copters on loopback through one mapof-service each, with a signing GCS."
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the command's arguments."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        "--scenario", type=Path, metavar="FILE", help="fleet scenario YAML (configs/fleet/)"
+    )
+    group.add_argument(
+        "--drones",
+        type=int,
+        metavar="N",
+        help="fly N drones (2-6) on the documented opposing-lanes layout (docs/demo.md)",
+    )
+    parser.add_argument(
+        "--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)"
+    )
+    parser.add_argument(
+        "--ready-after",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="simulated boot time without a position estimate, s (ArduCopter: ~40)",
+    )
+    parser.add_argument("--no-plot", action="store_true", help="do not write the PNG")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the demo; exit 0 only if every drone arrived and landed and nothing came below r_m."""
+    import asyncio
+    import logging
+    import sys
+    import warnings
+
+    from mapof_service.core.law import PaperConditionWarning
+    from mapof_service.demo.fleet import FleetOptions
+    from mapof_service.demo.runner import format_outcome, run_demo
+    from mapof_service.demo.scenario import (
+        DEFAULT_SCENARIO_PATH,
+        FleetScenarioError,
+        load_fleet_scenario,
+        opposing_lanes,
+    )
+
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    warnings.simplefilter("ignore", PaperConditionWarning)
+    if args.ready_after < 0:
+        print(f"error: --ready-after must be >= 0, got {args.ready_after}", file=sys.stderr)
+        return 2
+    try:
+        base = load_fleet_scenario(args.scenario or DEFAULT_SCENARIO_PATH)
+        scenario = opposing_lanes(args.drones, base) if args.drones is not None else base
+    except FleetScenarioError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    options = FleetOptions(ready_after_s=args.ready_after)
+    outcome = asyncio.run(
+        run_demo(scenario, args.out, options=options, plot=not args.no_plot)
+    )
+    print(format_outcome(outcome))
+    return outcome.exit_code
