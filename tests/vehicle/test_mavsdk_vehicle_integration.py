@@ -27,12 +27,13 @@ from mapof_service.vehicle.protocol import (
     FlightMode,
     GotoSetpoint,
     PositionSetpoint,
+    VehicleError,
     VehicleRefused,
     VehicleTimeout,
     VelocitySetpoint,
 )
 from mapof_service.vehicle.sim import CopterSimulator, SimulatorSnapshot
-from mapof_service.vehicle.sim.testing import running_simulator
+from mapof_service.vehicle.sim.testing import free_udp_port, running_simulator
 
 pytestmark = pytest.mark.timeout(90)
 
@@ -118,6 +119,25 @@ async def test_connect_and_wait_ready_waits_out_the_not_ready_period() -> None:
         assert t.lat_deg == pytest.approx(sim.config.home_lat_deg, abs=1e-5)
         assert t.mode.value == sim.snapshot().mode  # exact mode from HEARTBEAT custom_mode
         assert vehicle.counters.rate_request_failures == 0
+
+
+async def test_connect_errors_are_mapped() -> None:
+    """A missing serial device, a silent port and a foreign system id each give their error."""
+    with pytest.raises(VehicleError) as err:
+        await MavsdkVehicle("serial:///dev/mapof-no-such-tty:921600").connect(timeout_s=1.0)
+    assert (err.value.action, err.value.result) == ("connect", "CONNECTION_ERROR")
+    with pytest.raises(VehicleTimeout) as timeout:
+        await MavsdkVehicle(f"udpin://127.0.0.1:{free_udp_port()}").connect(timeout_s=0.5)
+    assert timeout.value.result == "NO_AUTOPILOT"
+    async with running_simulator(system_id=7) as sim:
+        with pytest.raises(VehicleError) as wrong:
+            await MavsdkVehicle(sim.mavsdk_url, system_id=1).connect(timeout_s=5.0)
+        assert wrong.value.result == "WRONG_SYSTEM_ID"
+        other = MavsdkVehicle(sim.mavsdk_url, system_id=7)  # the right id connects
+        await other.connect(timeout_s=5.0)
+        await other.set_guided()
+        assert sim.snapshot().mode == "GUIDED"
+        await other.close()
 
 
 async def test_core_log_goes_to_logging_not_stdout(
