@@ -232,3 +232,28 @@ async def test_drop_oldest_inbox_bounds_counts_and_reports_evictions() -> None:
     assert (inbox.received, inbox.dropped, evicted) == (10, 6, [0, 1, 2, 3, 4, 5])
     with pytest.raises(ValueError, match="queue size"):
         DropOldestInbox(asyncio.get_running_loop(), 0, name="bad")
+
+
+async def test_close_session_is_bounded_when_close_hangs() -> None:
+    """close_session gives up after its timeout (zenoh #2675: close can block ~10 s under loss).
+
+    A stand-in object with a blocking close() is used because a real hang needs packet loss.
+    """
+    import threading
+    import time as time_module
+
+    from peers.session import close_session
+
+    release = threading.Event()
+
+    class HangingSession:
+        def is_closed(self) -> bool:
+            return False
+
+        def close(self) -> None:
+            release.wait(5.0)
+
+    started = time_module.monotonic()
+    assert await close_session(HangingSession(), timeout_s=0.2) is False  # type: ignore[arg-type]
+    assert time_module.monotonic() - started < 2.0
+    release.set()
