@@ -26,7 +26,7 @@ import signal
 import sys
 import time
 import uuid
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -100,7 +100,7 @@ class GcsClient:
         fleet: str,
         gcs_id: str,
         signer: CommandSigner | None,
-        wall_clock: Any = time.time,
+        wall_clock: Callable[[], float] = time.time,
         stale_after_s: float = 1.0,
         forget_after_s: float = 30.0,
         open_timeout_s: float = 30.0,
@@ -285,7 +285,9 @@ class GcsClient:
         """Build, sign and send a command; one result per target (sorted by id)."""
         command = self.build_command(verb, targets, goal=goal, obstacles=obstacles)
         results = await self.send_command(command, timeout_s=timeout_s)
-        if verb is CommandVerb.SET_OBSTACLES and obstacles is not None and results:
+        if verb is CommandVerb.SET_OBSTACLES and obstacles is not None and any(
+            result.accepted for result in results
+        ):
             obstacle_map = ObstacleMap(
                 fleet=self.fleet,
                 issuer=self.gcs_id,
@@ -520,9 +522,11 @@ def _load_settings(args: argparse.Namespace) -> GcsSettings:
     return GcsSettings.model_validate(data)
 
 
-def _make_client(settings: GcsSettings) -> GcsClient:
+def _make_client(settings: GcsSettings, *, needs_signer: bool) -> GcsClient:
     signer = None
-    if settings.insecure:
+    if not needs_signer:
+        pass
+    elif settings.insecure:
         _log.warning("--insecure: sending UNSIGNED commands")
     else:
         if settings.signing_key_path is None:
@@ -645,7 +649,7 @@ async def _run_async(args: argparse.Namespace, settings: GcsSettings) -> int:
     targets: Literal["all"] | list[str] = (
         "all" if args.targets == "all" else [t for t in args.targets.split(",") if t]
     )
-    async with _make_client(settings) as client:
+    async with _make_client(settings, needs_signer=args.verb != "status") as client:
         if args.verb == "status":
             return await _run_status(client, args)
         if targets == "all":

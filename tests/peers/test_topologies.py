@@ -118,9 +118,11 @@ def _spawn_test_drone(
     return subprocess.Popen(argv, cwd=REPO, stdout=subprocess.PIPE, stderr=log, text=True)
 
 
-def _gcs(keys: Keys, ports: list[int], *args: str) -> subprocess.CompletedProcess[str]:
-    argv = [sys.executable, "-m", "peers.gcs", "--fleet", FLEET, "--gcs-id", "cli",
-            "--key", str(keys.private_path), "--counter-file", str(keys.counter_dir / "cli.ctr")]
+def _gcs(keys: Keys | None, ports: list[int], *args: str) -> subprocess.CompletedProcess[str]:
+    argv = [sys.executable, "-m", "peers.gcs", "--fleet", FLEET, "--gcs-id", "cli"]
+    if keys is not None:
+        argv += ["--key", str(keys.private_path),
+                 "--counter-file", str(keys.counter_dir / "cli.ctr")]
     for port in ports:
         argv += ["--connect", f"tcp/127.0.0.1:{port}"]
     return subprocess.run([*argv, *args], cwd=REPO, capture_output=True, text=True, timeout=60,
@@ -183,7 +185,7 @@ def test_gcs_obstacles_goal_and_status(gcs_keys: Keys, two_drones: list[int],
     assert done.returncode == 0, done.stdout + done.stderr
     done = _gcs(gcs_keys, two_drones, "goal", "47.1", "8.1", "12")
     assert done.returncode == 0, done.stdout + done.stderr
-    done = _gcs(gcs_keys, two_drones, "status", "--once")
+    done = _gcs(None, two_drones, "status", "--once")  # status needs no signing key
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
     assert lines[0].startswith("id") and "nearest_m" in lines[0]
