@@ -24,7 +24,7 @@ from peers.bus import FleetBus
 from peers.gcs import CommandOutcome, GcsClient
 from peers.peer_table import PeerTable
 from peers.testing import loopback_zenoh_config, make_state
-from peers.wire import CommandVerb, GeoObstacle, MissionCommand
+from peers.wire import CommandVerb, GeoObstacle
 from tests.peers.conftest import FLEET, Keys, RecordingHandler, open_drone, open_gcs, wait_for
 
 IN_PROCESS_STATES = 50_000
@@ -288,4 +288,3 @@ async def test_fuzz_through_real_zenoh_every_payload_accounted(gcs_keys: Keys, p
 def test_total_fuzz_volume_is_at_least_100k() -> None:
     """The in-process fuzz volume meets the 100 000 payload floor."""
     assert IN_PROCESS_STATES + IN_PROCESS_COMMANDS + IN_PROCESS_ACKS >= 100_000
-    assert isinstance(MissionCommand, type)
