@@ -491,11 +491,12 @@ class MissionService:
                 return False, "no_goal: set a goal first"
             self._resume_avoiding("resumed by the GCS")
             return True, "resuming"
-        if verb is CommandVerb.HOLD:
-            self._do("hold", f"hold by the GCS ({command.issuer})")
+        if verb is CommandVerb.HOLD or verb is CommandVerb.ABORT:
+            # abort = stop the mission where every drone is (issue 5: "abort → all hold").
+            self._do("hold", f"{verb.value} by the GCS ({command.issuer})")
             return True, "holding"
-        if verb is CommandVerb.LAND or verb is CommandVerb.ABORT:
-            self._do("land", f"{verb.value} by the GCS ({command.issuer})")
+        if verb is CommandVerb.LAND:
+            self._do("land", f"land by the GCS ({command.issuer})")
             return True, "landing"
         if verb is CommandVerb.RTL:
             self._do("rtl", f"rtl by the GCS ({command.issuer})")

@@ -97,14 +97,16 @@ async def test_land_lands_and_disarms(fleet: Fleet) -> None:
     assert not again.accepted
 
 
-async def test_abort_lands(fleet: Fleet) -> None:
-    """abort cancels the mission during takeoff or flight and lands where the drone is."""
+async def test_abort_holds(fleet: Fleet) -> None:
+    """abort cancels the mission during takeoff or flight and holds where the drone is."""
     drone = await fleet.launch(fleet.config("uav1"))
     await wait_state(drone, S.READY)
     assert (await fleet.send(V.START, "uav1")).accepted
     result = await fleet.send(V.ABORT, "uav1")
-    assert result.accepted and result.state == S.LANDING
-    await wait_state(drone, S.LANDED, 5)
+    assert result.accepted and result.state == S.HOLDING
+    await wait_for(lambda: drone.vehicle.mode == FlightMode.BRAKE, 5, "BRAKE after abort")
+    assert (await fleet.send(V.LAND, "uav1")).accepted
+    await wait_state(drone, S.LANDED, 10)
 
 
 async def test_rtl_returns_home_at_staggered_altitude(fleet: Fleet) -> None:
