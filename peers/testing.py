@@ -134,7 +134,11 @@ class TestDrone:
         signing: SigningConfig,
         rate_hz: float = 20.0,
         exit_on_abort: bool = False,
+        lat_deg: float = 47.3977,
+        lon_deg: float = 8.5456,
     ) -> None:
+        self.lat_deg = lat_deg
+        self.lon_deg = lon_deg
         self.zenoh = zenoh
         self.fleet = fleet
         self.uav_id = uav_id
@@ -188,7 +192,7 @@ class TestDrone:
                     break
                 bus.publish_state(
                     make_state(self.fleet, self.uav_id, seq=seq, boot_id=boot_id,
-                               state=self.state)
+                               state=self.state, lat_deg=self.lat_deg, lon_deg=self.lon_deg)
                 )
                 seq += 1
                 with contextlib.suppress(TimeoutError):
@@ -232,6 +236,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
     drone.add_argument("--counter-store", type=Path, help="replay high-water file")
     drone.add_argument("--insecure", action="store_true")
     drone.add_argument("--duration-s", type=float, default=None)
+    drone.add_argument("--lat-deg", type=float, default=47.3977)
+    drone.add_argument("--lon-deg", type=float, default=8.5456)
     args = parser.parse_args(argv)
     logging.basicConfig(
         stream=sys.stderr,
@@ -251,7 +257,8 @@ def _main(argv: Sequence[str] | None = None) -> int:
         counter_store_path=args.counter_store,
         insecure=args.insecure,
     )
-    test_drone = TestDrone(zenoh, fleet=args.fleet, uav_id=args.uav_id, signing=signing)
+    test_drone = TestDrone(zenoh, fleet=args.fleet, uav_id=args.uav_id, signing=signing,
+                           lat_deg=args.lat_deg, lon_deg=args.lon_deg)
 
     async def main() -> None:
         loop = asyncio.get_running_loop()
