@@ -23,6 +23,8 @@ from mapof_service.vehicle.mavsdk_vehicle import MavsdkVehicle
 from mapof_service.vehicle.protocol import VehicleError, VelocitySetpoint
 from mapof_service.vehicle.sim.testing import running_simulator
 
+REPO = Path(__file__).resolve().parents[1]
+
 
 def pct(values: list[float], q: float) -> float:
     ordered = sorted(values)
@@ -106,6 +108,65 @@ async def main() -> None:
         await until(lambda: vehicle.telemetry().link_alive, 0.05)
         await vehicle.land()
         await vehicle.close()
+    await cpu_while_streaming()
+
+
+_SIM_CHILD = """
+import sys, time
+from mapof_service.vehicle.sim import CopterSimulator, SimulatorConfig
+sim = CopterSimulator(SimulatorConfig(udp_port=int(sys.argv[1]), ready_after_s=1.0))
+sim.start()
+sys.stdin.read()  # until the parent closes the pipe
+sim.stop()
+"""
+
+
+async def cpu_while_streaming(seconds: float = 20.0) -> None:
+    """CPU and RSS of this process (adapter + MAVSDK only; the simulator runs in a child)."""
+    import resource
+
+    from mapof_service.vehicle.sim.testing import free_udp_port
+
+    port = free_udp_port()
+    child = await asyncio.create_subprocess_exec(
+        sys.executable,
+        "-c",
+        _SIM_CHILD,
+        str(port),
+        stdin=asyncio.subprocess.PIPE,
+        env={"PYTHONPATH": str(REPO)},
+    )
+    try:
+        vehicle = MavsdkVehicle(f"udpin://127.0.0.1:{port}")
+        await vehicle.connect(10.0)
+        await vehicle.wait_ready(15.0)
+        await vehicle.set_guided()
+        await vehicle.arm()
+        await vehicle.takeoff(3.0)
+        await until(lambda: vehicle.telemetry().alt_rel_m > 2.7, 0.05)
+        heading = vehicle.telemetry().heading_deg
+        usage0 = resource.getrusage(resource.RUSAGE_SELF)
+        start = time.monotonic()
+        tick = 0
+        while time.monotonic() - start < seconds:
+            north = 0.5 if (tick // 40) % 2 == 0 else -0.5
+            vehicle.telemetry()
+            await vehicle.send_setpoint(VelocitySetpoint(north, 0.0, 0.0, heading))
+            tick += 1
+            await asyncio.sleep(max(0.0, start + tick * 0.05 - time.monotonic()))
+        usage1 = resource.getrusage(resource.RUSAGE_SELF)
+        wall = time.monotonic() - start
+        cpu = (usage1.ru_utime - usage0.ru_utime) + (usage1.ru_stime - usage0.ru_stime)
+        print(
+            f"20 Hz streaming {wall:.0f} s: CPU {100 * cpu / wall:.1f} % of one core, "
+            f"max RSS {usage1.ru_maxrss / 1024:.0f} MB (adapter + MAVSDK, no simulator)"
+        )
+        await vehicle.hold()
+        await vehicle.close()
+    finally:
+        assert child.stdin is not None
+        child.stdin.close()
+        await asyncio.wait_for(child.wait(), 10.0)
 
 
 if __name__ == "__main__":
