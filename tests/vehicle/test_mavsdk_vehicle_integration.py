@@ -219,7 +219,7 @@ async def test_link_loss_detected_and_recovered() -> None:
 
 
 async def test_velocity_setpoints_move_and_hold_stops_then_land() -> None:
-    """Takeoff, velocity setpoints fly north, hold() stops it for good (BRAKE), land() lands."""
+    """Velocity flight; hold() stops it for good (BRAKE); land; re-arm only after set_guided."""
     async with connected() as (sim, vehicle):
         await take_off(sim, vehicle, 3.0)
         start = sim.snapshot()
@@ -244,6 +244,16 @@ async def test_velocity_setpoints_move_and_hold_stops_then_land() -> None:
         await vehicle.land()
         await eventually(lambda: sim.snapshot().landed, 20.0, "touchdown")
         await eventually(lambda: vehicle.telemetry().mode is FlightMode.LAND, 3.0, "LAND seen")
+        # After the landing the copter disarms in LAND: arming again there is the notes' abort
+        # path (MAVSDK's pre-arm BRAKE switch), so it is refused until an explicit set_guided.
+        await eventually(lambda: not vehicle.telemetry().armed, 10.0, "disarmed after landing")
+        arms = sim.snapshot().counters.get("arms", 0)
+        with pytest.raises(VehicleRefused):
+            await vehicle.arm()
+        assert sim.snapshot().counters.get("arms", 0) == arms and not sim.snapshot().armed
+        await vehicle.set_guided()
+        await vehicle.arm()
+        assert sim.snapshot().armed and sim.snapshot().mode == "GUIDED"
 
 
 async def test_position_setpoints_pilot_mode_change_and_rtl() -> None:
