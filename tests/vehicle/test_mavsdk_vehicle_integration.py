@@ -395,3 +395,33 @@ async def test_after_sigkill_the_autopilot_stops_by_itself(mode: str, max_travel
         assert (timeouts >= 1) if mode == "velocity" else (timeouts == 0)
         await asyncio.sleep(1.0)  # and it stays put
         assert horizontal_m(sim.snapshot(), stopped) < 0.1
+
+
+async def test_close_zeroes_the_stream_and_a_restart_adopts_in_hold() -> None:
+    """close() mid-stream leaves a stopped copter; a new adapter on the same link holds it."""
+    async with running_simulator(ready_after_s=1.0) as sim:
+        first = MavsdkVehicle(sim.mavsdk_url)
+        await first.connect(timeout_s=10.0)
+        await take_off(sim, first, 3.0)
+        heading = first.telemetry().heading_deg
+        start = sim.snapshot()
+        await stream(
+            first,
+            lambda: VelocitySetpoint(2.0, 0.0, 0.0, heading),
+            lambda: sim.snapshot().north_m - start.north_m > 2.0,
+            15.0,
+        )
+        await first.close()  # the zero velocity goes out before MAVSDK is destroyed
+        at_close = sim.snapshot()
+        await eventually(lambda: sim.snapshot().horizontal_speed_m_s < 0.05, 10.0, "stopped")
+        # Braking from 2 m/s at 2.5 m/s² takes 0.8 m: a zeroed target, not GUID_TIMEOUT's 1 s more.
+        assert horizontal_m(sim.snapshot(), at_close) < 1.5
+        second = MavsdkVehicle(sim.mavsdk_url)
+        await second.connect(timeout_s=10.0)
+        try:
+            await eventually(lambda: second.telemetry().in_air, 5.0, "in air seen")
+            await second.hold()
+            await eventually(lambda: second.telemetry().mode is FlightMode.BRAKE, 3.0, "BRAKE")
+            assert sim.snapshot().armed and not sim.snapshot().landed
+        finally:
+            await second.close()
