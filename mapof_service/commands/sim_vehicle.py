@@ -1,9 +1,11 @@
 """``mapof-service sim-vehicle``: run one or more simulated ArduCopters on loopback UDP.
 
 Instance ``k`` (0-based) sends to ``127.0.0.1:<port + k>`` with MAVLink system id
-``<system-id + k>``; connect MAVSDK with ``udpin://127.0.0.1:<port + k>``. Faults can be scheduled
-on the command line (``--silence 20:5`` = silence the link 20 s after start for 5 s) or typed on
-standard input with ``--control-stdin`` (``help`` lists the commands).
+``<system-id + k>``; connect MAVSDK with ``udpin://127.0.0.1:<port + k>`` (with ``--transport
+tcp`` the instance listens on that port instead: ``tcpout://127.0.0.1:<port + k>``).
+
+Faults can be scheduled on the command line (``--silence 20:5`` = silence the link 20 s after
+start for 5 s) or typed on standard input with ``--control-stdin`` (``help`` lists them).
 """
 
 from __future__ import annotations
@@ -84,8 +86,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     """Add the sim-vehicle arguments."""
     group = parser.add_argument_group("vehicles")
     group.add_argument("--instances", type=int, default=1, help="number of copters (default 1)")
+    group.add_argument("--port", type=int, default=14540, help="port of instance 0 (default 14540)")
     group.add_argument(
-        "--port", type=int, default=14540, help="UDP port of instance 0 (default 14540)"
+        "--transport",
+        choices=("udp", "tcp"),
+        default="udp",
+        help="udp: send to the port (MAVSDK udpin://); tcp: listen on it (MAVSDK tcpout://)",
     )
     group.add_argument(
         "--system-id", type=int, default=1, help="MAVLink system id of instance 0 (default 1)"
@@ -177,6 +183,7 @@ def _build(args: argparse.Namespace) -> list[CopterSimulator]:
         fields: dict[str, object] = {
             "system_id": args.system_id + index,
             "udp_port": args.port + index,
+            "transport": args.transport,
             "start_east_m": east,
             "start_north_m": north,
             "ready_after_s": args.ready_after,

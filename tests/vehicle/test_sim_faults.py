@@ -62,15 +62,15 @@ async def test_silenced_vehicle_ignores_commands() -> None:
 
 
 async def test_ack_delay_delays_the_ack_not_the_command() -> None:
-    """With set_ack_delay(0.3) a mode change is acked ≥ 0.3 s later but takes effect at once."""
+    """With set_ack_delay(1.5) a mode change takes effect at once but is acked ≥ 1.5 s later."""
     async with running_simulator(ready_after_s=0.5) as sim, connected_mavsdk(sim) as system:
-        sim.set_ack_delay(0.3)
+        sim.set_ack_delay(1.5)  # below MAVSDK's 2 s command timeout (re-sends every 0.5 s)
         started = time.monotonic()
         task = asyncio.create_task(set_mode(system, GUIDED))
-        await wait_snapshot(sim, lambda s: s.mode == "GUIDED", 0.25, "mode change")
+        await wait_snapshot(sim, lambda s: s.mode == "GUIDED", 1.0, "mode change")
         assert not task.done()
         assert await task == 0
-        assert time.monotonic() - started >= 0.3
+        assert time.monotonic() - started >= 1.5
 
 
 async def test_dropped_acks_time_out_in_mavsdk_but_commands_execute() -> None:

@@ -432,3 +432,22 @@ async def test_setpoints_ignored_outside_guided() -> None:
         assert snap.mode == "LOITER"
         assert snap.horizontal_speed_m_s < 0.05
         assert snap.counters.get("setpoints_ignored_not_guided", 0) >= 1
+
+
+async def test_tcp_transport_flies_and_accepts_a_new_client() -> None:
+    """Over TCP (MAVSDK tcpout://) the copter is discovered, flies, and serves a reconnect."""
+    async with running_simulator(ready_after_s=0.5, transport="tcp") as sim:
+        assert sim.mavsdk_url.startswith("tcpout://127.0.0.1:")
+        async with connected_mavsdk(sim) as system:
+            await take_off(system, sim, 2.0)
+        async with connected_mavsdk(sim) as system:  # a restarted client adopts it in the air
+            telemetry = TelemetryAsync(system)
+            async with aclosing(telemetry.subscribe_position()) as positions:
+                async for position in positions:
+                    assert position.relative_altitude_m == pytest.approx(2.0, abs=0.2)
+                    break
+            async with aclosing(telemetry.subscribe_armed()) as armed:
+                async for is_armed in armed:
+                    assert is_armed
+                    break
+        assert sim.snapshot().counters["tcp_connections"] == 2

@@ -47,7 +47,7 @@ ARM_FORCE_MAGIC = 21196.0
 """param2 of COMPONENT_ARM_DISARM that skips checks (MAVSDK's ``arm_force``/``kill``)."""
 
 LAND_DETECT_S = 1.0
-"""Seconds on the ground before LAND/RTL count as landed and disarm (ArduCopter's detector)."""
+"""Seconds on the ground, not climbing, before the land detector reports landed (ArduCopter)."""
 
 
 class CopterMode(enum.IntEnum):
@@ -205,6 +205,7 @@ class SimulatedAutopilot:
         self._landed_since_s = 0.0
         self._last_motion = MotionCommand()
         self._last_gcs_heartbeat_s: float | None = None
+        self._ground_since_s: float | None = None
         self._gcs_failsafe = False
         self._battery_failsafe = False
 
@@ -415,9 +416,9 @@ class SimulatedAutopilot:
         if self.mode != CopterMode.GUIDED:
             self.count("setpoints_ignored_not_guided")
             return False
-        if self.takeoff_up_m is not None and target.kind != "velocity":
-            # A new position target ends the takeoff phase; the target's own height applies.
-            self.takeoff_up_m = None
+        # Like ArduCopter's GUIDED, any new target ends the takeoff sub-mode (its own height
+        # or climb rate applies from now on).
+        self.takeoff_up_m = None
         self.guided = replace(target, updated_s=self.time_s)
         self.count("setpoints_accepted")
         return True
@@ -658,19 +659,23 @@ class SimulatedAutopilot:
         if self.takeoff_up_m is not None and estimate.up_m >= self.takeoff_up_m - 0.1:
             self.takeoff_up_m = None
             self.count("takeoffs_complete")
+        # ArduCopter's land detector: on the ground, not climbing, for LAND_DETECT_S.
         on_ground = estimate.up_m <= 0.0 and estimate.velocity_up_m_s <= 0.0
-        if on_ground and not self.landed and self.takeoff_up_m is None:
+        if not on_ground or self.landed or self.takeoff_up_m is not None:
+            self._ground_since_s = None
+        elif self._ground_since_s is None:
+            self._ground_since_s = self.time_s
+        elif self.time_s - self._ground_since_s >= LAND_DETECT_S:
+            self._ground_since_s = None
             self.landed = True
             self._landed_since_s = self.time_s
             self.guided = None
             self.count("touchdowns")
         if not self.armed or not self.landed:
             return
-        on_ground_s = self.time_s - self._landed_since_s
         if self.mode in (CopterMode.LAND, CopterMode.RTL, CopterMode.SMART_RTL):
-            if on_ground_s >= LAND_DETECT_S:
-                self._disarm("Land complete: disarming")
+            self._disarm("Land complete: disarming")
             return
         delay_s = self.params.value("disarm_delay_s")
-        if delay_s > 0.0 and on_ground_s >= delay_s:
+        if delay_s > 0.0 and self.time_s - self._landed_since_s >= delay_s:
             self._disarm("Auto disarm: landed for DISARM_DELAY")

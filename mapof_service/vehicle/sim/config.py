@@ -29,6 +29,13 @@ class SimulatorConfig(BaseModel):
         le=65535,
         description="UDP port on 127.0.0.1 the simulator sends to (MAVSDK listens with udpin).",
     )
+    transport: Literal["udp", "tcp"] = Field(
+        "udp",
+        description=(
+            "udp: send to udp_port (MAVSDK udpin://); tcp: listen on udp_port as a TCP server "
+            "like ArduPilot SITL's port 5760 (MAVSDK tcpout://)."
+        ),
+    )
     udp_host: Literal["127.0.0.1"] = Field(
         "127.0.0.1", description="Peer address; loopback only by design."
     )
@@ -117,5 +124,7 @@ class SimulatorConfig(BaseModel):
 
     @property
     def mavsdk_url(self) -> str:
-        """The MAVSDK connection URL that receives this simulator."""
+        """The MAVSDK connection URL for this simulator."""
+        if self.transport == "tcp":
+            return f"tcpout://{self.udp_host}:{self.udp_port}"
         return f"udpin://{self.udp_host}:{self.udp_port}"

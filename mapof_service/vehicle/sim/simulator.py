@@ -195,7 +195,12 @@ class CopterSimulator:
         self._autopilot = SimulatedAutopilot(config)
         self._mav = mavlink.MAVLink(_SocketWriter(self), config.system_id, config.component_id)
         self._mav.robust_parsing = True
+        self._parser = self._new_parser()
         self._socket: socket.socket | None = None
+        """UDP: the socket connected to the MAVSDK port. TCP: the listening socket."""
+        self._client: socket.socket | None = None
+        """TCP only: the connected client (one at a time; a new one replaces it)."""
+        self._tx_buffer = bytearray()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._intervals_s: dict[int, float] = {}
@@ -214,17 +219,32 @@ class CopterSimulator:
     # ================================================================= lifecycle
     @property
     def mavsdk_url(self) -> str:
-        """The MAVSDK connection URL for this simulator (``udpin://127.0.0.1:<port>``)."""
+        """The MAVSDK URL for this simulator: ``udpin://127.0.0.1:P`` or ``tcpout://127.0.0.1:P``."""
         return self.config.mavsdk_url
 
+    def _new_parser(self) -> Any:
+        parser = mavlink.MAVLink(None, self.config.system_id, self.config.component_id)
+        parser.robust_parsing = True
+        return parser
+
     def start(self) -> None:
-        """Open the UDP socket and start the simulation thread (RuntimeError if already run)."""
+        """Open the socket and start the simulation thread (RuntimeError if already started).
+
+        UDP: sends to ``127.0.0.1:udp_port``. TCP: listens on ``127.0.0.1:udp_port`` (OSError if
+        the port is taken) and serves one client at a time.
+        """
         with self._lock:
             if self._thread is not None:
                 raise RuntimeError("CopterSimulator.start() called twice")
-            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            sock.bind(("127.0.0.1", 0))
-            sock.connect((self.config.udp_host, self.config.udp_port))
+            if self.config.transport == "tcp":
+                sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                sock.bind((self.config.udp_host, self.config.udp_port))
+                sock.listen(1)
+            else:
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                sock.bind(("127.0.0.1", 0))
+                sock.connect((self.config.udp_host, self.config.udp_port))
             sock.setblocking(False)
             self._socket = sock
             self._thread = threading.Thread(
@@ -232,9 +252,11 @@ class CopterSimulator:
             )
             self._thread.start()
         _LOG.info(
-            "simulated copter sysid %d sending to udp 127.0.0.1:%d",
+            "simulated copter sysid %d on %s 127.0.0.1:%d (MAVSDK: %s)",
             self.config.system_id,
+            self.config.transport,
             self.config.udp_port,
+            self.mavsdk_url,
         )
 
     def stop(self, timeout_s: float = 5.0) -> None:
@@ -246,9 +268,11 @@ class CopterSimulator:
             if thread.is_alive():
                 _LOG.error("simulator thread did not stop within %.1f s", timeout_s)
         with self._lock:
-            if self._socket is not None:
-                self._socket.close()
-                self._socket = None
+            for sock in (self._client, self._socket):
+                if sock is not None:
+                    sock.close()
+            self._client = None
+            self._socket = None
 
     def __enter__(self) -> CopterSimulator:
         self.start()
@@ -383,12 +407,20 @@ class CopterSimulator:
         if sock is None:
             time.sleep(timeout_s)
             return
+        watched = [sock] if self._client is None else [sock, self._client]
         try:
-            readable, _, _ = select.select([sock], [], [], timeout_s)
+            readable, _, _ = select.select(watched, [], [], timeout_s)
         except (OSError, ValueError):
             return
-        if not readable:
-            return
+        for ready in readable:
+            if ready is self._client:
+                self._read_stream(ready)
+            elif self.config.transport == "tcp":
+                self._accept(sock)
+            else:
+                self._read_datagrams(sock)
+
+    def _read_datagrams(self, sock: socket.socket) -> None:
         while True:
             try:
                 data = sock.recv(65535)
@@ -396,22 +428,78 @@ class CopterSimulator:
                 return
             except OSError:  # ECONNREFUSED: nobody listens on the port (yet)
                 return
+            self._parse(data)
+
+    def _accept(self, server: socket.socket) -> None:
+        try:
+            client, address = server.accept()
+        except (BlockingIOError, InterruptedError):
+            return
+        client.setblocking(False)
+        client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        with self._lock:
+            if self._client is not None:
+                _LOG.info("sim %d: new TCP client replaces the old one", self.config.system_id)
+                self._client.close()
+            self._client = client
+            self._tx_buffer.clear()
+            self._parser = self._new_parser()
+            self._autopilot.count("tcp_connections")
+        _LOG.info("sim %d: TCP client %s:%d connected", self.config.system_id, *address[:2])
+
+    def _read_stream(self, client: socket.socket) -> None:
+        try:
+            data = client.recv(65535)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            data = b""
+        if not data:
             with self._lock:
-                if self._autopilot.time_s < self._silent_until_s:
-                    self._autopilot.count("rx_dropped_silenced")
-                    continue
-                messages = self._mav.parse_buffer(data) or []
-                for message in messages:
-                    self._handle(message)
+                if self._client is client:
+                    self._client = None
+                    self._tx_buffer.clear()
+            client.close()
+            _LOG.info("sim %d: TCP client disconnected", self.config.system_id)
+            return
+        self._parse(data)
+
+    def _parse(self, data: bytes) -> None:
+        with self._lock:
+            if self._autopilot.time_s < self._silent_until_s:
+                self._autopilot.count("rx_dropped_silenced")
+                return
+            for message in self._parser.parse_buffer(data) or []:
+                self._handle(message)
 
     def _send_datagram(self, data: bytes) -> None:
+        if self._autopilot.time_s < self._silent_until_s:
+            return
+        if self.config.transport == "tcp":
+            self._send_stream(data)
+            return
         sock = self._socket
         if sock is None:
             return
-        if self._autopilot.time_s < self._silent_until_s:
-            return
         with contextlib.suppress(OSError):  # nothing listening: UDP is fire and forget
             sock.send(data)
+
+    def _send_stream(self, data: bytes) -> None:
+        client = self._client
+        if client is None:
+            return
+        if len(self._tx_buffer) > 256_000:  # a client that does not read: drop, count
+            self._autopilot.count("tx_dropped_tcp_backlog")
+            return
+        self._tx_buffer += data
+        try:
+            sent = client.send(self._tx_buffer)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            self._tx_buffer.clear()
+            return
+        del self._tx_buffer[:sent]
 
     def _send(self, message: Any) -> None:
         if self._autopilot.time_s < self._silent_until_s:

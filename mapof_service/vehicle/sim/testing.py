@@ -25,6 +25,13 @@ def free_udp_port() -> int:
         return int(sock.getsockname()[1])
 
 
+def free_tcp_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago (for ``transport="tcp"``)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
 def free_consecutive_udp_ports(count: int, attempts: int = 50) -> int:
     """First of ``count`` consecutive UDP ports on 127.0.0.1 that were all free a moment ago.
 
@@ -56,11 +63,15 @@ def free_consecutive_udp_ports(count: int, attempts: int = 50) -> int:
 async def running_simulator(**cfg_overrides: Any) -> AsyncIterator[CopterSimulator]:
     """Start a :class:`CopterSimulator` (free port unless ``udp_port`` given) and stop it after.
 
+    With ``transport="tcp"`` the free port is a TCP one (the simulator listens on it).
+
     Keyword arguments are :class:`SimulatorConfig` fields. The simulator runs in its own thread;
     stopping joins it in an executor so the event loop never blocks.
     """
     overrides = dict(cfg_overrides)
-    overrides.setdefault("udp_port", free_udp_port())
+    if "udp_port" not in overrides:
+        tcp = overrides.get("transport") == "tcp"
+        overrides["udp_port"] = free_tcp_port() if tcp else free_udp_port()
     simulator = CopterSimulator(SimulatorConfig(**overrides))
     simulator.start()
     try:
