@@ -13,6 +13,7 @@ import math
 import os
 import signal
 import sys
+import threading
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -299,7 +300,7 @@ async def test_position_setpoints_pilot_mode_change_and_rtl() -> None:
 
 
 async def test_goto_and_emergency_hold_from_a_thread() -> None:
-    """A goto (DO_REPOSITION, AMSL) flies east; emergency_hold_sync from a plain thread brakes."""
+    """A goto (DO_REPOSITION, AMSL) flies east; emergency_hold_sync brakes while the loop stalls."""
     async with connected() as (sim, vehicle):
         await take_off(sim, vehicle, 3.0)
         lat, lon = offset(vehicle, 10.0, 0.0)
@@ -309,8 +310,20 @@ async def test_goto_and_emergency_hold_from_a_thread() -> None:
         await eventually(
             lambda: sim.snapshot().east_m - sim.config.start_east_m > 3.0, 15.0, "moving east"
         )
-        await asyncio.to_thread(vehicle.emergency_hold_sync)
-        await eventually(lambda: sim.snapshot().mode == "BRAKE", 3.0, "BRAKE")
+        # A loop stall: the event loop is blocked while the watchdog thread commands the hold.
+        errors: list[BaseException] = []
+
+        def watchdog() -> None:
+            try:
+                vehicle.emergency_hold_sync()
+            except BaseException as exc:
+                errors.append(exc)
+
+        thread = threading.Thread(target=watchdog, name="stall-watchdog")
+        thread.start()
+        thread.join(timeout=5.0)  # deliberately blocks the event loop: this is the stall
+        assert not thread.is_alive() and not errors
+        assert sim.snapshot().mode == "BRAKE"  # braked while the loop was still blocked
         await eventually(lambda: sim.snapshot().horizontal_speed_m_s < 0.1, 10.0, "stopped")
         assert sim.snapshot().east_m - sim.config.start_east_m < 9.0  # it did not fly on
 
