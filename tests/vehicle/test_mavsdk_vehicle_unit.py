@@ -683,6 +683,37 @@ async def test_hanging_call_hits_our_timeout(vehicle: MavsdkVehicle, fakes: Fake
     assert (err.value.action, err.value.result) == ("arm", "TIMEOUT")
 
 
+async def test_blocked_sync_call_times_out_on_own_executor(fakes: Fakes) -> None:
+    """A sync MAVSDK call stuck in its thread (the vehicle's own executor) hits our timeout."""
+    release = threading.Event()
+    threads: list[str] = []
+
+    class StuckAction:
+        def hold(self) -> None:
+            threads.append(threading.current_thread().name)
+            release.wait(5.0)
+
+    async def opener(
+        url: str, system_id: int, component_id: int, timeout_s: float, executor: Executor
+    ) -> MavsdkLink:
+        fakes.link.action = ExecutorPort(StuckAction(), executor)
+        return fakes.link
+
+    v = MavsdkVehicle("udpin://127.0.0.1:1", command_timeout_s=0.2, link_opener=opener)
+    await v.connect(timeout_s=1.0)
+    fakes.offboard_sync.set_velocity_ned.side_effect = OffboardError(
+        OffboardResult.CONNECTION_ERROR, "set_velocity_ned()"
+    )
+    try:
+        with pytest.raises(VehicleTimeout) as err:
+            await v.hold()
+        assert (err.value.action, err.value.result) == ("hold", "TIMEOUT")
+        assert threads and threads[0].startswith("mavsdk-cmd")
+    finally:
+        release.set()
+        await v.close()
+
+
 async def test_arm_refused_when_link_down(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
     """arm() with the link down raises LinkLost without calling MAVSDK."""
     fakes.heartbeat(FlightMode.GUIDED)
