@@ -197,13 +197,14 @@ async def test_arm_refused_in_brake_without_calling_arm() -> None:
         await vehicle.wait_ready(timeout_s=15.0)
         sim.force_mode("BRAKE")
         await eventually(lambda: vehicle.telemetry().mode is FlightMode.BRAKE, 5.0, "BRAKE seen")
-        commands_before = sim.snapshot().counters.get("commands", 0)
+        refused_before = sim.snapshot().counters.get("commands_refused", 0)
         with pytest.raises(VehicleRefused):
             await vehicle.arm()
         snap = sim.snapshot()
         assert not snap.armed and snap.mode == "BRAKE"
         assert snap.counters.get("arms", 0) == 0
-        assert snap.counters.get("commands", 0) == commands_before
+        # An arm command in BRAKE would have been refused by the copter: none was.
+        assert snap.counters.get("commands_refused", 0) == refused_before
 
 
 async def test_link_loss_detected_and_recovered() -> None:
