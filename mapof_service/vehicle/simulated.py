@@ -25,9 +25,8 @@ import threading
 import time
 from dataclasses import dataclass
 
-import pymap3d
-
 from mapof_service.core.dynamics import second_order_step
+from mapof_service.mission.frames import LocalFrame
 from mapof_service.vehicle.protocol import (
     NO_ARM_MODES,
     FlightMode,
@@ -75,6 +74,8 @@ class SimulatedVehicle:
         self._lat0 = origin_lat_deg
         self._lon0 = origin_lon_deg
         self._alt0 = origin_alt_amsl_m
+        self._frame = LocalFrame(origin_lat_deg, origin_lon_deg, origin_alt_amsl_m)
+        self._home_geodetic = self._frame.to_geodetic(start_x_m, start_y_m)
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -181,16 +182,13 @@ class SimulatedVehicle:
             mode, armed, in_air = self._mode, self._armed, self._in_air
             battery, link = self._battery, self._link_alive
             yaw = self._yaw_deg
-        lat, lon, h = pymap3d.enu2geodetic(x, y, alt, self._lat0, self._lon0, self._alt0)
-        hx, hy = self._home
-        home_lat, home_lon, _ = pymap3d.enu2geodetic(
-            hx, hy, 0.0, self._lat0, self._lon0, self._alt0
-        )
+        lat, lon = self._frame.to_geodetic(x, y)
+        home_lat, home_lon = self._home_geodetic
         return Telemetry(
             position_stamp_s=stamp,
             lat_deg=float(lat),
             lon_deg=float(lon),
-            alt_amsl_m=float(h),
+            alt_amsl_m=self._alt0 + alt,
             alt_rel_m=alt,
             velocity_north_m_s=vy,
             velocity_east_m_s=vx,
@@ -201,8 +199,8 @@ class SimulatedVehicle:
             in_air=in_air,
             battery_percent=battery,
             link_alive=link,
-            home_lat_deg=float(home_lat),
-            home_lon_deg=float(home_lon),
+            home_lat_deg=home_lat,
+            home_lon_deg=home_lon,
             home_alt_amsl_m=self._alt0,
         )
 
@@ -322,10 +320,7 @@ class SimulatedVehicle:
         self.actions.append(action)
 
     def _to_local(self, setpoint: PositionSetpoint | GotoSetpoint) -> tuple[float, float]:
-        e, n, _ = pymap3d.geodetic2enu(
-            setpoint.lat_deg, setpoint.lon_deg, self._alt0, self._lat0, self._lon0, self._alt0
-        )
-        return (float(e), float(n))
+        return self._frame.to_local(setpoint.lat_deg, setpoint.lon_deg)
 
     def _set_mode_locked(self, mode: FlightMode) -> None:
         self._mode = mode

@@ -29,6 +29,8 @@ from peers.wire import CommandVerb, MissionState
 ORIGIN = {"lat_deg": 47.3977, "lon_deg": 8.5456, "alt_amsl_m": 500.0}
 FRAME = LocalFrame(ORIGIN["lat_deg"], ORIGIN["lon_deg"], ORIGIN["alt_amsl_m"])
 FLEET = "test"
+#: Test speed limit (the largest the speed bound allows for the test's latencies and ring).
+V_MAX = 1.9
 
 
 def base_config(
@@ -42,11 +44,11 @@ def base_config(
     goal: tuple[float, float] | None = (10.0, 0.0),
     **overrides: Any,
 ) -> ServiceConfig:
-    """A small, fast simulated-drone config (2 m altitude, 2 m/s, short failsafe timers)."""
+    """A small, fast simulated-drone config (2 m altitude, V_MAX, short failsafe timers)."""
     data: dict[str, Any] = {
         "uav_id": uav_id,
         "fleet": FLEET,
-        "fcu": {"kind": "simulated", "url": "sim://", "telemetry_max_age_s": 0.2},
+        "fcu": {"kind": "simulated", "url": "sim://", "telemetry_max_age_s": 0.15},
         "origin": ORIGIN,
         "goal": {"x_m": goal[0], "y_m": goal[1]} if goal is not None else None,
         "mapof": {
@@ -54,7 +56,7 @@ def base_config(
             "temp_target_distance_m": 6.5,
         },
         "flight": {"altitude_m": 2.0, "arrival_tolerance_m": 0.5, "takeoff_timeout_s": 10.0},
-        "control": {"max_speed_m_s": 1.5, "max_accel_m_s2": 4.0, "min_approach_speed_m_s": 0.8,
+        "control": {"max_speed_m_s": V_MAX, "max_accel_m_s2": 8.0, "min_approach_speed_m_s": 0.8,
                     "handover_distance_m": 0.6, "stats_interval_s": 2.0},
         "failsafe": {"stuck_time_s": 4.0, "gcs_lost_grace_s": 0.5},
         "zenoh": loopback_zenoh_config(listen_port, connect_ports).model_dump(mode="json"),
@@ -64,7 +66,7 @@ def base_config(
         },
         "recorder": {"folder": str(tmp_path / "logs")},
         "simulated": {"start_x_m": start[0], "start_y_m": start[1], "climb_rate_m_s": 3.0},
-        "peer_stale_after_s": 0.3,
+        "peer_stale_after_s": 0.25,
     }
     for section, values in overrides.items():
         if isinstance(values, dict) and isinstance(data.get(section), dict):

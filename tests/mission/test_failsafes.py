@@ -14,7 +14,7 @@ from mapof_service.mission.service import MissionService
 from mapof_service.vehicle.protocol import FlightMode
 from mapof_service.vehicle.simulated import SimulatedVehicle
 from peers.wire import CommandVerb, MissionState
-from tests.mission.conftest import Fleet, wait_for, wait_state
+from tests.mission.conftest import V_MAX, Fleet, wait_for, wait_state
 
 S = MissionState
 V = CommandVerb
@@ -45,7 +45,7 @@ async def test_fcu_link_lost_then_restored_holds(fleet: Fleet) -> None:
     await asyncio.sleep(1.5)
     assert drone.vehicle.setpoints_sent == sent  # stopped commanding
     # The autopilot's GUIDED timeout stopped it: at most v_max × (timeout + detection + m/k_d).
-    assert math.dist(lost_at, drone.position()) < 1.5 * (0.5 + 0.2 + 0.2) + 0.1
+    assert math.dist(lost_at, drone.position()) < V_MAX * (0.5 + 0.2 + 0.2) + 0.1
     assert _speed(drone.vehicle) < 0.3
     drone.vehicle.set_link_alive(True)
     await wait_state(drone, S.HOLDING, 2)
@@ -149,7 +149,7 @@ async def test_autopilot_configured_at_startup_for_service_death(fleet: Fleet) -
     """Start-up sets speed limit, GUIDED timeout and RTL altitude (the 'service dies' cover)."""
     drone = await fleet.launch(fleet.config("uav1", failsafe={"guided_timeout_s": 0.7}))
     await wait_state(drone, S.READY)
-    assert drone.vehicle.params == {"WP_SPD": 1.5, "GUID_TIMEOUT": 0.7, "RTL_ALT_M": 15.0}
+    assert drone.vehicle.params == {"WP_SPD": V_MAX, "GUID_TIMEOUT": 0.7, "RTL_ALT_M": 15.0}
 
 
 @pytest.mark.parametrize("output_mode", ["velocity", "position"])
@@ -157,7 +157,7 @@ async def test_service_killed_copter_stops_by_itself(fleet: Fleet, output_mode: 
     """After the service dies mid-flight, the copter stops within the documented distance."""
     drone = await _flying(fleet, goal=(14.0, 0.0), failsafe={"guided_timeout_s": 0.5},
                           control={"output_mode": output_mode, "position_lookahead_s": 1.0})
-    await wait_for(lambda: _speed(drone.vehicle) > 1.3, 5, "cruise speed")
+    await wait_for(lambda: _speed(drone.vehicle) > 0.9 * V_MAX, 5, "cruise speed")
     killed_at = drone.position()
     drone.task.cancel()  # SIGKILL-like: no shutdown action, no watchdog, nothing of ours
     with pytest.raises(asyncio.CancelledError):
@@ -166,7 +166,7 @@ async def test_service_killed_copter_stops_by_itself(fleet: Fleet, output_mode: 
     await asyncio.sleep(2.5)
     assert _speed(drone.vehicle) < 0.1
     travelled = math.dist(killed_at, drone.position())
-    v_max = 1.5
+    v_max = V_MAX
     # velocity: GUID_TIMEOUT plus the damping time constant m/k_d; position: the target is
     # never farther than v_max × lookahead.
     bound = v_max * (0.5 + 0.2) if output_mode == "velocity" else v_max * 1.0

@@ -6,8 +6,12 @@ import asyncio
 import math
 import time
 
-from peers.wire import CommandVerb, MissionState
-from tests.mission.conftest import Fleet, wait_for, wait_state
+from peers.bus import FleetBus
+from peers.config import SigningConfig
+from peers.peer_table import PeerTable
+from peers.testing import free_tcp_port, loopback_zenoh_config
+from peers.wire import CommandAck, CommandVerb, MissionCommand, MissionState
+from tests.mission.conftest import FLEET, FRAME, Fleet, wait_for, wait_state
 
 S = MissionState
 V = CommandVerb
@@ -61,23 +65,61 @@ async def test_vanished_peer_stays_an_obstacle(fleet: Fleet) -> None:
     assert flyer.state in (S.ARRIVED, S.HOLDING), flyer.service.reason
 
 
+async def _mirror(bus: FleetBus, source: str, stop: asyncio.Event) -> int:
+    """Publish, as uav2, the reflection (x, y) → (y, x) of ``source``'s latest state at 50 Hz."""
+    seq = 0
+    while not stop.is_set():
+        entry = bus.peer_table.get(source, time.monotonic())
+        if entry is not None:
+            state = entry.state
+            x, y = FRAME.to_local(state.lat_deg, state.lon_deg)
+            lat, lon = FRAME.to_geodetic(y, x)
+            seq += 1
+            bus.publish_state(state.model_copy(update={
+                "uav_id": "uav2", "seq": seq, "boot_id": "mirror", "lat_deg": lat,
+                "lon_deg": lon, "velocity_north_m_s": state.velocity_east_m_s,
+                "velocity_east_m_s": state.velocity_north_m_s,
+            }))
+        await asyncio.sleep(0.02)
+    return seq
+
+
+async def _refuse(command: MissionCommand) -> CommandAck:
+    return CommandAck(command_id=command.command_id, uav_id="uav2", accepted=False,
+                      reason="mirror", state=S.HOLDING)
+
+
 async def test_symmetric_crossing_deadlock_is_caught_as_stuck(fleet: Fleet) -> None:
-    """Two drones in an exactly symmetric 90° crossing deadlock (seed note 10): both hold."""
-    a = await fleet.launch(fleet.config("uav1", start=(-6.0, 0.0), goal=(6.0, 0.0),
-                                        failsafe={"stuck_time_s": 3.0}))
-    b = await fleet.launch(fleet.config("uav2", start=(0.0, -6.0), goal=(0.0, 6.0),
-                                        failsafe={"stuck_time_s": 3.0}))
-    await wait_state(a, S.READY)
-    await wait_state(b, S.READY)
-    await wait_for(lambda: "uav2" in a.service.peer_table and "uav1" in b.service.peer_table,
-                   3, "peers see each other")
-    assert fleet.gcs is not None
-    results = await fleet.gcs.send(V.START, ["uav1", "uav2"], timeout_s=3.0)
-    assert all(r.accepted for r in results), results
-    await wait_for(lambda: a.state != S.TAKEOFF and b.state != S.TAKEOFF
-                   and a.state != S.AVOIDING and b.state != S.AVOIDING, 25,
-                   f"both out of avoiding (a {a.state}, b {b.state})")
-    states = {a.state, b.state}
-    assert states == {S.HOLDING}, (a.service.reason, b.service.reason)
-    assert "stuck" in a.service.reason and "stuck" in b.service.reason
-    assert math.dist(a.position(), b.position()) > 2.0
+    """An exactly symmetric 90° crossing deadlocks (seed note 10); stuck detection holds.
+
+    The other drone is the exact mirror image (x, y) → (y, x) of the one under test, published
+    over real Zenoh: the geometry of two drones running the same law, start and goal swapped by
+    the reflection, without the timing asymmetry two separately started services would add.
+    """
+    port = free_tcp_port()
+    mirror_bus = FleetBus(loopback_zenoh_config(port, [fleet.gcs_port]), fleet=FLEET,
+                          uav_id="uav2", signing=SigningConfig(insecure=True),
+                          command_handler=_refuse, peer_table=PeerTable(FLEET, "uav2"))
+    async with mirror_bus:
+        fleet.ports.append(port)
+        drone = await fleet.launch(fleet.config("uav1", start=(-6.0, 0.0), goal=(6.0, 0.0),
+                                                failsafe={"stuck_time_s": 3.0}))
+        stop = asyncio.Event()
+        mirror = asyncio.create_task(_mirror(mirror_bus, "uav1", stop))
+        try:
+            await wait_state(drone, S.READY)
+            await wait_for(lambda: "uav2" in drone.service.peer_table, 3, "mirror seen")
+            assert (await fleet.send(V.START, "uav1")).accepted
+            await wait_state(drone, S.AVOIDING, 5)
+            closest = math.inf
+            while drone.state == S.AVOIDING:
+                x, y = drone.position()
+                closest = min(closest, math.dist((x, y), (y, x)))
+                await asyncio.sleep(0.02)
+        finally:
+            stop.set()
+            await mirror
+    assert drone.state == S.HOLDING, drone.service.reason
+    assert drone.service.reason.startswith("stuck"), drone.service.reason
+    assert drone.service.counters.get("region_switch", 0) > 10  # the chattering of note 10
+    assert closest > 2.0, closest  # never inside r_m of its mirror image

@@ -1,0 +1,254 @@
+"""Benchmark the service's 20 Hz loop: a real `mapof-service run` process, 2 peers, real Zenoh.
+
+The measured process is ``mapof-service run`` with the in-process simulated vehicle (its physics
+thread runs inside the measured process; its own cost is measured separately and printed), a
+GCS and two peer drones (this process, publishing their states at 20 Hz over real Zenoh on
+loopback, placed on the flight path so the law has peers to avoid). After the start command the
+drone flies for ``--seconds`` (default 60); then:
+
+- period error p50/p99/max (|actual − scheduled tick start|) and compute time per tick, from the
+  flight recorder's per-tick records;
+- CPU % of one core of the service process (utime + stime from /proc over the window);
+- resident memory (VmRSS / VmHWM) of the service process.
+
+Usage: ``python benchmarks/bench_loop.py [--seconds 60] [--output-mode velocity]``.
+Targets (issue 4): p99 period error ≤ 2 ms, CPU ≤ 3 % of one core, RSS ≤ 150 MB.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import itertools
+import json
+import os
+import signal
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from mapof_service.mission.frames import LocalFrame  # noqa: E402
+from mapof_service.mission.recorder import read_records  # noqa: E402
+from mapof_service.vehicle.simulated import SimulatedPhysics, SimulatedVehicle  # noqa: E402
+from peers.bus import FleetBus  # noqa: E402
+from peers.config import SigningConfig  # noqa: E402
+from peers.gcs import GcsClient  # noqa: E402
+from peers.peer_table import PeerTable  # noqa: E402
+from peers.testing import free_tcp_port, loopback_zenoh_config, make_state  # noqa: E402
+from peers.wire import CommandAck, CommandVerb, MissionCommand, MissionState  # noqa: E402
+
+ORIGIN = {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_amsl_m": 488.0}
+FRAME = LocalFrame(ORIGIN["lat_deg"], ORIGIN["lon_deg"], ORIGIN["alt_amsl_m"])
+FLEET = "bench"
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_seconds(pid: int) -> float:
+    """utime + stime of ``pid`` from /proc, seconds."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def memory_kib(pid: int) -> dict[str, int]:
+    """VmRSS and VmHWM of ``pid``, KiB."""
+    out = {}
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        key, _, value = line.partition(":")
+        if key in ("VmRSS", "VmHWM"):
+            out[key] = int(value.split()[0])
+    return out
+
+
+def pct(values: list[float], fraction: float) -> float:
+    ordered = sorted(values)
+    index = min(len(ordered) - 1, max(0, round(fraction * len(ordered)) - 1))
+    return ordered[index]
+
+
+def physics_cpu_percent(seconds: float, step_hz: float) -> float:
+    """CPU % of one core of the simulated vehicle's physics thread alone (this process)."""
+    vehicle = SimulatedVehicle(origin_lat_deg=ORIGIN["lat_deg"], origin_lon_deg=ORIGIN["lon_deg"],
+                               origin_alt_amsl_m=ORIGIN["alt_amsl_m"],
+                               physics=SimulatedPhysics(step_hz=step_hz))
+
+    async def go() -> float:
+        await vehicle.connect(1.0)
+        start_cpu, start = time.process_time(), time.monotonic()
+        await asyncio.sleep(seconds)
+        used = time.process_time() - start_cpu
+        elapsed = time.monotonic() - start
+        await vehicle.close()
+        return 100.0 * used / elapsed
+
+    return asyncio.run(go())
+
+
+def write_config(folder: Path, *, listen: int, connect: list[int], output_mode: str,
+                 step_hz: float) -> Path:
+    config: dict[str, Any] = {
+        "uav_id": "uav1",
+        "fleet": FLEET,
+        "fcu": {"kind": "simulated", "url": "sim://bench", "telemetry_max_age_s": 0.3},
+        "simulated": {"start_x_m": 0.0, "start_y_m": 0.0, "climb_rate_m_s": 3.0,
+                      "step_hz": step_hz},
+        "origin": ORIGIN,
+        "goal": {"x_m": 150.0, "y_m": 0.0},
+        "mapof": {"k_eta": 1.0, "k_g": 2.0, "k_zeta": 2.0, "r_m": 3.0, "r_d": 6.0,
+                  "temp_target_distance_m": 9.5},
+        "flight": {"altitude_m": 3.0},
+        "control": {"rate_hz": 20, "output_mode": output_mode, "max_speed_m_s": 1.4,
+                    "stats_interval_s": 10},
+        "failsafe": {"stuck_time_s": 120, "geofence_max_distance_m": 500},
+        "zenoh": loopback_zenoh_config(listen, connect).model_dump(mode="json"),
+        "signing": {"insecure": True},
+        "recorder": {"folder": str(folder / "logs")},
+        "health_file_path": str(folder / "health.json"),
+        "log_level": "WARNING",
+    }
+    path = folder / "bench.yaml"
+    path.write_text(yaml.safe_dump(config))
+    return path
+
+
+async def refuse(command: MissionCommand) -> CommandAck:
+    return CommandAck(command_id=command.command_id, uav_id="x", accepted=False,
+                      reason="bench peer", state=MissionState.HOLDING)
+
+
+async def publish_peer(bus: FleetBus, uav_id: str, x_m: float, y_m: float,
+                       stop: asyncio.Event) -> int:
+    lat, lon = FRAME.to_geodetic(x_m, y_m)
+    boot = f"bench{uav_id}"
+    seq = 0
+    next_s = time.monotonic()
+    while not stop.is_set():
+        seq += 1
+        bus.publish_state(make_state(FLEET, uav_id, seq=seq, boot_id=boot, lat_deg=lat,
+                                     lon_deg=lon, state=MissionState.HOLDING, radius_m=0.5,
+                                     max_speed_m_s=1.4))
+        next_s += 0.05
+        await asyncio.sleep(max(0.0, next_s - time.monotonic()))
+    return seq
+
+
+async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
+    gcs_port, p2, p3, p1 = (free_tcp_port() for _ in range(4))
+    config_path = write_config(folder, listen=p1, connect=[gcs_port, p2, p3],
+                               output_mode=args.output_mode, step_hz=args.physics_hz)
+    stop_peers = asyncio.Event()
+    signing = SigningConfig(insecure=True)
+    buses = [
+        FleetBus(loopback_zenoh_config(port), fleet=FLEET, uav_id=uav_id, signing=signing,
+                 command_handler=refuse, peer_table=PeerTable(FLEET, uav_id))
+        for uav_id, port in (("uav2", p2), ("uav3", p3))
+    ]
+    gcs = GcsClient(loopback_zenoh_config(gcs_port), fleet=FLEET, gcs_id="gcs", signer=None)
+    async with gcs, buses[0], buses[1]:
+        # Peers on the flight path (x east): one just off the line, one further on.
+        publishers = [
+            asyncio.create_task(publish_peer(buses[0], "uav2", 12.0, 0.8, stop_peers)),
+            asyncio.create_task(publish_peer(buses[1], "uav3", 40.0, -0.8, stop_peers)),
+        ]
+        process = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "mapof_service", "run", "--config", str(config_path),
+            cwd=REPO, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE,
+        )
+        stderr_lines: list[str] = []
+
+        async def drain() -> None:
+            assert process.stderr is not None
+            async for line in process.stderr:
+                stderr_lines.append(line.decode(errors="replace"))
+
+        drainer = asyncio.create_task(drain())
+        try:
+            deadline = time.monotonic() + 30
+            while not any(e.uav_id == "uav1" and e.state.state == MissionState.READY
+                          for e in gcs.entries()):
+                if time.monotonic() > deadline or process.returncode is not None:
+                    raise RuntimeError("service did not become READY:\n" + "".join(stderr_lines))
+                await asyncio.sleep(0.05)
+            results = await gcs.send(CommandVerb.START, ["uav1"], timeout_s=5.0)
+            if not results[0].accepted:
+                raise RuntimeError(f"start refused: {results[0].reason}")
+            while not any(e.uav_id == "uav1" and e.state.state == MissionState.AVOIDING  # noqa: ASYNC110
+                          for e in gcs.entries()):
+                await asyncio.sleep(0.02)
+            await asyncio.sleep(1.0)  # settle
+            cpu0, t0 = cpu_seconds(process.pid), time.monotonic()
+            await asyncio.sleep(args.seconds)
+            cpu1, t1 = cpu_seconds(process.pid), time.monotonic()
+            memory = memory_kib(process.pid)
+            states = [e.state for e in gcs.entries() if e.uav_id == "uav1"]
+            process.send_signal(signal.SIGTERM)
+            exit_code = await asyncio.wait_for(process.wait(), 20)
+        finally:
+            if process.returncode is None:
+                process.kill()
+                await process.wait()
+            drainer.cancel()
+            stop_peers.set()
+            sent = [await task for task in publishers]
+    logs = sorted((folder / "logs").glob("*.jsonl"))
+    ticks = [r for r in read_records(logs[-1]) if r.get("type") == "tick"
+             and t0 <= r["t_s"] <= t1 and r["state"] == "avoiding"]
+    errors = [t["period_error_ms"] for t in ticks]
+    computes = [t["compute_ms"] for t in ticks]
+    sigma_switches = sum(1 for a, b in itertools.pairwise(ticks) if a["sigma"] != b["sigma"])
+    peer_seen = sum(1 for t in ticks if t["peers"])
+    return {
+        "seconds": round(t1 - t0, 2),
+        "output_mode": args.output_mode,
+        "ticks": len(ticks),
+        "tick_rate_hz": round(len(ticks) / (t1 - t0), 2),
+        "period_error_ms": {"p50": round(statistics.median(errors), 3),
+                            "p99": round(pct(errors, 0.99), 3), "max": round(max(errors), 3)},
+        "compute_ms": {"p50": round(statistics.median(computes), 3),
+                       "p99": round(pct(computes, 0.99), 3), "max": round(max(computes), 3)},
+        "cpu_percent_one_core": round(100.0 * (cpu1 - cpu0) / (t1 - t0), 2),
+        "rss_mib": round(memory.get("VmRSS", 0) / 1024, 1),
+        "rss_peak_mib": round(memory.get("VmHWM", 0) / 1024, 1),
+        "ticks_with_peers": peer_seen,
+        "region_switches": sigma_switches,
+        "peer_states_sent": sent,
+        "published_p99_ms": states[-1].period_error_p99_ms if states else None,
+        "exit_code_after_sigterm": exit_code,
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=60.0, help="measured flight time, s")
+    parser.add_argument("--output-mode", choices=["velocity", "position", "goto"],
+                        default="velocity")
+    parser.add_argument("--physics-hz", type=float, default=50.0,
+                        help="simulated vehicle's physics rate (runs inside the service process)")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory(prefix="bench_loop_") as tmp:
+        result = asyncio.run(bench(args, Path(tmp)))
+    physics = physics_cpu_percent(min(10.0, args.seconds), args.physics_hz)
+    result["simulated_physics_cpu_percent"] = round(physics, 2)
+    result["cpu_percent_without_physics"] = round(result["cpu_percent_one_core"] - physics, 2)
+    pe, cp = result["period_error_ms"], result["compute_ms"]
+    print(f"loop: {result['ticks']} ticks in {result['seconds']} s "
+          f"({result['tick_rate_hz']} Hz), output {result['output_mode']}, 2 peers at 20 Hz")
+    print(f"period error ms: p50 {pe['p50']}  p99 {pe['p99']}  max {pe['max']}   (target p99 ≤ 2)")
+    print(f"compute ms/tick: p50 {cp['p50']}  p99 {cp['p99']}  max {cp['max']}")
+    print(f"CPU % of one core: {result['cpu_percent_one_core']} (of which simulated physics at "
+          f"{args.physics_hz:g} Hz ≈ {result['simulated_physics_cpu_percent']}; service ≈ "
+          f"{result['cpu_percent_without_physics']})   (target ≤ 3)")
+    print(f"RSS MiB: {result['rss_mib']} (peak {result['rss_peak_mib']})   (target ≤ 150)")
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
