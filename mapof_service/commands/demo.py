@@ -63,7 +63,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     options = FleetOptions(ready_after_s=args.ready_after)
     outcome = asyncio.run(
-        run_demo(scenario, args.out, options=options, plot=not args.no_plot)
+        run_demo(scenario, args.out, options=options, plot=not args.no_plot, handle_signals=True)
     )
     print(format_outcome(outcome))
+    if outcome.error is not None and outcome.error.startswith("interrupted"):
+        return 130
     return outcome.exit_code

@@ -5,9 +5,11 @@
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import math
 import shutil
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -57,6 +59,28 @@ class DemoOutcome:
     def exit_code(self) -> int:
         """0 only if the flight ran to the end, every drone arrived and landed, nothing < r_m."""
         return 0 if self.summary.success and self.landed and self.error is None else 1
+
+
+@dataclass(slots=True)
+class _SignalCancel:
+    signum: int
+    task: asyncio.Task[bool]
+    received: bool = False
+
+    def __call__(self) -> None:
+        # A second signal cancels again: DemoFleet's synchronous last resort still cleans up.
+        self.received = True
+        self.task.cancel()
+
+
+def _cancel_on_signals(task: asyncio.Task[bool]) -> list[_SignalCancel]:
+    loop = asyncio.get_running_loop()
+    handlers = []
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        handler = _SignalCancel(int(signum), task)
+        loop.add_signal_handler(signum, handler)
+        handlers.append(handler)
+    return handlers
 
 
 def prepare_output(out_dir: Path) -> tuple[Path, Path]:
@@ -135,8 +159,13 @@ async def run_demo(
     stream: TextIO | None = None,
     tty: bool | None = None,
     plot: bool = True,
+    handle_signals: bool = False,
 ) -> DemoOutcome:
-    """Fly ``scenario`` end to end; logs, configs and the PNG go under ``out_dir``."""
+    """Fly ``scenario`` end to end; logs, configs and the PNG go under ``out_dir``.
+
+    With ``handle_signals`` (the command line), SIGINT and SIGTERM cancel the flight: the fleet
+    shuts down cleanly and the outcome reports the interruption (summary of what was flown).
+    """
     stream = stream if stream is not None else sys.stdout
     options = options or FleetOptions()
     run_dir, log_dir = prepare_output(out_dir)
@@ -148,14 +177,27 @@ async def run_demo(
         f"demo '{scenario.name}': {len(scenario.drones)} simulated copters, one mapof-service "
         f"process each, GCS on loopback; output in {out_dir}"
     )
-    try:
+
+    async def flight() -> bool:
         async with DemoFleet(scenario, run_dir, log_dir, options) as fleet:
-            landed = await fly_fleet(
-                fleet, display, ready_timeout_s=options.ready_after_s + 60.0
-            )
+            return await fly_fleet(fleet, display, ready_timeout_s=options.ready_after_s + 60.0)
+
+    task = asyncio.create_task(flight(), name="demo-flight")
+    signals = _cancel_on_signals(task) if handle_signals else []
+    try:
+        landed = await task
     except FleetError as exc:
         error = str(exc)
         display.message(f"error: {exc}")
+    except asyncio.CancelledError:
+        if not signals or not any(s.received for s in signals):
+            raise
+        error = "interrupted by a signal: every service stopped, every simulator stopped"
+        display.message("interrupted: the fleet was shut down")
+    finally:
+        loop = asyncio.get_running_loop()
+        for handler in signals:
+            loop.remove_signal_handler(handler.signum)
     elapsed_s = time.monotonic() - started_s
     tracks = [
         load_track(d.uav_id, flight_log_files(log_dir, d.uav_id)) for d in scenario.drones

@@ -46,6 +46,7 @@ class DroneTrack:
     ys_m: list[float] = field(default_factory=list)
     states: list[str] = field(default_factory=list)
     sigmas: list[int | None] = field(default_factory=list)
+    speeds_m_s: list[float] = field(default_factory=list)
     transitions: list[Transition] = field(default_factory=list)
     goal: Vec2 | None = None
     files: list[Path] = field(default_factory=list)
@@ -141,6 +142,10 @@ def load_track(uav_id: str, paths: Sequence[Path]) -> DroneTrack:
         track.states.append(str(record.get("state")))
         sigma = record.get("sigma")
         track.sigmas.append(int(sigma) if sigma is not None else None)
+        north, east = record.get("vn_m_s"), record.get("ve_m_s")
+        track.speeds_m_s.append(
+            math.hypot(float(north), float(east)) if north is not None and east is not None else 0.0
+        )
     return track
 
 
@@ -157,6 +162,8 @@ class DroneSummary:
     min_obstacle_clearance_m: float
     """Smallest distance to a static obstacle's edge (``inf`` without obstacles), m."""
     switches: int
+    max_speed_m_s: float
+    """Highest horizontal ground speed the autopilot reported in the window, m/s."""
     time_s: float
     """Mission window length (first avoiding to arrival), s; ``nan`` if it never avoided."""
     final_state: str
@@ -214,6 +221,7 @@ def summarise_drone(
         nearest_drone=nearest,
         min_obstacle_clearance_m=clearance_m,
         switches=len(track.switch_points()),
+        max_speed_m_s=max((track.speeds_m_s[i] for i in indices), default=0.0),
         time_s=(window[1] - window[0]) if window else math.nan,
         final_state=final.to_state if final else "-",
         final_reason=final.reason if final else "no flight log",
@@ -255,14 +263,15 @@ def format_summary(summary: FleetSummary) -> str:
     """The summary table and verdict as text."""
     header = (
         f"{'drone':<8}{'arrived':<9}{'path_m':>8}{'min_sep_m':>11}{'min_clear_m':>13}"
-        f"{'switches':>10}{'time_s':>8}  final state"
+        f"{'switches':>10}{'max_v_m_s':>11}{'time_s':>8}  final state"
     )
     lines = [header]
     for d in summary.drones:
+        time_text = f"{d.time_s:.1f}" if math.isfinite(d.time_s) else "-"
         lines.append(
             f"{d.uav_id:<8}{('yes' if d.arrived else 'NO'):<9}{d.path_length_m:>8.1f}"
             f"{_metres(d.min_separation_m):>11}{_metres(d.min_obstacle_clearance_m):>13}"
-            f"{d.switches:>10}{(f'{d.time_s:.1f}' if math.isfinite(d.time_s) else '-'):>8}"
+            f"{d.switches:>10}{d.max_speed_m_s:>11.2f}{time_text:>8}"
             f"  {d.final_state}: {d.final_reason}"
         )
     if summary.success:
