@@ -53,6 +53,10 @@ _log = logging.getLogger(__name__)
 
 S = MissionState
 
+#: The event loop's timer granularity on Linux (epoll waits in whole milliseconds, rounded up).
+#: The loop sleeps half of it less than the delay, centring the wake-up error on the schedule.
+TIMER_GRANULARITY_S = 1e-3
+
 #: Upper bound on any single vehicle action (each adapter call also has its own timeout), s.
 ACTION_TIMEOUT_S = 15.0
 
@@ -567,7 +571,7 @@ class MissionService:
         period_s = 1.0 / self.config.control.rate_hz
         next_s = self._clock()
         while not stop.is_set():
-            delay = next_s - self._clock()
+            delay = next_s - self._clock() - TIMER_GRANULARITY_S / 2
             if delay > 0:
                 await asyncio.sleep(delay)
             start_s = self._clock()
