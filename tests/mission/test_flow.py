@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import asyncio
 import math
+from pathlib import Path
 
+import pytest
+
+from mapof_service.cli import main
 from mapof_service.mission.recorder import read_records
 from peers.wire import CommandVerb, MissionState
 from tests.mission.conftest import Fleet, wait_state
@@ -43,3 +47,17 @@ async def test_start_takeoff_avoid_arrive(fleet: Fleet) -> None:
     regions = {t["sigma"] for t in ticks if t["sigma"]}
     assert 1 in regions and regions & {2, 3}, regions
     assert all("period_error_ms" in t and "nearest" in t for t in ticks)
+    assert min(t["nearest"]["clearance_m"] for t in ticks if t["nearest"]) > 1.0
+    png = log.with_suffix(".png")
+    assert main(["plot", str(log), "-o", str(png)]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+
+
+def test_plot_refuses_a_log_without_ticks(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """plot exits 2 naming the problem when the log holds no tick records."""
+    log = tmp_path / "empty.jsonl"
+    log.write_text('{"type": "mission"}\n')
+    assert main(["plot", str(log), "-o", str(tmp_path / "x.png")]) == 2
+    assert "no tick records" in capsys.readouterr().err
