@@ -21,6 +21,7 @@ Follows the measured notes (shared notes ``mavsdk-ardupilot.md``; summary in
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import enum
 import functools
@@ -72,6 +73,21 @@ AUTOPILOT_COMPONENT_ID = 1
 #: MAVSDK result names that mean "no answer" / "no link".
 _TIMEOUT_RESULTS = frozenset({"TIMEOUT"})
 _LINK_RESULTS = frozenset({"NO_SYSTEM", "CONNECTION_ERROR"})
+#: STATUSTEXT severities (MAVSDK StatusTextType names) to logging levels.
+_STATUS_TEXT_LEVELS = {
+    "DEBUG": logging.DEBUG,
+    "INFO": logging.INFO,
+    "NOTICE": logging.INFO,
+    "WARNING": logging.WARNING,
+    "ERROR": logging.ERROR,
+    "CRITICAL": logging.ERROR,
+    "ALERT": logging.CRITICAL,
+    "EMERGENCY": logging.CRITICAL,
+}
+#: Results of a command the autopilot refused (it usually explains why in a STATUSTEXT).
+_REFUSAL_RESULTS = frozenset({"COMMAND_DENIED", "FAILED", "DENIED", "TEMPORARILY_REJECTED"})
+#: How long a refused command waits for the autopilot's STATUSTEXT explaining it.
+_REASON_WAIT_S = 0.3
 #: Param results after which the next (older-generation) name is tried.
 _PARAM_ABSENT_RESULTS = frozenset({"DOES_NOT_EXIST", "TIMEOUT"})
 
@@ -273,6 +289,10 @@ class _State:
     home_position_ok: bool = False
     armable: bool = False
     home: tuple[float, float, float] | None = None
+    status_texts: collections.deque[tuple[float, str]] = field(
+        default_factory=lambda: collections.deque(maxlen=8)
+    )
+    status_text_count: int = 0
     changed: asyncio.Event = field(default_factory=asyncio.Event)
 
 
@@ -400,6 +420,7 @@ class MavsdkVehicle:
         self._spawn("health", tel.subscribe_health, self._on_health)
         self._spawn("home", tel.subscribe_home, self._on_home)
         self._spawn("flight_mode", tel.subscribe_flight_mode, self._on_mavsdk_mode)
+        self._spawn("status_text", tel.subscribe_status_text, self._on_status_text)
         self._spawn(
             "heartbeat",
             functools.partial(link.mavlink_streams.subscribe_message, "HEARTBEAT"),
@@ -576,6 +597,20 @@ class MavsdkVehicle:
         if all(math.isfinite(x) for x in (lat, lon, alt)) and not (lat == 0.0 and lon == 0.0):
             self._state.home = (lat, lon, alt)
 
+    def _on_status_text(self, status: Any) -> None:
+        """Log the autopilot's STATUSTEXT ("PreArm: Need Position Estimate" …) and keep it."""
+        severity = getattr(getattr(status, "type", None), "name", "INFO")
+        text = str(getattr(status, "text", ""))
+        level = _STATUS_TEXT_LEVELS.get(severity, logging.WARNING)
+        _log.log(level, "autopilot: %s", text, extra={"autopilot_severity": severity})
+        self._state.status_texts.append((self._clock(), text))
+        self._state.status_text_count += 1
+
+    def recent_status_texts(self, max_age_s: float = 3.0) -> list[str]:
+        """Return the autopilot STATUSTEXTs of the last ``max_age_s`` seconds, oldest first."""
+        now = self._clock()
+        return [text for stamp, text in self._state.status_texts if now - stamp <= max_age_s]
+
     def _on_mavsdk_mode(self, mode: Any) -> None:
         name = getattr(mode, "name", str(mode))
         self._state.mavsdk_mode_name = name
@@ -743,13 +778,25 @@ class MavsdkVehicle:
     ) -> _T:
         """Await one round-trip call under our timeout; map every failure to ``VehicleError``."""
         timeout = self.command_timeout_s if timeout_s is None else timeout_s
+        texts_before = self._state.status_text_count
         try:
             async with asyncio.timeout(timeout):
                 return await method(*args)
         except TimeoutError:
             raise VehicleTimeout(action, "TIMEOUT", f"no answer within {timeout:.1f} s") from None
         except MavsdkError as exc:
-            raise map_mavsdk_error(action, exc) from exc
+            cause: MavsdkError = exc
+            error = map_mavsdk_error(action, exc)
+        if error.result in _REFUSAL_RESULTS:
+            # A refusal: ArduPilot says why in a STATUSTEXT that may arrive just after the ack.
+            await self._wait_for(
+                lambda: self._state.status_text_count > texts_before, _REASON_WAIT_S
+            )
+        said = self.recent_status_texts()
+        if said:  # the autopilot's own reason, e.g. "PreArm: Need Position Estimate"
+            detail = f"{error.detail}; autopilot: " + " | ".join(said)
+            error = type(error)(error.action, error.result, detail)
+        raise error from cause
 
     def _heading_or_zero(self) -> float:
         heading = self._state.heading_deg

@@ -207,6 +207,17 @@ async def test_arm_refused_in_brake_without_calling_arm() -> None:
         assert snap.counters.get("commands_refused", 0) == refused_before
 
 
+async def test_arm_before_position_estimate_fails_with_the_autopilots_reason() -> None:
+    """Arming before the EKF is up fails (FAILED) and the error quotes the copter's PreArm text."""
+    async with connected(ready_after_s=30.0) as (sim, vehicle):
+        await vehicle.set_guided()  # GUIDED is accepted before a position estimate (notes §6)
+        with pytest.raises(VehicleError) as err:
+            await vehicle.arm()
+        assert (err.value.action, err.value.result) == ("arm", "FAILED")
+        assert "PreArm: Need Position Estimate" in err.value.detail
+        assert not sim.snapshot().armed
+
+
 async def test_link_loss_detected_and_recovered() -> None:
     """A silent link reads link_alive False within ~3 s, and True again once it talks again."""
     async with connected() as (sim, vehicle):

@@ -31,6 +31,8 @@ from mavsdk.plugins.telemetry import (
     Health,
     HomePosition,
     Position,
+    StatusText,
+    StatusTextType,
     TelemetryError,
     TelemetryResult,
     VelocityNed,
@@ -668,6 +670,28 @@ async def test_arm_error_mapped(
     assert (err.value.action, err.value.result) == ("arm", result.name)
 
 
+async def test_autopilot_status_text_logged_and_added_to_errors(
+    vehicle: MavsdkVehicle, fakes: Fakes, caplog: pytest.LogCaptureFixture
+) -> None:
+    """STATUSTEXT is logged at its severity and a failing command's error carries it."""
+    fakes.heartbeat(FlightMode.GUIDED)
+    with caplog.at_level(logging.INFO):
+        fakes.tel.push(
+            "status_text", StatusText(StatusTextType.CRITICAL, "PreArm: Need Position Estimate")
+        )
+        await settle()
+    assert any(
+        r.levelno == logging.ERROR and "Need Position" in r.getMessage() for r in caplog.records
+    )
+    fakes.action.arm.side_effect = ActionError(ActionResult.FAILED, "arm()")
+    with pytest.raises(VehicleError) as err:
+        await vehicle.arm()
+    assert err.value.result == "FAILED"
+    assert "autopilot: PreArm: Need Position Estimate" in err.value.detail
+    fakes.clock.now_s += 10.0  # old texts are not blamed for later failures
+    assert vehicle.recent_status_texts() == []
+
+
 async def test_hanging_call_hits_our_timeout(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
     """A MAVSDK call that never returns raises VehicleTimeout after command_timeout_s."""
     fakes.heartbeat(FlightMode.GUIDED)
@@ -1012,7 +1036,7 @@ async def test_close_stops_streams_and_destroys(fakes: Fakes) -> None:
     v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
     await v.connect(timeout_s=1.0)
     await settle()
-    assert fakes.tel.open_streams == 9 and fakes.mav.open_streams == 1
+    assert fakes.tel.open_streams == 10 and fakes.mav.open_streams == 1
     fakes.offboard_sync.is_active.return_value = True
     await v.close()
     assert fakes.tel.open_streams == 0 and fakes.mav.open_streams == 0
