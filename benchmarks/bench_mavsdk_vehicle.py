@@ -108,7 +108,8 @@ async def main() -> None:
         await until(lambda: vehicle.telemetry().link_alive, 0.05)
         await vehicle.land()
         await vehicle.close()
-    await cpu_while_streaming()
+    for position_rate_hz in (20.0, 10.0):
+        await cpu_while_streaming(position_rate_hz)
 
 
 _SIM_CHILD = """
@@ -121,7 +122,7 @@ sim.stop()
 """
 
 
-async def cpu_while_streaming(seconds: float = 20.0) -> None:
+async def cpu_while_streaming(position_rate_hz: float, seconds: float = 20.0) -> None:
     """CPU and RSS of this process (adapter + MAVSDK only; the simulator runs in a child)."""
     import resource
 
@@ -137,7 +138,7 @@ async def cpu_while_streaming(seconds: float = 20.0) -> None:
         env={"PYTHONPATH": str(REPO)},
     )
     try:
-        vehicle = MavsdkVehicle(f"udpin://127.0.0.1:{port}")
+        vehicle = MavsdkVehicle(f"udpin://127.0.0.1:{port}", position_rate_hz=position_rate_hz)
         await vehicle.connect(10.0)
         await vehicle.wait_ready(15.0)
         await vehicle.set_guided()
@@ -158,7 +159,8 @@ async def cpu_while_streaming(seconds: float = 20.0) -> None:
         wall = time.monotonic() - start
         cpu = (usage1.ru_utime - usage0.ru_utime) + (usage1.ru_stime - usage0.ru_stime)
         print(
-            f"20 Hz streaming {wall:.0f} s: CPU {100 * cpu / wall:.1f} % of one core, "
+            f"20 Hz setpoints, {position_rate_hz:g} Hz position, {wall:.0f} s: "
+            f"CPU {100 * cpu / wall:.1f} % of one core, "
             f"max RSS {usage1.ru_maxrss / 1024:.0f} MB (adapter + MAVSDK, no simulator)"
         )
         await vehicle.hold()
