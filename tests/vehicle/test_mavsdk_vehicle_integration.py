@@ -380,12 +380,10 @@ asyncio.run(main(sys.argv[1], sys.argv[2]))
 
 @pytest.mark.parametrize(("mode", "max_travel_m"), [("velocity", 3.3), ("position", 4.5)])
 async def test_after_sigkill_the_autopilot_stops_by_itself(mode: str, max_travel_m: float) -> None:
-    """After the service is SIGKILLed mid-stream, the copter stops within the bound per mode.
-
-    Velocity: GUID_TIMEOUT (set to 1 s by configure_autopilot) ends the target: travel ≤
-    v·T + v²/(2a) = 2·1 + 4/5 = 2.8 m (+0.5 m margin); with ArduCopter's default 3 s it would be
-    6.8 m. Position: the last target (≤ 4 m ahead) is flown to and held, GUIDED, for ever.
-    """
+    """After a SIGKILL mid-stream the copter stops by itself within the per-mode bound."""
+    # Velocity: GUID_TIMEOUT (1 s, set by configure_autopilot) ends the target: travel ≤
+    # v·T + v²/(2a) = 2·1 + 4/5 = 2.8 m (+0.5 m margin); ArduCopter's default 3 s gives 6.8 m.
+    # Position: the last target (≤ 4 m ahead) is flown to and held, GUIDED, for ever.
     repo = _REPO
     async with running_simulator(ready_after_s=1.0) as sim:
         env = dict(os.environ, PYTHONPATH=str(repo))
