@@ -136,15 +136,16 @@ class DemoFleet:
         options: FleetOptions | None = None,
     ) -> None:
         self.scenario = scenario
-        self.run_dir = run_dir
-        self.flight_log_dir = flight_log_dir
+        # Absolute: the services run with the run folder as their working directory.
+        self.run_dir = run_dir.resolve()
+        self.flight_log_dir = flight_log_dir.resolve()
         self.options = options or FleetOptions()
         origin = scenario.origin
         self.frame = LocalFrame(origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
         self.drones: dict[str, DroneHandle] = {}
         self.gcs_port = 0
-        self.public_key_path = run_dir / "keys" / "gcs.pub.pem"
-        self.private_key_path = run_dir / "keys" / "gcs.key.pem"
+        self.public_key_path = self.run_dir / "keys" / "gcs.pub.pem"
+        self.private_key_path = self.run_dir / "keys" / "gcs.key.pem"
         self._gcs: GcsClient | None = None
         self._signer: CommandSigner | None = None
 

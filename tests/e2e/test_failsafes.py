@@ -183,7 +183,8 @@ async def test_killed_service_copter_stops_and_restart_adopts_in_hold(fleet: Dem
     assert await fleet.wait_service_exit("uav1", 5) == -9
     await until(lambda: sim.snapshot().horizontal_speed_m_s < 0.05, 8, "copter stopped")
     stopped = sim.snapshot()
-    # docs/vehicle-adapter.md "After a kill", velocity mode: v·GUID_TIMEOUT + v²/(2·a_max).
+    # docs/service.md "How far the copter goes after a kill" (velocity output mode):
+    # v_max·GUID_TIMEOUT + v_max²/(2·a_max) = 2.8 m here.
     bound_m = MAX_SPEED_M_S * GUIDED_TIMEOUT_S + MAX_SPEED_M_S**2 / (2 * MAX_ACCEL_M_S2)
     travel_m = horizontal_m(at_kill, stopped)
     print(f"after SIGKILL at {at_kill.horizontal_speed_m_s:.2f} m/s: {travel_m:.2f} m travelled")
