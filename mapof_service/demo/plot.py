@@ -45,5 +45,30 @@ def plot_flight(
         if track.goal is not None:
             plotting.draw_goal(axes, track.goal, label="goal" if index == 0 else "")
             axes.annotate(track.uav_id, track.goal, textcoords="offset points", xytext=(6, 6))
+    if summary is not None:
+        _draw_closest_approach(axes, summary)
     plotting.save(figure, axes, path)
     return path
+
+
+def _draw_closest_approach(axes: object, summary: FleetSummary) -> None:
+    # The fleet's closest pair, as a dashed segment: the drones avoided each other there.
+    best = min(
+        (d for d in summary.drones if d.closest_approach is not None),
+        key=lambda d: d.min_separation_m,
+        default=None,
+    )
+    if best is None or best.closest_approach is None:
+        return
+    own, other = best.closest_approach
+    axes.plot(  # type: ignore[attr-defined]
+        [own.x, other.x],
+        [own.y, other.y],
+        "--",
+        color="grey",
+        linewidth=1.0,
+        marker="o",
+        markersize=3,
+        label=f"closest approach {best.min_separation_m:.2f} m "
+        f"({best.uav_id}-{best.nearest_drone})",
+    )

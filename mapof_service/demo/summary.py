@@ -159,6 +159,8 @@ class DroneSummary:
     min_separation_m: float
     """Smallest horizontal distance to another drone (``inf`` alone), m."""
     nearest_drone: str | None
+    closest_approach: tuple[Vec2, Vec2] | None
+    """(own position, the nearest drone's position) at the minimum separation."""
     min_obstacle_clearance_m: float
     """Smallest distance to a static obstacle's edge (``inf`` without obstacles), m."""
     switches: int
@@ -192,6 +194,7 @@ def summarise_drone(
     path_m = 0.0
     separation_m = math.inf
     nearest: str | None = None
+    closest: tuple[Vec2, Vec2] | None = None
     clearance_m = math.inf
     for step, i in enumerate(indices):
         x, y = track.xs_m[i], track.ys_m[i]
@@ -208,6 +211,7 @@ def summarise_drone(
             gap_m = math.hypot(x - where.x, y - where.y)
             if gap_m < separation_m:
                 separation_m, nearest = gap_m, other.uav_id
+                closest = (Vec2(x, y), where)
     window = track.window()
     last = track.transitions[-1] if track.transitions else None
     # The last state while flying (before the demo's own land/stop at the end).
@@ -219,6 +223,7 @@ def summarise_drone(
         path_length_m=path_m,
         min_separation_m=separation_m,
         nearest_drone=nearest,
+        closest_approach=closest,
         min_obstacle_clearance_m=clearance_m,
         switches=len(track.switch_points()),
         max_speed_m_s=max((track.speeds_m_s[i] for i in indices), default=0.0),
