@@ -470,7 +470,11 @@ class CopterSimulator:
                 self._autopilot.count("rx_dropped_silenced")
                 return
             for message in self._parser.parse_buffer(data) or []:
-                self._handle(message)
+                try:
+                    self._handle(message)
+                except Exception:  # a malformed message must never stop the vehicle
+                    self._autopilot.count("rx_handler_errors")
+                    _LOG.exception("sim %d: error handling %s", self.config.system_id, message)
 
     def _send_datagram(self, data: bytes) -> None:
         if self._autopilot.time_s < self._silent_until_s:
@@ -573,7 +577,17 @@ class CopterSimulator:
         )
         return float(lat), float(lon), float(alt)
 
-    def _enu(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> tuple[float, float, float]:
+    def _enu(
+        self, lat_deg: float, lon_deg: float, alt_amsl_m: float
+    ) -> tuple[float, float, float] | None:
+        """Simulator-frame ENU of a geodetic point; ``None`` when lat/lon are not valid."""
+        if not (
+            math.isfinite(lat_deg)
+            and math.isfinite(lon_deg)
+            and abs(lat_deg) <= 90.0
+            and abs(lon_deg) <= 180.0
+        ):
+            return None
         config = self.config
         east, north, up = pymap3d.geodetic2enu(
             lat_deg,
@@ -870,9 +884,10 @@ class CopterSimulator:
             p5, p6, p7 = message.param5, message.param6, message.param7
         result = MAV_RESULT_UNSUPPORTED
         if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            result = self._set_interval(int(p1), p2)
+            message_id = _as_int(p1)
+            result = MAV_RESULT_FAILED if message_id is None else self._set_interval(message_id, p2)
         elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            message_id = int(p1)
+            message_id = _as_int(p1)
             if message_id in STREAMABLE:
                 self._pending_once.add(message_id)
                 result = MAV_RESULT_ACCEPTED
@@ -885,15 +900,21 @@ class CopterSimulator:
             self._pending_once.add(MSG_AUTOPILOT_VERSION)
             result = MAV_RESULT_ACCEPTED
         elif command == mavlink.MAV_CMD_DO_SET_MODE:
+            number = _as_int(p2)
             try:
-                mode = parse_mode(int(p2))
+                mode = parse_mode(-1 if number is None else number)
             except ValueError:
                 result = MAV_RESULT_FAILED
             else:
                 result = self._change_mode(mode)
         elif command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             force = abs(p2 - ARM_FORCE_MAGIC) < 0.5
-            result = ap.arm(force) if p1 > 0.5 else ap.disarm(force)
+            if p1 == 1.0:
+                result = ap.arm(force)
+            elif p1 == 0.0:
+                result = ap.disarm(force)
+            else:
+                result = MAV_RESULT_DENIED
         elif command == mavlink.MAV_CMD_NAV_TAKEOFF:
             result = ap.takeoff(p7)
         elif command == mavlink.MAV_CMD_NAV_LAND:
@@ -942,7 +963,10 @@ class CopterSimulator:
             lat, lon = lat / 1e7, lon / 1e7
         if not (math.isfinite(lat) and math.isfinite(lon)) or (lat == 0.0 and lon == 0.0):
             return MAV_RESULT_DENIED
-        east, north, _ = self._enu(lat, lon, self.config.home_alt_amsl_m)
+        local = self._enu(lat, lon, self.config.home_alt_amsl_m)
+        if local is None:
+            return MAV_RESULT_DENIED
+        east, north, _ = local
         home = ap.home
         if home is not None:
             home.east_m, home.north_m = east, north
@@ -953,22 +977,26 @@ class CopterSimulator:
         ap = self._autopilot
         if not ap.ready:
             return MAV_RESULT_DENIED
-        if ap.mode != CopterMode.GUIDED:
-            if not int(flags) & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
-                return MAV_RESULT_DENIED
-            result = self._change_mode(CopterMode.GUIDED)
-            if result != MAV_RESULT_ACCEPTED:
-                return result
         estimate = ap.estimate
         if x == 0.0 and y == 0.0:
             east, north = estimate.east_m, estimate.north_m
         else:
-            east, north, _ = self._enu(x / 1e7, y / 1e7, self.config.home_alt_amsl_m)
+            local = self._enu(x / 1e7, y / 1e7, self.config.home_alt_amsl_m)
+            if local is None:
+                ap.count("reposition_bad_latlon")
+                return MAV_RESULT_DENIED
+            east, north, _ = local
         up = self._height_from_frame(int(message.frame), z)
-        if up is None:
+        if up is None or math.isinf(up):
             return MAV_RESULT_DENIED
         if math.isnan(up):
             up = estimate.up_m
+        if ap.mode != CopterMode.GUIDED:
+            if not (_as_int(flags) or 0) & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
+                return MAV_RESULT_DENIED
+            result = self._change_mode(CopterMode.GUIDED)
+            if result != MAV_RESULT_ACCEPTED:
+                return result
         accepted = ap.set_guided_target(
             GuidedTarget(kind="position", east_m=east, north_m=north, up_m=up)
         )
@@ -1041,9 +1069,14 @@ class CopterSimulator:
                 ap.count("setpoints_bad_frame")
                 return
             up = height
-            east, north, _ = self._enu(
+            local = self._enu(
                 message.lat_int / 1e7, message.lon_int / 1e7, self.config.home_alt_amsl_m
             )
+            if local is None:
+                ap.count("setpoints_bad_latlon")
+                _LOG.info("sim %d: setpoint with invalid lat/lon ignored", self.config.system_id)
+                return
+            east, north, _ = local
         self._apply_target(
             mask,
             east,
@@ -1103,6 +1136,13 @@ class CopterSimulator:
                 heading_deg=heading,
             )
         )
+
+
+def _as_int(value: float) -> int | None:
+    """``int(value)`` for a finite float, ``None`` for NaN/inf (a malformed command field)."""
+    if not math.isfinite(value):
+        return None
+    return int(value)
 
 
 def _param_name(raw: Any) -> str:
