@@ -48,7 +48,9 @@ def plot_log(records: list[dict[str, Any]], output: Path, title: str) -> int:
     axes.plot(xs[0], ys[0], "s", color="tab:purple", label="start")
     if header is not None:
         r_m, r_d = float(header["r_m"]), float(header["r_d"])
-        for index, (ox, oy, radius) in enumerate(header.get("obstacles") or []):
+        own = float(header.get("vehicle_radius_m", 0.0))  # the law inflates obstacles by it
+        for index, (ox, oy, obstacle_radius) in enumerate(header.get("obstacles") or []):
+            radius = obstacle_radius + own
             axes.plot(ox, oy, "x", color="tab:red", label="obstacle" if index == 0 else None)
             axes.add_patch(Circle((ox, oy), r_m + radius, fill=False, color="tab:red",
                                   linestyle="-", label="r_m" if index == 0 else None))

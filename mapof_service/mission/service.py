@@ -936,6 +936,7 @@ class MissionService:
                 "obstacles": [list(o) for o in self.static_obstacles],
                 "r_m": params.r_m,
                 "r_d": params.r_d,
+                "vehicle_radius_m": self.config.control.vehicle_radius_m,
                 "output_mode": self.config.control.output_mode,
                 "max_speed_m_s": self.config.control.max_speed_m_s,
             }

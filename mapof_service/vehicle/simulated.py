@@ -397,6 +397,8 @@ class SimulatedVehicle:
                 self._in_air = False
                 self._armed = False
                 self._vx = self._vy = 0.0
+        elif self._armed and self._mode == FlightMode.LAND:
+            self._armed = False  # ArduCopter's land detector disarms a copter landed in LAND
         if self._armed:
             self._battery = max(0.0, self._battery - p.battery_drain_percent_s * dt)
         self._stamp = now

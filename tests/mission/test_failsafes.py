@@ -69,7 +69,7 @@ async def test_gcs_lost_runs_configured_action_after_grace(fleet: Fleet) -> None
 
 async def test_gcs_lost_default_continues(fleet: Fleet) -> None:
     """With the default gcs_lost_action=continue, the mission goes on to arrival."""
-    drone = await _flying(fleet, goal=(5.0, 0.0), failsafe={"gcs_lost_grace_s": 0.2})
+    drone = await _flying(fleet, goal=(3.5, 0.0), failsafe={"gcs_lost_grace_s": 0.2})
     assert fleet.gcs is not None
     await fleet.gcs.__aexit__(None, None, None)
     await wait_state(drone, S.ARRIVED, 15)

@@ -19,8 +19,8 @@ S = MissionState
 async def test_start_takeoff_avoid_arrive(fleet: Fleet) -> None:
     """A signed start flies the drone around a static obstacle to the goal and holds there."""
     config = fleet.config(
-        "uav1", start=(0.0, 0.0), goal=(12.0, 0.3),
-        obstacles=[{"x_m": 6.0, "y_m": 0.0, "radius_m": 0.0}],
+        "uav1", start=(0.0, 0.0), goal=(9.0, 0.3),
+        obstacles=[{"x_m": 4.5, "y_m": 0.0, "radius_m": 0.0}],
     )
     drone = await fleet.launch(config)
     await wait_state(drone, S.READY)
@@ -30,11 +30,11 @@ async def test_start_takeoff_avoid_arrive(fleet: Fleet) -> None:
     min_clearance = math.inf
     while drone.state == S.AVOIDING:
         x, y = drone.position()
-        min_clearance = min(min_clearance, math.hypot(x - 6.0, y))
+        min_clearance = min(min_clearance, math.hypot(x - 4.5, y))
         await asyncio.sleep(0.02)
     assert drone.state == S.ARRIVED, drone.service.reason
     x, y = drone.position()
-    assert math.hypot(x - 12.0, y - 0.3) < 0.8
+    assert math.hypot(x - 9.0, y - 0.3) < 0.8
     assert min_clearance > 2.0 - 0.5  # r_m minus own radius budget
     assert drone.service.counters.get("region_switch", 0) >= 1
     log = drone.service.recorder.path if drone.service.recorder else None

@@ -19,8 +19,8 @@ V = CommandVerb
 
 async def test_avoids_a_peer_drone(fleet: Fleet) -> None:
     """A drone flying past a hovering peer (known only over Zenoh) keeps out of r_m."""
-    parked = await fleet.launch(fleet.config("uav2", start=(5.0, 0.0), goal=None))
-    flyer = await fleet.launch(fleet.config("uav1", start=(0.0, 0.0), goal=(10.0, 0.3)))
+    parked = await fleet.launch(fleet.config("uav2", start=(4.5, 0.0), goal=None))
+    flyer = await fleet.launch(fleet.config("uav1", start=(0.0, 0.0), goal=(9.0, 0.3)))
     await wait_state(flyer, S.READY)
     await wait_for(lambda: "uav2" in flyer.service.peer_table, 3, "peer state over Zenoh")
     assert (await fleet.send(V.START, "uav1")).accepted
@@ -36,9 +36,9 @@ async def test_avoids_a_peer_drone(fleet: Fleet) -> None:
 
 async def test_vanished_peer_stays_an_obstacle(fleet: Fleet) -> None:
     """A peer whose service dies stays an obstacle at its last position (radius grown)."""
-    parked = await fleet.launch(fleet.config("uav2", start=(6.0, 0.0), goal=None))
+    parked = await fleet.launch(fleet.config("uav2", start=(5.0, 0.0), goal=None))
     flyer = await fleet.launch(
-        fleet.config("uav1", start=(0.0, 0.0), goal=(12.0, 0.3), peer_forget_after_s=30.0)
+        fleet.config("uav1", start=(0.0, 0.0), goal=(10.0, 0.3), peer_forget_after_s=30.0)
     )
     await wait_state(flyer, S.READY)
     await wait_for(lambda: "uav2" in flyer.service.peer_table, 3, "peer state over Zenoh")

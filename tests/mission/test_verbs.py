@@ -52,24 +52,24 @@ async def test_start_with_goal_then_refused_while_flying(fleet: Fleet) -> None:
     """A start carrying a goal flies there; a second start while avoiding is refused."""
     drone = await fleet.launch(fleet.config("uav1", goal=None))
     await wait_state(drone, S.READY)
-    result = await fleet.send(V.START, "uav1", goal=geo_goal(4.0, 3.0))
+    result = await fleet.send(V.START, "uav1", goal=geo_goal(3.0, 2.0))
     assert result.accepted and result.state == S.TAKEOFF
     await wait_state(drone, S.AVOIDING, 5)
-    again = await fleet.send(V.START, "uav1", goal=geo_goal(4.0, 3.0))
+    again = await fleet.send(V.START, "uav1", goal=geo_goal(3.0, 2.0))
     assert not again.accepted and "'avoiding'" in again.reason
     await wait_state(drone, S.ARRIVED, 15)
     x, y = drone.position()
-    assert math.hypot(x - 4.0, y - 3.0) < 0.8
+    assert math.hypot(x - 3.0, y - 2.0) < 0.8
     assert drone.vehicle.mode == FlightMode.BRAKE
 
 
 async def test_hold_then_resume(fleet: Fleet) -> None:
     """hold stops the drone in BRAKE; resume retakes GUIDED and it arrives."""
-    drone = await fleet.launch(fleet.config("uav1", goal=(8.0, 0.0)))
+    drone = await fleet.launch(fleet.config("uav1", goal=(6.0, 0.0)))
     await wait_state(drone, S.READY)
     assert (await fleet.send(V.START, "uav1")).accepted
     await wait_state(drone, S.AVOIDING, 5)
-    await asyncio.sleep(1.0)
+    await asyncio.sleep(0.5)
     result = await fleet.send(V.HOLD, "uav1")
     assert result.accepted and result.state == S.HOLDING
     await wait_for(lambda: drone.vehicle.mode == FlightMode.BRAKE, 2, "BRAKE")
@@ -120,7 +120,7 @@ async def test_rtl_returns_home_at_staggered_altitude(fleet: Fleet) -> None:
     assert drone.vehicle.params["RTL_ALT_M"] == 5.0
     assert (await fleet.send(V.START, "uav1")).accepted
     await wait_state(drone, S.AVOIDING, 5)
-    await asyncio.sleep(1.5)
+    await asyncio.sleep(0.8)
     result = await fleet.send(V.RTL, "uav1")
     assert result.accepted and result.state == S.RETURNING
     await wait_for(lambda: drone.vehicle.local_state()[4] > 4.5, 5, "RTL climb")
@@ -134,28 +134,28 @@ async def test_set_goal_in_flight(fleet: Fleet) -> None:
     await wait_state(drone, S.READY)
     assert (await fleet.send(V.START, "uav1")).accepted
     await wait_state(drone, S.AVOIDING, 5)
-    result = await fleet.send(V.SET_GOAL, "uav1", goal=geo_goal(0.0, 4.0))
+    result = await fleet.send(V.SET_GOAL, "uav1", goal=geo_goal(0.0, 3.0))
     assert result.accepted
     await wait_state(drone, S.ARRIVED, 15)
-    assert math.dist(drone.position(), (0.0, 4.0)) < 0.8
+    assert math.dist(drone.position(), (0.0, 3.0)) < 0.8
 
 
 async def test_set_obstacles_replaces_static_obstacles(fleet: Fleet) -> None:
     """set_obstacles replaces the static set (GPS → local) and the drone avoids the new one."""
-    drone = await fleet.launch(fleet.config("uav1", goal=(12.0, 0.3)))
+    drone = await fleet.launch(fleet.config("uav1", goal=(9.0, 0.3)))
     await wait_state(drone, S.READY)
-    lat, lon = FRAME.to_geodetic(6.0, 0.0)
+    lat, lon = FRAME.to_geodetic(4.5, 0.0)
     result = await fleet.send(
         V.SET_OBSTACLES, "uav1", obstacles=[GeoObstacle(lat_deg=lat, lon_deg=lon, radius_m=0.5)]
     )
     assert result.accepted
     (obstacle,) = drone.service.static_obstacles
-    assert math.dist((obstacle.x_m, obstacle.y_m), (6.0, 0.0)) < 0.01 and obstacle.radius_m == 0.5
+    assert math.dist((obstacle.x_m, obstacle.y_m), (4.5, 0.0)) < 0.01 and obstacle.radius_m == 0.5
     assert (await fleet.send(V.START, "uav1")).accepted
     await wait_state(drone, S.AVOIDING, 5)
     closest = math.inf
     while drone.state == S.AVOIDING:
-        closest = min(closest, math.dist(drone.position(), (6.0, 0.0)))
+        closest = min(closest, math.dist(drone.position(), (4.5, 0.0)))
         await asyncio.sleep(0.02)
     assert drone.state == S.ARRIVED
     assert closest > 2.0, closest  # r_m (2) + obstacle radius (0.5) + own radius, minus slack
