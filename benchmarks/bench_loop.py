@@ -11,7 +11,11 @@ drone flies for ``--seconds`` (default 60); then:
 - CPU % of one core of the service process (utime + stime from /proc over the window);
 - resident memory (VmRSS / VmHWM) of the service process.
 
-Usage: ``python benchmarks/bench_loop.py [--seconds 60] [--output-mode velocity]``.
+With ``--vehicle mavlink`` the service flies ``MavsdkVehicle`` (the real mavsdk library) against
+``mapof-service sim-vehicle`` over MAVLink on loopback UDP instead.
+
+Usage: ``python benchmarks/bench_loop.py [--seconds 60] [--vehicle simulated|mavlink]
+[--output-mode velocity]``.
 Targets (issue 4): p99 period error ≤ 2 ms, CPU ≤ 3 % of one core, RSS ≤ 150 MB.
 """
 
@@ -23,6 +27,7 @@ import itertools
 import json
 import os
 import signal
+import socket
 import statistics
 import sys
 import tempfile
@@ -91,12 +96,24 @@ def physics_cpu_percent(seconds: float, step_hz: float) -> float:
     return asyncio.run(go())
 
 
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        port: int = sock.getsockname()[1]
+        return port
+
+
 def write_config(folder: Path, *, listen: int, connect: list[int], output_mode: str,
-                 step_hz: float) -> Path:
+                 step_hz: float, mavlink_port: int | None) -> Path:
+    fcu: dict[str, Any] = {"kind": "simulated", "url": "sim://bench", "telemetry_max_age_s": 0.3}
+    if mavlink_port is not None:
+        fcu = {"kind": "mavsdk", "url": f"udpin://127.0.0.1:{mavlink_port}",
+               "telemetry_max_age_s": 0.3, "ready_timeout_s": 30}
     config: dict[str, Any] = {
         "uav_id": "uav1",
         "fleet": FLEET,
-        "fcu": {"kind": "simulated", "url": "sim://bench", "telemetry_max_age_s": 0.3},
+        "fcu": fcu,
         "simulated": {"start_x_m": 0.0, "start_y_m": 0.0, "climb_rate_m_s": 3.0,
                       "step_hz": step_hz},
         "origin": ORIGIN,
@@ -141,8 +158,18 @@ async def publish_peer(bus: FleetBus, uav_id: str, x_m: float, y_m: float,
 
 async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
     gcs_port, p2, p3, p1 = (free_tcp_port() for _ in range(4))
+    mavlink_port = free_udp_port() if args.vehicle == "mavlink" else None
     config_path = write_config(folder, listen=p1, connect=[gcs_port, p2, p3],
-                               output_mode=args.output_mode, step_hz=args.physics_hz)
+                               output_mode=args.output_mode, step_hz=args.physics_hz,
+                               mavlink_port=mavlink_port)
+    simulator = None
+    if mavlink_port is not None:
+        home = f"{ORIGIN['lat_deg']},{ORIGIN['lon_deg']},{ORIGIN['alt_amsl_m']}"
+        simulator = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "mapof_service", "sim-vehicle", "--port", str(mavlink_port),
+            "--home", home, "--start", "0,0", "--ready-after", "1",
+            cwd=REPO, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL,
+        )
     stop_peers = asyncio.Event()
     signing = SigningConfig(insecure=True)
     buses = [
@@ -196,6 +223,13 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
                 await process.wait()
             drainer.cancel()
             stop_peers.set()
+            if simulator is not None:
+                simulator.send_signal(signal.SIGTERM)
+                try:
+                    await asyncio.wait_for(simulator.wait(), 10)
+                except TimeoutError:
+                    simulator.kill()
+                    await simulator.wait()
             sent = [await task for task in publishers]
     logs = sorted((folder / "logs").glob("*.jsonl"))
     ticks = [r for r in read_records(logs[-1]) if r.get("type") == "tick"
@@ -206,6 +240,7 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
     peer_seen = sum(1 for t in ticks if t["peers"])
     return {
         "seconds": round(t1 - t0, 2),
+        "vehicle": args.vehicle,
         "output_mode": args.output_mode,
         "ticks": len(ticks),
         "tick_rate_hz": round(len(ticks) / (t1 - t0), 2),
@@ -229,22 +264,32 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=60.0, help="measured flight time, s")
     parser.add_argument("--output-mode", choices=["velocity", "position", "goto"],
                         default="velocity")
+    parser.add_argument("--vehicle", choices=["simulated", "mavlink"], default="simulated",
+                        help="in-process simulated vehicle, or MavsdkVehicle (real mavsdk) "
+                             "against `mapof-service sim-vehicle` over MAVLink UDP")
     parser.add_argument("--physics-hz", type=float, default=50.0,
                         help="simulated vehicle's physics rate (runs inside the service process)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench_loop_") as tmp:
         result = asyncio.run(bench(args, Path(tmp)))
-    physics = physics_cpu_percent(min(10.0, args.seconds), args.physics_hz)
+    physics = 0.0
+    if args.vehicle == "simulated":
+        physics = physics_cpu_percent(min(10.0, args.seconds), args.physics_hz)
     result["simulated_physics_cpu_percent"] = round(physics, 2)
     result["cpu_percent_without_physics"] = round(result["cpu_percent_one_core"] - physics, 2)
     pe, cp = result["period_error_ms"], result["compute_ms"]
     print(f"loop: {result['ticks']} ticks in {result['seconds']} s "
-          f"({result['tick_rate_hz']} Hz), output {result['output_mode']}, 2 peers at 20 Hz")
+          f"({result['tick_rate_hz']} Hz), vehicle {args.vehicle}, output "
+          f"{result['output_mode']}, 2 peers at 20 Hz")
     print(f"period error ms: p50 {pe['p50']}  p99 {pe['p99']}  max {pe['max']}   (target p99 ≤ 2)")
     print(f"compute ms/tick: p50 {cp['p50']}  p99 {cp['p99']}  max {cp['max']}")
-    print(f"CPU % of one core: {result['cpu_percent_one_core']} (of which simulated physics at "
-          f"{args.physics_hz:g} Hz ≈ {result['simulated_physics_cpu_percent']}; service ≈ "
-          f"{result['cpu_percent_without_physics']})   (target ≤ 3)")
+    if args.vehicle == "simulated":
+        print(f"CPU % of one core: {result['cpu_percent_one_core']} (of which simulated physics "
+              f"at {args.physics_hz:g} Hz ≈ {result['simulated_physics_cpu_percent']}; service ≈ "
+              f"{result['cpu_percent_without_physics']})   (target ≤ 3)")
+    else:
+        print(f"CPU % of one core: {result['cpu_percent_one_core']} (service with MAVSDK)   "
+              "(target ≤ 3)")
     print(f"RSS MiB: {result['rss_mib']} (peak {result['rss_peak_mib']})   (target ≤ 150)")
     print(json.dumps(result))
     return 0
