@@ -112,7 +112,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="boot position of the next instance, m from the reference (repeat per instance; "
         "instances without one stand 5 m apart along east)",
     )
-    group.add_argument("--ready-after", type=float, default=5.0, help="seconds to readiness")
+    group.add_argument(
+        "--ready-after", type=float, default=5.0, help="seconds until armable (default 5)"
+    )
+    group.add_argument(
+        "--position-after",
+        type=float,
+        default=None,
+        help="seconds until position and home (default: = --ready-after; ArduCopter ~20 of 40)",
+    )
     group.add_argument("--speed-limit", type=float, default=10.0, help="WPNAV_SPEED, m/s")
     group.add_argument("--accel-limit", type=float, default=2.5, help="WPNAV_ACCEL, m/s²")
     group.add_argument("--gps-cep", type=float, default=0.0, help="GPS error CEP, m")
@@ -187,6 +195,7 @@ def _build(args: argparse.Namespace) -> list[CopterSimulator]:
             "start_east_m": east,
             "start_north_m": north,
             "ready_after_s": args.ready_after,
+            "position_after_s": args.position_after,
             "speed_limit_m_s": args.speed_limit,
             "accel_limit_m_s2": args.accel_limit,
             "gps_cep_m": args.gps_cep,

@@ -71,6 +71,24 @@ def test_arming_waits_for_the_position_estimate_unless_forced() -> None:
     assert autopilot.arm(force=True) == MAV_RESULT_ACCEPTED
 
 
+def test_position_and_home_before_armable() -> None:
+    """position_after_s sets home and allows LOITER; arming still waits for ready_after_s."""
+    autopilot = SimulatedAutopilot(SimulatorConfig(position_after_s=1.0, ready_after_s=3.0))
+    advance(autopilot, 1.5)
+    assert autopilot.has_position and autopilot.home is not None and not autopilot.ready
+    assert autopilot.set_mode(CopterMode.LOITER) == MAV_RESULT_ACCEPTED
+    assert autopilot.arm(force=False) == MAV_RESULT_FAILED
+    advance(autopilot, 1.6)
+    assert autopilot.ready
+    assert autopilot.arm(force=False) == MAV_RESULT_ACCEPTED
+
+
+def test_position_after_must_not_exceed_ready_after() -> None:
+    """A config with position_after_s > ready_after_s is rejected naming both fields."""
+    with pytest.raises(ValueError, match="position_after_s"):
+        SimulatorConfig(position_after_s=5.0, ready_after_s=2.0)
+
+
 def test_takeoff_needs_armed_guided_and_landed() -> None:
     """NAV_TAKEOFF fails disarmed, outside GUIDED and in the air."""
     autopilot = ready_autopilot()
@@ -270,6 +288,20 @@ def test_parse_mode_names_the_bad_input() -> None:
         parse_mode("FLYING")
     with pytest.raises(ValueError, match="99"):
         parse_mode(99)
+
+
+def test_a_target_during_takeoff_replaces_it() -> None:
+    """A position target sent while still climbing ends the takeoff; its height applies."""
+    autopilot = ready_autopilot()
+    autopilot.set_mode(CopterMode.GUIDED)
+    autopilot.arm(force=False)
+    autopilot.takeoff(3.0)
+    advance(autopilot, 0.5)
+    autopilot.set_guided_target(GuidedTarget(kind="position", east_m=2.0, north_m=0.0, up_m=6.0))
+    advance(autopilot, 10.0)
+    assert autopilot.takeoff_up_m is None and not autopilot.landed
+    assert autopilot.state.up_m == pytest.approx(6.0, abs=0.05)
+    assert autopilot.state.east_m == pytest.approx(2.0, abs=0.05)
 
 
 def test_unsimulated_mode_refused() -> None:

@@ -178,6 +178,30 @@ async def test_readiness_arrives_after_ready_after_s() -> None:
         assert home.longitude_deg > sim.config.home_lon_deg  # 10 m east of it
 
 
+async def test_position_comes_before_armable_like_arducopter() -> None:
+    """With position_after_s < ready_after_s: position and home first, arming only later."""
+    async with (
+        running_simulator(position_after_s=0.3, ready_after_s=4.0) as sim,
+        connected_mavsdk(sim) as system,
+    ):
+        telemetry = TelemetryAsync(system)
+
+        async def position_and_home() -> None:
+            async with aclosing(telemetry.subscribe_health()) as healths:
+                async for health in healths:
+                    if health.is_global_position_ok and health.is_home_position_ok:
+                        assert not health.is_armable
+                        return
+
+        await asyncio.wait_for(position_and_home(), 5.0)
+        assert sim.snapshot().has_position and not sim.snapshot().ready
+        assert (await telemetry.position()).latitude_deg != 0.0
+        assert await send_command(system, 400, param1=1.0) == 4  # PreArm: not yet
+        await wait_ready(telemetry)
+        assert await set_mode(system, GUIDED) == 0
+        assert await send_command(system, 400, param1=1.0) == 0
+
+
 async def test_params_speed_under_both_generations_names() -> None:
     """WPNAV_SPEED (cm/s) and WP_SPD (m/s) are one value; setting either changes both."""
     async with running_simulator(ready_after_s=0.5) as sim, connected_mavsdk(sim) as system:
@@ -417,7 +441,8 @@ async def test_disarm_delay_on_the_ground() -> None:
         await ActionAsync(system).arm()
         armed_at = sim.snapshot().time_s
         snap = await wait_snapshot(sim, lambda s: not s.armed, 5.0, "auto-disarm")
-        assert snap.time_s - armed_at == pytest.approx(2.0, abs=0.3)
+        # armed_at is read after the ack (late by the round trip), snap by the poll period.
+        assert 1.7 < snap.time_s - armed_at < 2.8
 
 
 async def test_setpoints_ignored_outside_guided() -> None:

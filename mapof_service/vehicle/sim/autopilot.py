@@ -180,6 +180,9 @@ class SimulatedAutopilot:
         self.armed = False
         self.landed = True
         self.ready = False
+        """Armable: the position estimate is good enough for GUIDED arming (``ready_after_s``)."""
+        self.has_position = False
+        """The EKF origin and home are set, positions are reported (``position_after_s``)."""
         self.home: Home | None = None
         self.origin: Home | None = None
         self.home_changed = False
@@ -328,7 +331,7 @@ class SimulatedAutopilot:
         if mode not in SUPPORTED_MODES:
             self.say(SEVERITY_WARNING, f"Flight mode change failed: {mode.name} not simulated")
             return MAV_RESULT_FAILED
-        if mode in POSITION_MODES and not self.ready:
+        if mode in POSITION_MODES and not self.has_position:
             self.say(SEVERITY_WARNING, "Flight mode change failed")
             return MAV_RESULT_FAILED
         if mode == self.mode:
@@ -450,8 +453,8 @@ class SimulatedAutopilot:
         self.home = Home(estimate.east_m, estimate.north_m, self.config.home_alt_amsl_m)
         self.home_changed = True
 
-    def _become_ready(self) -> None:
-        self.ready = True
+    def _acquire_position(self) -> None:
+        self.has_position = True
         if self.config.home_at_start:
             estimate = self.estimate
             self.origin = Home(estimate.east_m, estimate.north_m, self.config.home_alt_amsl_m)
@@ -459,12 +462,18 @@ class SimulatedAutopilot:
             self.origin = Home(0.0, 0.0, self.config.home_alt_amsl_m)
         self.home = replace(self.origin)
         self.home_changed = True
+        self.say(SEVERITY_INFO, "EKF3 IMU0 origin set")
+
+    def _become_ready(self) -> None:
+        self.ready = True
         self.say(SEVERITY_INFO, "EKF3 IMU0 is using GPS")
 
     # ----------------------------------------------------------------- stepping
     def step(self, dt_s: float) -> None:
         """Advance the whole vehicle by ``dt_s`` seconds."""
         self.time_s += dt_s
+        if not self.has_position and self.time_s >= self.config.position_time_s:
+            self._acquire_position()
         if not self.ready and self.time_s >= self.config.ready_after_s:
             self._become_ready()
         self._step_environment(dt_s)

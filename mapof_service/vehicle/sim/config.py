@@ -61,6 +61,15 @@ class SimulatorConfig(BaseModel):
             "'PreArm: Need Position Estimate'); ArduCopter needs ~40 s."
         ),
     )
+    position_after_s: float | None = Field(
+        None,
+        ge=0.0,
+        description=(
+            "Seconds after start until the EKF origin and home are set and positions are "
+            "reported (ArduCopter ~20 s), while arming still waits for ready_after_s; "
+            "None = at ready_after_s. Must not exceed ready_after_s."
+        ),
+    )
     speed_limit_m_s: float = Field(
         10.0, gt=0.0, description="Initial WPNAV_SPEED / WP_SPD, m/s (ArduCopter default 10)."
     )
@@ -120,7 +129,17 @@ class SimulatorConfig(BaseModel):
         for name, value in self.model_dump().items():
             if isinstance(value, float) and not math.isfinite(value):
                 raise ValueError(f"SimulatorConfig.{name} must be finite, got {value!r}")
+        if self.position_after_s is not None and self.position_after_s > self.ready_after_s:
+            raise ValueError(
+                f"SimulatorConfig.position_after_s ({self.position_after_s}) must not exceed "
+                f"ready_after_s ({self.ready_after_s})"
+            )
         return self
+
+    @property
+    def position_time_s(self) -> float:
+        """When the position estimate (EKF origin, home) appears, s after start."""
+        return self.ready_after_s if self.position_after_s is None else self.position_after_s
 
     @property
     def mavsdk_url(self) -> str:

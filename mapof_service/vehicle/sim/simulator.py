@@ -145,7 +145,9 @@ class SimulatorSnapshot:
     landed: bool
     """On the ground."""
     ready: bool
-    """The position estimate is up (home set, armable)."""
+    """Armable: the position estimate is good enough to arm (``ready_after_s`` passed)."""
+    has_position: bool
+    """Position reported, home and EKF origin set (``position_after_s`` passed)."""
     battery_percent: float
     """Remaining charge, %."""
     guided_target: GuidedTarget | None
@@ -309,6 +311,7 @@ class CopterSimulator:
                 armed=ap.armed,
                 landed=ap.landed,
                 ready=ap.ready,
+                has_position=ap.has_position,
                 battery_percent=ap.battery_percent,
                 guided_target=ap.guided,
                 home_east_m=ap.home.east_m if ap.home else None,
@@ -625,7 +628,11 @@ class CopterSimulator:
             )
         elif message_id == MSG_SYS_STATUS:
             present = _SENSORS_ALWAYS | _SENSORS_POSITION
-            health = _SENSORS_ALWAYS | (_SENSORS_POSITION if ap.ready else 0)
+            health = _SENSORS_ALWAYS
+            if ap.has_position:
+                health |= _SENSOR_GPS | _SENSOR_AHRS
+            if ap.ready:
+                health |= _SENSOR_PREARM
             self._send(
                 mav.sys_status_encode(
                     present,
@@ -644,7 +651,7 @@ class CopterSimulator:
                 )
             )
         elif message_id == MSG_GLOBAL_POSITION_INT:
-            if ap.ready:
+            if ap.has_position:
                 lat, lon, alt = self._geodetic(estimate.east_m, estimate.north_m, estimate.up_m)
                 home_alt = ap.home.alt_amsl_m if ap.home else self.config.home_alt_amsl_m
                 lat_e7, lon_e7 = round(lat * 1e7), round(lon * 1e7)
@@ -679,7 +686,7 @@ class CopterSimulator:
                 )
             )
         elif message_id == MSG_GPS_RAW_INT:
-            if ap.ready:
+            if ap.has_position:
                 lat, lon, alt = self._geodetic(estimate.east_m, estimate.north_m, estimate.up_m)
                 fix, sats = 3, 14
                 lat_e7, lon_e7, alt_mm = round(lat * 1e7), round(lon * 1e7), round(alt * 1000)
@@ -954,7 +961,7 @@ class CopterSimulator:
         self, use_current: float, lat: float, lon: float, alt: float, is_int: bool
     ) -> int:
         ap = self._autopilot
-        if not ap.ready:
+        if not ap.has_position:
             return MAV_RESULT_FAILED
         if use_current > 0.5:
             ap.set_home_here()
@@ -975,7 +982,7 @@ class CopterSimulator:
 
     def _reposition(self, message: Any, flags: float, x: float, y: float, z: float) -> int:
         ap = self._autopilot
-        if not ap.ready:
+        if not ap.has_position:
             return MAV_RESULT_DENIED
         estimate = ap.estimate
         if x == 0.0 and y == 0.0:
