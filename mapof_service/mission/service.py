@@ -130,10 +130,10 @@ class MissionService:
             peer_table
             if peer_table is not None
             else PeerTable(
-            config.fleet,
-            config.uav_id,
-            stale_after_s=config.peer_stale_after_s,
-            forget_after_s=config.peer_forget_after_s,
+                config.fleet,
+                config.uav_id,
+                stale_after_s=config.peer_stale_after_s,
+                forget_after_s=config.peer_forget_after_s,
             )
         )
         self._clock = clock
@@ -896,7 +896,9 @@ class MissionService:
             except Exception:
                 self._count("hook_error")
                 _log.exception("tick hook failed")
-        if now_s - self._snapshot_s >= 1.0:
+        if now_s - self._snapshot_s >= 1.0 or (
+            self._published_rate_hz == 0.0 and self.stats.ticks >= 2
+        ):
             self._snapshot_s = now_s
             snap = self.stats.snapshot()
             self._published_p99_ms = snap.period_error_p99_ms

@@ -45,6 +45,8 @@ async def test_run_process_sigterm_holds_publishes_stopped_and_exits(fleet: Flee
         while state() != MissionState.AVOIDING:
             assert time.monotonic() < deadline, state()
             await asyncio.sleep(0.05)
+        (entry,) = [e for e in gcs.entries() if e.uav_id == "uav1"]
+        assert entry.state.tick_rate_hz > 0  # loop statistics travel in the published state
         process.send_signal(signal.SIGTERM)
         assert await asyncio.wait_for(process.wait(), 15) == 0
     finally:
@@ -56,5 +58,7 @@ async def test_run_process_sigterm_holds_publishes_stopped_and_exits(fleet: Flee
     assert "event=signal name=SIGTERM action=hold" in log
     assert "event=shutdown_action action=hold state=avoiding" in log
     assert "to_state=stopped" in log
+    assert "event=loop_stats" in log and "period_error_p99_ms=" in log
+    assert "event=autopilot_configured" in log
     assert state() == MissionState.STOPPED
     assert '"state":"stopped"' in (fleet.tmp_path / "health.json").read_text()
