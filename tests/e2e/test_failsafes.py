@@ -177,7 +177,7 @@ async def test_killed_service_copter_stops_and_restart_adopts_in_hold(fleet: Dem
     """SIGKILL mid-flight: stop within v·GUID_TIMEOUT + v²/2a, no drift; restart holds, no arm."""
     await ensure_avoiding(fleet, "uav1")
     sim = fleet.drones["uav1"].simulator
-    arms_before = sim.snapshot().counters.get("arms", 0)
+    before = sim.snapshot().counters
     fleet.kill_service("uav1")
     at_kill = sim.snapshot()
     assert await fleet.wait_service_exit("uav1", 5) == -9
@@ -197,7 +197,9 @@ async def test_killed_service_copter_stops_and_restart_adopts_in_hold(fleet: Dem
     await fleet.wait_states(S.HOLDING, 30, uav_ids=["uav1"])
     await until(lambda: sim.snapshot().mode == "BRAKE", 5, "adopted in BRAKE")
     snap = sim.snapshot()
-    assert snap.armed and not snap.landed and snap.counters.get("arms", 0) == arms_before
+    assert snap.armed and not snap.landed
+    for event in ("arms", "disarms", "takeoffs"):  # never disarmed, re-armed or re-launched
+        assert snap.counters.get(event, 0) == before.get(event, 0), event
     assert math.isclose(snap.up_m, SCENARIO.altitude_m, abs_tol=0.5)
     await fleet.command(V.RESUME, ["uav1"])
     await fleet.wait_states(S.AVOIDING, 5, uav_ids=["uav1"])
