@@ -27,7 +27,10 @@ class SimulatorConfig(BaseModel):
         14540,
         ge=1,
         le=65535,
-        description="UDP port on 127.0.0.1 the simulator sends to (MAVSDK listens with udpin).",
+        description=(
+            "Port on 127.0.0.1: UDP port the simulator sends to (MAVSDK listens with udpin://), "
+            "or with transport='tcp' the TCP port it listens on (MAVSDK tcpout://)."
+        ),
     )
     transport: Literal["udp", "tcp"] = Field(
         "udp",
