@@ -25,8 +25,12 @@ _STOP = object()
 class FlightRecorder:
     """Write records to ``folder/<uav_id>-<UTC time>-<n>.jsonl`` from a writer thread."""
 
-    def __init__(self, folder: Path, uav_id: str, *, max_queue: int = 10_000) -> None:
+    def __init__(
+        self, folder: Path, uav_id: str, *, max_queue: int = 10_000, flush_interval_s: float = 0.5
+    ) -> None:
         self.folder = folder
+        self.flush_interval_s = flush_interval_s
+        self._wake = threading.Event()
         self.uav_id = uav_id
         self._queue: queue.Queue[object] = queue.Queue(maxsize=max_queue)
         self._thread: threading.Thread | None = None
@@ -43,8 +47,12 @@ class FlightRecorder:
         self.folder.mkdir(parents=True, exist_ok=True)
         self.path = self.folder / f"{self.uav_id}-{stamp}-{self._missions}.jsonl"
         self._queue = queue.Queue(maxsize=self._queue.maxsize)
+        self._wake = threading.Event()
         self._thread = threading.Thread(
-            target=self._write, args=(self.path, self._queue), name="flight-recorder", daemon=True
+            target=self._write,
+            args=(self.path, self._queue, self._wake),
+            name="flight-recorder",
+            daemon=True,
         )
         self._thread.start()
         log_event(_log, "recorder_open", path=str(self.path))
@@ -70,21 +78,29 @@ class FlightRecorder:
             self._queue.put(_STOP, timeout=timeout_s)
         except queue.Full:
             _log.warning("flight recorder queue full at close; records lost")
+        self._wake.set()
         thread.join(timeout_s)
 
-    def _write(self, path: Path, source: queue.Queue[object]) -> None:
+    def _write(self, path: Path, source: queue.Queue[object], wake: threading.Event) -> None:
+        # Drain in batches every flush_interval_s: two wake-ups a second instead of one per tick.
         with path.open("a", encoding="utf-8") as handle:
             while True:
                 item = source.get()
-                if item is _STOP:
-                    break
-                try:
-                    handle.write(json.dumps(item, allow_nan=False, default=str) + "\n")
-                except ValueError:
-                    handle.write(json.dumps(_finite(item), default=str) + "\n")
-                self.written += 1
-                if source.empty():
-                    handle.flush()
+                while True:
+                    if item is _STOP:
+                        handle.flush()
+                        return
+                    try:
+                        handle.write(json.dumps(item, allow_nan=False, default=str) + "\n")
+                    except ValueError:
+                        handle.write(json.dumps(_finite(item), default=str) + "\n")
+                    self.written += 1
+                    try:
+                        item = source.get_nowait()
+                    except queue.Empty:
+                        break
+                handle.flush()
+                wake.wait(self.flush_interval_s)
 
 
 def _finite(item: object) -> object:
