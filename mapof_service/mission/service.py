@@ -222,14 +222,21 @@ class MissionService:
         """Connect, serve the mission until ``stop`` is set, then shut down cleanly."""
         self.watchdog.start()
         try:
-            async with asyncio.TaskGroup() as tg:
-                self._tg = tg
-                loop_task = tg.create_task(self._control_loop(stop), name="control-loop")
-                startup = tg.create_task(self._startup(stop), name="startup")
-                await stop.wait()
-                startup.cancel()
-                loop_task.cancel()
-                self._cancel_action()
+            try:
+                async with asyncio.TaskGroup() as tg:
+                    self._tg = tg
+                    loop_task = tg.create_task(self._control_loop(stop), name="control-loop")
+                    startup = tg.create_task(self._startup(stop), name="startup")
+                    await stop.wait()
+                    startup.cancel()
+                    loop_task.cancel()
+                    self._cancel_action()
+            except Exception:
+                # A bug escaped a task: still leave the vehicle in the configured final state.
+                _log.exception("service task failed; shutting down with the final action")
+                self._tg = None
+                await self._shutdown()
+                raise
             self._tg = None
             await self._shutdown()
         finally:
@@ -249,7 +256,7 @@ class MissionService:
                         raise
                     log_event(_log, "ready_wait_failed_in_air", logging.WARNING, error=str(exc))
                 break
-            except VehicleError as exc:
+            except Exception as exc:  # VehicleError, or anything the adapter let through
                 log_event(_log, "connect_failed", logging.ERROR, error=str(exc), retry_s=2.0)
                 self.reason = f"connect failed: {exc}"
                 await asyncio.sleep(2.0)
@@ -270,7 +277,7 @@ class MissionService:
                 guided_timeout_s=cfg.failsafe.guided_timeout_s,
                 rtl_altitude_m=cfg.failsafe.rtl_altitude_effective_m,
             )
-        except (VehicleError, TimeoutError) as exc:
+        except Exception as exc:  # start stays refused: the service-death cover is missing
             log_event(_log, "autopilot_configure_failed", logging.ERROR, error=str(exc))
         telemetry = self.vehicle.telemetry()
         if telemetry.in_air:

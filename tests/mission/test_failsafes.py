@@ -200,3 +200,14 @@ async def test_signal_runs_final_action_and_publishes_stopped(
         lambda: any(e.state.state == S.STOPPED for e in fleet.gcs.entries()), 2, "STOPPED seen"  # type: ignore[union-attr]
     )
     assert "stopped" in (fleet.tmp_path / "health.json").read_text()
+
+
+async def test_unconfigured_autopilot_refuses_start(fleet: Fleet) -> None:
+    """If the start-up parameters cannot be set, start is refused: no flight without the cover."""
+    drone = await fleet.launch(fleet.config("uav1"),
+                               prepare=lambda v: v.refuse("configure_autopilot"))
+    await wait_state(drone, S.READY)
+    assert "NOT configured" in drone.service.reason
+    result = await fleet.send(V.START, "uav1")
+    assert not result.accepted and result.reason.startswith("autopilot_not_configured")
+    assert "arm" not in drone.vehicle.actions
