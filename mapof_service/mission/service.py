@@ -741,6 +741,8 @@ class MissionService:
         log_event(_log, "fcu_link_up", state=self.state.value)
         if self.state == S.FAILSAFE and telemetry.in_air:
             self._do("hold", "fcu link restored: holding for the GCS (never resumes on its own)")
+        elif self.state == S.FAILSAFE:
+            self._transition(S.READY, "fcu link restored on the ground: a new start is needed")
 
     async def _zero_setpoint(self, heading_deg: float) -> None:
         # MAVSDK re-sends the last setpoint; replace it with a stop (fails harmlessly if unlinked).
