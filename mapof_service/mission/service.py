@@ -865,6 +865,10 @@ class MissionService:
             )
         ):
             self._count("publish_skipped_no_fix")
+            skipped = self.counters["publish_skipped_no_fix"]
+            if skipped == 1 or skipped % 200 == 0:
+                log_event(_log, "publish_skipped_no_fix", logging.WARNING, skipped=skipped,
+                          state=self.state.value)
             return
         battery = telemetry.battery_percent
         if battery is not None and not 0.0 <= battery <= 100.0:
