@@ -244,6 +244,23 @@ async def test_all_params_listed_with_count() -> None:
         assert {"WPNAV_SPEED", "WP_SPD", "GUID_TIMEOUT", "RTL_ALT", "DISARM_DELAY"} <= names
 
 
+async def test_set_message_interval_changes_stream_rates() -> None:
+    """MAVSDK's set_rate_* (SET_MESSAGE_INTERVAL) sets the simulator's stream rates."""
+    async with running_simulator(ready_after_s=0.5) as sim, connected_mavsdk(sim) as system:
+        assert sim.stream_rates_hz()["GLOBAL_POSITION_INT"] == pytest.approx(10.0)
+        telemetry = TelemetryAsync(system)
+        await telemetry.set_rate_position(25.0)
+        await telemetry.set_rate_battery(0.5)
+        rates = sim.stream_rates_hz()
+        assert rates["GLOBAL_POSITION_INT"] == pytest.approx(25.0)
+        assert rates["BATTERY_STATUS"] == pytest.approx(0.5)
+        assert rates["HEARTBEAT"] == pytest.approx(1.0)
+        disable = await send_command(system, 511, param1=33.0, param2=-1.0)
+        assert disable == 0
+        assert "GLOBAL_POSITION_INT" not in sim.stream_rates_hz()
+        assert await send_command(system, 511, param1=9999.0, param2=1e6) == 4  # unknown
+
+
 async def test_guided_mode_set_and_reported() -> None:
     """DO_SET_MODE GUIDED is accepted and reported back in the heartbeat."""
     async with running_simulator(ready_after_s=0.5) as sim, connected_mavsdk(sim) as system:

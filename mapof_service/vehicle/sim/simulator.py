@@ -322,6 +322,14 @@ class CopterSimulator:
                 counters=dict(ap.counters),
             )
 
+    def stream_rates_hz(self) -> dict[str, float]:
+        """Current telemetry stream rates, Hz, by MAVLink message name (streamed ones only)."""
+        with self._lock:
+            return {
+                mavlink.mavlink_map[message_id].msgname: 1.0 / interval
+                for message_id, interval in sorted(self._intervals_s.items())
+            }
+
     def param(self, name: str) -> float | None:
         """Current wire value of parameter ``name`` (``None`` if this firmware lacks it)."""
         with self._lock:
