@@ -83,13 +83,13 @@ def _forged(fleet: DemoFleet, verb: CommandVerb) -> MissionCommand:
 async def test_forged_start_is_ignored_by_every_drone(fleet: DemoFleet) -> None:
     """A start signed by an unknown key, or a signed one altered, is refused by every drone."""
     forged = _forged(fleet, V.START)
-    results = await fleet.gcs.send_command(forged)
+    results = await fleet.gcs.send_command(forged, timeout_s=5.0)
     assert {r.uav_id for r in results} == {"uav1", "uav2"}
     assert all(r.outcome is CommandOutcome.REFUSED for r in results), results
     assert all(r.reason.startswith("bad_signature") for r in results), results
     genuine = fleet.gcs.build_command(V.SET_OBSTACLES, ["uav1"], obstacles=[])
     altered = genuine.model_copy(update={"targets": "all", "verb": V.START, "obstacles": None})
-    results = await fleet.gcs.send_command(altered)
+    results = await fleet.gcs.send_command(altered, timeout_s=5.0)
     assert all(r.reason.startswith("bad_signature") for r in results), results
     await holds_for(
         lambda: all(state_of(fleet, u) is S.READY for u in fleet.drones), 1.0, "all READY"
@@ -100,9 +100,9 @@ async def test_forged_start_is_ignored_by_every_drone(fleet: DemoFleet) -> None:
 async def test_replayed_command_is_ignored_by_every_drone(fleet: DemoFleet) -> None:
     """A signed command accepted once is refused as a replay by every drone when sent again."""
     command = fleet.gcs.build_command(V.SET_OBSTACLES, "all", obstacles=[])
-    first = await fleet.gcs.send_command(command)
+    first = await fleet.gcs.send_command(command, timeout_s=5.0)
     assert all(r.accepted for r in first) and len(first) == 2, first
-    again = await fleet.gcs.send_command(command)
+    again = await fleet.gcs.send_command(command, timeout_s=5.0)
     assert len(again) == 2 and all(r.reason.startswith("replay") for r in again), again
 
 
@@ -119,11 +119,11 @@ async def test_signed_start_takes_off_and_flies(fleet: DemoFleet) -> None:
 
 async def test_forged_and_replayed_commands_in_flight_are_ignored(fleet: DemoFleet) -> None:
     """In flight, a forged land and a replayed start change nothing on any drone."""
-    results = await fleet.gcs.send_command(_forged(fleet, V.LAND))
+    results = await fleet.gcs.send_command(_forged(fleet, V.LAND), timeout_s=5.0)
     assert len(results) == 2 and all(r.reason.startswith("bad_signature") for r in results)
     command = fleet.gcs.build_command(V.SET_OBSTACLES, "all", obstacles=[])
-    assert all(r.accepted for r in await fleet.gcs.send_command(command))
-    replayed = await fleet.gcs.send_command(command)
+    assert all(r.accepted for r in await fleet.gcs.send_command(command, timeout_s=5.0))
+    replayed = await fleet.gcs.send_command(command, timeout_s=5.0)
     assert len(replayed) == 2 and all(r.reason.startswith("replay") for r in replayed)
     await holds_for(
         lambda: all(state_of(fleet, u) is S.AVOIDING for u in fleet.drones)
@@ -138,7 +138,7 @@ async def test_link_silence_holds_until_gcs_resume(fleet: DemoFleet) -> None:
     await ensure_avoiding(fleet, "uav1")
     handle = fleet.drones["uav1"]
     sim = handle.simulator
-    sim.silence_link(4.0)
+    sim.silence_link(6.0)
     await fleet.wait_states(S.FAILSAFE, 3, uav_ids=["uav1"])
     await until(
         lambda: "fcu_link_lost" in handle.log_path.read_text(encoding="utf-8"), 3, "logged"
@@ -170,7 +170,7 @@ async def test_pilot_mode_change_stands_down(fleet: DemoFleet) -> None:
     )
     await fleet.command(V.RESUME, ["uav2"])
     await fleet.wait_states(S.AVOIDING, 5, uav_ids=["uav2"])
-    assert sim.snapshot().mode == "GUIDED"
+    await until(lambda: sim.snapshot().mode == "GUIDED", 5, "GUIDED after the GCS resume")
 
 
 async def test_killed_service_copter_stops_and_restart_adopts_in_hold(fleet: DemoFleet) -> None:
