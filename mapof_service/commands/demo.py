@@ -66,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
         run_demo(scenario, args.out, options=options, plot=not args.no_plot, handle_signals=True)
     )
     print(format_outcome(outcome))
+    if outcome.bad_config:
+        return 2
     if outcome.error is not None and outcome.error.startswith("interrupted"):
         return 130
     return outcome.exit_code

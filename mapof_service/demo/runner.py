@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
-from mapof_service.demo.fleet import DemoFleet, FleetError, FleetOptions
+from mapof_service.demo.fleet import DemoFleet, FleetConfigError, FleetError, FleetOptions
 from mapof_service.demo.plot import plot_flight
 from mapof_service.demo.progress import ProgressDisplay, progress_rows
 from mapof_service.demo.scenario import FleetScenario
@@ -54,6 +54,8 @@ class DemoOutcome:
     """Every drone ended on the ground, disarmed."""
     error: str | None
     """Why the flight was cut short (``None`` if it ran to the end)."""
+    bad_config: bool = False
+    """The scenario was refused before anything flew (``error`` says why)."""
 
     @property
     def exit_code(self) -> int:
@@ -172,6 +174,7 @@ async def run_demo(
     display = ProgressDisplay(stream, tty=tty)
     started_s = time.monotonic()
     error: str | None = None
+    bad_config = False
     landed = False
     display.message(
         f"demo '{scenario.name}': {len(scenario.drones)} simulated copters, one mapof-service "
@@ -186,6 +189,8 @@ async def run_demo(
     signals = _cancel_on_signals(task) if handle_signals else []
     try:
         landed = await task
+    except FleetConfigError as exc:
+        error, bad_config = str(exc), True
     except FleetError as exc:
         error = str(exc)
         display.message(f"error: {exc}")
@@ -226,11 +231,14 @@ async def run_demo(
         elapsed_s=elapsed_s,
         landed=landed,
         error=error,
+        bad_config=bad_config,
     )
 
 
 def format_outcome(outcome: DemoOutcome) -> str:
     """The end-of-demo report: summary table, verdict, where the files are."""
+    if outcome.bad_config:
+        return f"error: {outcome.error}"
     lines = [format_summary(outcome.summary)]
     if not outcome.landed:
         lines.append("NOT every drone ended landed and disarmed")
