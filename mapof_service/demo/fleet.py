@@ -7,7 +7,9 @@
 3. per drone: starts an in-process :class:`~mapof_service.vehicle.sim.CopterSimulator` (its own
    UDP port and system id, ArduCopter's default 10 m/s speed parameter untouched), writes a
    service config into the run folder and starts ``python -m mapof_service run --config FILE``
-   as its own OS process (its own MAVSDK connection and Zenoh session), which *connects* to the
+   as its own OS process (its own MAVSDK connection and Zenoh session; started through
+   :mod:`mapof_service.demo.guard` so it is told to stop even if the demo is killed), which
+   *connects* to the
    GCS and to the drones started before it; each start waits until the GCS sees the drone's
    liveliness token.
 
@@ -314,10 +316,21 @@ class DemoFleet:
         with handle.log_path.open("ab") as log:
             log.write(f"--- start {handle.starts} at {time.strftime('%H:%M:%S')} ---\n".encode())
             log.flush()
-            # fork/exec in a worker thread: the loop keeps serving the GCS meanwhile.
-            handle.process = await asyncio.to_thread(
-                subprocess.Popen,
-                [sys.executable, "-m", "mapof_service", "run", "--config", str(handle.config_path)],
+            # Started from the loop's own thread on purpose: the guard's parent-death signal
+            # belongs to the thread that forks, and this one lives as long as the demo.
+            handle.process = subprocess.Popen(  # noqa: ASYNC220 - a fork/exec, milliseconds
+                [
+                    sys.executable,
+                    "-m",
+                    "mapof_service.demo.guard",
+                    str(os.getpid()),
+                    sys.executable,
+                    "-m",
+                    "mapof_service",
+                    "run",
+                    "--config",
+                    str(handle.config_path),
+                ],
                 stdin=subprocess.DEVNULL,
                 stdout=log,
                 stderr=subprocess.STDOUT,
