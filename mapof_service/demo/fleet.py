@@ -9,9 +9,8 @@
    service config into the run folder and starts ``python -m mapof_service run --config FILE``
    as its own OS process (its own MAVSDK connection and Zenoh session; started through
    :mod:`mapof_service.demo.guard` so it is told to stop even if the demo is killed), which
-   *connects* to the
-   GCS and to the drones started before it; each start waits until the GCS sees the drone's
-   liveliness token.
+   *connects* to the GCS and to the drones started before it; each start waits until the GCS
+   sees the drone's liveliness token.
 
 Leaving it always cleans up, also on errors and cancellation (Ctrl-C): SIGTERM to every service
 (each runs its shutdown action while its simulator still runs), SIGKILL after a timeout, then the
