@@ -92,3 +92,21 @@ def test_progress_redraws_in_place_on_a_tty() -> None:
     display.update([row])  # unchanged and not due: not repeated
     display.update([ProgressRow("uav1", "arrived", 0.4, "uav2", 9.0, 5.0, 0.0)])
     assert "\x1b[" not in plain.getvalue() and plain.getvalue().count("uav1") == 2
+
+
+def test_stuck_drone_is_reported_as_held_by_the_stuck_detector(tmp_path: Path) -> None:
+    """A drone the stuck detector held: the report says so and the demo exits non-zero."""
+    from mapof_service.demo.runner import DemoOutcome, format_outcome
+
+    path = _log(tmp_path, "uav1", [(float(t), float(t), 0.0, 1) for t in range(5)])
+    lines = path.read_text(encoding="utf-8").splitlines()[:-1]
+    lines.append(json.dumps({"type": "transition", "t_s": 4.0, "from": "avoiding",
+                             "to": "holding", "reason": "stuck: no progress of 0.5 m"}))
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    track = load_track("uav1", [path])
+    outcome = DemoOutcome(
+        summary=summarise([track], [], r_m=2.0), tracks=[track], plot_path=None,
+        flight_log_dir=tmp_path, run_dir=tmp_path, elapsed_s=5.0, landed=True, error=None,
+    )
+    assert outcome.exit_code == 1
+    assert "the stuck detector held uav1" in format_outcome(outcome)
