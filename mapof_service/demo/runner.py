@@ -128,7 +128,7 @@ async def fly_fleet(
             on_poll=show,
         )
     except FleetError as exc:
-        display.message(f"time limit: {exc}")
+        display.message(f"stopped watching: {exc}")
     states = fleet.states()
     not_arrived = sorted(u for u in goals if u not in states or states[u].state is not S.ARRIVED)
     if not_arrived:
