@@ -56,7 +56,7 @@ def base_config(
             "temp_target_distance_m": 6.5,
         },
         "flight": {"altitude_m": 2.0, "arrival_tolerance_m": 0.5, "takeoff_timeout_s": 10.0},
-        "control": {"max_speed_m_s": V_MAX, "max_accel_m_s2": 8.0, "min_approach_speed_m_s": 0.8,
+        "control": {"max_speed_m_s": V_MAX, "max_accel_m_s2": 8.0, "min_approach_speed_m_s": 1.5,
                     "handover_distance_m": 0.6, "stats_interval_s": 2.0},
         "failsafe": {"stuck_time_s": 4.0, "gcs_lost_grace_s": 0.5},
         "zenoh": loopback_zenoh_config(listen_port, connect_ports).model_dump(mode="json"),
