@@ -56,15 +56,19 @@ async def test_fcu_link_lost_then_restored_holds(fleet: Fleet) -> None:
     await wait_state(drone, S.AVOIDING, 2)
 
 
-async def test_gcs_lost_runs_configured_action_after_grace(fleet: Fleet) -> None:
-    """Once a GCS was seen, losing its liveliness token holds the drone after the grace time."""
+@pytest.mark.parametrize(("action", "state", "mode"), [("hold", S.HOLDING, FlightMode.BRAKE),
+                                                     ("rtl", S.RETURNING, FlightMode.RTL)])
+async def test_gcs_lost_runs_configured_action_after_grace(
+    fleet: Fleet, action: str, state: MissionState, mode: FlightMode
+) -> None:
+    """Once a GCS was seen, losing its liveliness token runs gcs_lost_action after the grace."""
     drone = await _flying(fleet, goal=(12.0, 0.0),
-                          failsafe={"gcs_lost_action": "hold", "gcs_lost_grace_s": 0.5})
+                          failsafe={"gcs_lost_action": action, "gcs_lost_grace_s": 0.5})
     assert fleet.gcs is not None
     await fleet.gcs.__aexit__(None, None, None)  # the GCS process goes away
-    await wait_state(drone, S.HOLDING, 4)
+    await wait_state(drone, state, 4)
     assert "gcs presence lost" in drone.service.reason
-    await wait_for(lambda: drone.vehicle.mode == FlightMode.BRAKE, 2, "BRAKE")
+    await wait_for(lambda: drone.vehicle.mode == mode, 2, str(mode))
 
 
 async def test_gcs_lost_default_continues(fleet: Fleet) -> None:
@@ -211,3 +215,15 @@ async def test_unconfigured_autopilot_refuses_start(fleet: Fleet) -> None:
     result = await fleet.send(V.START, "uav1")
     assert not result.accepted and result.reason.startswith("autopilot_not_configured")
     assert "arm" not in drone.vehicle.actions
+
+
+async def test_takeoff_timeout_holds(fleet: Fleet) -> None:
+    """A takeoff that does not reach the altitude in takeoff_timeout_s ends in hold."""
+    config = fleet.config("uav1", flight={"takeoff_timeout_s": 0.5},
+                          simulated={"climb_rate_m_s": 0.2})
+    drone = await fleet.launch(config)
+    await wait_state(drone, S.READY)
+    assert (await fleet.send(V.START, "uav1")).accepted
+    await wait_state(drone, S.HOLDING, 3)
+    assert drone.service.reason.startswith("takeoff timeout")
+    assert drone.vehicle.mode == FlightMode.BRAKE
