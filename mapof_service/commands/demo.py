@@ -12,7 +12,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     """Add the command's arguments."""
     group = parser.add_mutually_exclusive_group()
     group.add_argument(
-        "--scenario", type=Path, metavar="FILE", help="fleet scenario YAML (configs/fleet/)"
+        "--scenario",
+        type=Path,
+        metavar="FILE",
+        help="fleet scenario YAML (default: the built-in one, = configs/fleet/demo.yaml)",
     )
     group.add_argument(
         "--drones",
@@ -44,8 +47,8 @@ def run(args: argparse.Namespace) -> int:
     from mapof_service.demo.fleet import FleetOptions
     from mapof_service.demo.runner import format_outcome, run_demo
     from mapof_service.demo.scenario import (
-        DEFAULT_SCENARIO_PATH,
         FleetScenarioError,
+        default_scenario,
         load_fleet_scenario,
         opposing_lanes,
     )
@@ -56,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"error: --ready-after must be >= 0, got {args.ready_after}", file=sys.stderr)
         return 2
     try:
-        base = load_fleet_scenario(args.scenario or DEFAULT_SCENARIO_PATH)
+        base = load_fleet_scenario(args.scenario) if args.scenario else default_scenario()
         scenario = opposing_lanes(args.drones, base) if args.drones is not None else base
     except FleetScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)

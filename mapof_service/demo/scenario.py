@@ -151,8 +151,37 @@ def load_fleet_scenario(path: Path) -> FleetScenario:
         raise FleetScenarioError(describe_validation_error(error, str(path))) from error
 
 
-#: Where the default scenario lives (in the source tree and in a checkout).
+#: The default scenario as a file in a checkout (``default_scenario()`` is the same, built in,
+#: so an installed package needs no data files; a test pins that the two agree).
 DEFAULT_SCENARIO_PATH = Path(__file__).resolve().parents[2] / "configs" / "fleet" / "demo.yaml"
+
+
+def default_scenario() -> FleetScenario:
+    """Issue 5's demo fleet: two drones swap sides between two obstacles (5 m, 2 m/s)."""
+    return FleetScenario.model_validate(
+        {
+            "name": "demo-crossing",
+            "description": "UAV 1 and UAV 2 swap sides between two static obstacles at 5 m "
+            "altitude.",
+            "fleet": "demo",
+            "origin": {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_amsl_m": 488.0},
+            "altitude_m": 5.0,
+            "max_speed_m_s": 2.0,
+            "mapof": {
+                "k_eta": 1.0,
+                "k_g": 2.0,
+                "k_zeta": 2.0,
+                "r_m": 3.0,
+                "r_d": 6.0,
+                "temp_target_distance_m": 8.0,
+            },
+            "obstacles": [{"x_m": -8.0, "y_m": -0.5}, {"x_m": 8.0, "y_m": -1.5}],
+            "drones": [
+                {"uav_id": "uav1", "start": [-20.0, 0.0], "goal": [20.0, -1.0]},
+                {"uav_id": "uav2", "start": [20.0, -3.0], "goal": [-20.0, 2.4]},
+            ],
+        }
+    )
 
 #: Opposing lanes: lane spacing (north), half length (east), goal skew (north) and the shift of
 #: the eastbound starts, metres. The skew and shift break the mirror symmetry of head-on pairs.

@@ -10,6 +10,7 @@ import pytest
 from mapof_service.demo.scenario import (
     DEFAULT_SCENARIO_PATH,
     FleetScenarioError,
+    default_scenario,
     load_fleet_scenario,
     opposing_lanes,
 )
@@ -83,3 +84,8 @@ def test_opposing_lanes_refuses_counts_outside_2_to_6(count: int) -> None:
     """--drones outside 2..6 is refused with the allowed range in the message."""
     with pytest.raises(FleetScenarioError, match="between 2 and 6"):
         opposing_lanes(count, load_fleet_scenario(DEFAULT_SCENARIO_PATH))
+
+
+def test_built_in_default_equals_the_config_file() -> None:
+    """The demo's built-in default scenario is exactly configs/fleet/demo.yaml."""
+    assert default_scenario() == load_fleet_scenario(DEFAULT_SCENARIO_PATH)

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from mapof_service.demo.runner import format_outcome, run_demo
-from mapof_service.demo.scenario import DEFAULT_SCENARIO_PATH, load_fleet_scenario
+from mapof_service.demo.scenario import default_scenario
 
 pytestmark = [
     pytest.mark.timeout(150),
@@ -18,7 +18,7 @@ pytestmark = [
 
 async def test_demo_scenario_succeeds(tmp_path: Path) -> None:
     """The default demo: both drones arrive, land and disarm, never closer than r_m, speed bound."""
-    scenario = load_fleet_scenario(DEFAULT_SCENARIO_PATH)
+    scenario = default_scenario()
     output = io.StringIO()
     outcome = await run_demo(scenario, tmp_path / "demo", stream=output, tty=False)
     report = format_outcome(outcome)
