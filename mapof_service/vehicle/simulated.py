@@ -328,6 +328,8 @@ class SimulatedVehicle:
         self._position_target = None
         self._hold_point = (self._x, self._y)
         self._rtl_phase = "climb" if mode == FlightMode.RTL else ""
+        if mode in _HOLD_MODES:
+            self._alt_target = self._alt  # BRAKE/LOITER hold the altitude too (stops a takeoff)
 
     def _run(self) -> None:
         dt = 1.0 / self._physics.step_hz
