@@ -226,4 +226,7 @@ async def test_takeoff_timeout_holds(fleet: Fleet) -> None:
     assert (await fleet.send(V.START, "uav1")).accepted
     await wait_state(drone, S.HOLDING, 3)
     assert drone.service.reason.startswith("takeoff timeout")
-    assert drone.vehicle.mode == FlightMode.BRAKE
+    await wait_for(lambda: drone.vehicle.mode == FlightMode.BRAKE, 2, "BRAKE")
+    altitude = drone.vehicle.local_state()[4]
+    await asyncio.sleep(0.5)
+    assert drone.vehicle.local_state()[4] == pytest.approx(altitude, abs=0.01)  # climb stopped
