@@ -77,6 +77,11 @@ class Telemetry:
     """Home longitude, degrees, once known."""
     home_alt_amsl_m: float | None = None
     """Home altitude AMSL, metres, once known."""
+    fcu_unix_time_s: float | None = None
+    """UNIX time the autopilot reported (SYSTEM_TIME, GPS-derived), seconds; ``None`` until one
+    arrived. ArduPilot sends 0 before GPS lock: check plausibility (``vehicle.clock``)."""
+    fcu_unix_time_stamp_s: float | None = None
+    """Monotonic time ``fcu_unix_time_s`` was received (``None`` with it)."""
 
 
 @dataclass(frozen=True, slots=True)
