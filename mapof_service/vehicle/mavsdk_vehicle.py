@@ -262,6 +262,8 @@ class MavsdkVehicleCounters:
     """Autopilot HEARTBEATs whose fields could not be read (dropped)."""
     foreign_heartbeats: int = 0
     """HEARTBEATs from other systems/components (ignored by design)."""
+    bad_unix_times: int = 0
+    """SYSTEM_TIME values (``subscribe_unix_epoch_time``) that were not a number (dropped)."""
 
 
 @dataclass
@@ -289,6 +291,9 @@ class _State:
     home_position_ok: bool = False
     armable: bool = False
     home: tuple[float, float, float] | None = None
+    # (FCU UNIX time s, monotonic stamp s) in one attribute: a reader on another thread (the
+    # bus's wall clock) never sees a new time with an old stamp.
+    fcu_time: tuple[float, float] | None = None
     status_texts: collections.deque[tuple[float, str]] = field(
         default_factory=lambda: collections.deque(maxlen=8)
     )
@@ -421,6 +426,7 @@ class MavsdkVehicle:
         self._spawn("home", tel.subscribe_home, self._on_home)
         self._spawn("flight_mode", tel.subscribe_flight_mode, self._on_mavsdk_mode)
         self._spawn("status_text", tel.subscribe_status_text, self._on_status_text)
+        self._spawn("unix_epoch_time", tel.subscribe_unix_epoch_time, self._on_unix_epoch_time)
         self._spawn(
             "heartbeat",
             functools.partial(link.mavlink_streams.subscribe_message, "HEARTBEAT"),
@@ -496,6 +502,18 @@ class MavsdkVehicle:
             )
         ]
         requests.append(("SYS_STATUS(1 Hz)", sys_status_interval))
+        # SYSTEM_TIME (the FCU's GPS clock, vehicle.clock): last, as the least important.
+        requests.append(
+            (
+                "set_rate_unix_epoch_time(1 Hz)",
+                functools.partial(
+                    self._call,
+                    "telemetry.set_rate_unix_epoch_time",
+                    rates.set_rate_unix_epoch_time,
+                    1.0,
+                ),
+            )
+        )
         all_ok = True
         for what, request in requests:
             try:
@@ -597,6 +615,16 @@ class MavsdkVehicle:
         if all(math.isfinite(x) for x in (lat, lon, alt)) and not (lat == 0.0 and lon == 0.0):
             self._state.home = (lat, lon, alt)
 
+    def _on_unix_epoch_time(self, time_us: Any) -> None:
+        """Cache SYSTEM_TIME.time_unix_usec (µs; 0 before GPS lock) as seconds, with its stamp."""
+        if isinstance(time_us, bool) or not _finite(time_us):
+            self.counters.bad_unix_times += 1
+            _log.warning(
+                "dropped SYSTEM_TIME value %r (%d so far)", time_us, self.counters.bad_unix_times
+            )
+            return
+        self._state.fcu_time = (float(time_us) / 1e6, self._clock())
+
     def _on_status_text(self, status: Any) -> None:
         """Log the autopilot's STATUSTEXT ("PreArm: Need Position Estimate" …) and keep it."""
         severity = getattr(getattr(status, "type", None), "name", "INFO")
@@ -679,6 +707,7 @@ class MavsdkVehicle:
         """Return the latest cached telemetry without waiting."""
         s = self._state
         home = s.home
+        fcu_time = s.fcu_time
         return Telemetry(
             position_stamp_s=s.position_stamp_s,
             lat_deg=s.lat_deg,
@@ -697,6 +726,8 @@ class MavsdkVehicle:
             home_lat_deg=home[0] if home else None,
             home_lon_deg=home[1] if home else None,
             home_alt_amsl_m=home[2] if home else None,
+            fcu_unix_time_s=fcu_time[0] if fcu_time else None,
+            fcu_unix_time_stamp_s=fcu_time[1] if fcu_time else None,
         )
 
     def _ready_missing(self) -> list[str]:

@@ -41,6 +41,7 @@ from mavsdk.plugins.telemetry import FlightMode as MavsdkFlightMode
 
 from mapof_service.vehicle import mavsdk_logging, mavsdk_modes
 from mapof_service.vehicle.autopilot_params import staggered_rtl_altitude_m
+from mapof_service.vehicle.clock import FcuWallClock
 from mapof_service.vehicle.mavsdk_vehicle import (
     ExecutorPort,
     MavsdkLink,
@@ -1036,7 +1037,7 @@ async def test_close_stops_streams_and_destroys(fakes: Fakes) -> None:
     v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
     await v.connect(timeout_s=1.0)
     await settle()
-    assert fakes.tel.open_streams == 10 and fakes.mav.open_streams == 1
+    assert fakes.tel.open_streams == 11 and fakes.mav.open_streams == 1
     fakes.offboard_sync.is_active.return_value = True
     await v.close()
     assert fakes.tel.open_streams == 0 and fakes.mav.open_streams == 0
@@ -1270,3 +1271,95 @@ def test_core_log_routed_to_logging(caplog: pytest.LogCaptureFixture) -> None:
     assert suppressed is True
     record = caplog.records[-1]
     assert record.levelno == logging.WARNING and record.getMessage() == "Vehicle type changed"
+
+
+# ---------------------------------------------------------------- FCU (GPS) wall clock
+
+
+async def test_connect_requests_system_time_rate(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """connect() asks for SYSTEM_TIME (set_rate_unix_epoch_time) at 1 Hz."""
+    fakes.telemetry_rates.set_rate_unix_epoch_time.assert_awaited_once_with(1.0)
+
+
+async def test_system_time_rate_failure_is_only_a_warning(
+    fakes: Fakes, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A refused set_rate_unix_epoch_time is counted and logged; connect() still succeeds."""
+    fakes.telemetry_rates.set_rate_unix_epoch_time.side_effect = TelemetryError(
+        TelemetryResult.UNSUPPORTED, "set_rate_unix_epoch_time()"
+    )
+
+    async def opener(*_args: Any) -> MavsdkLink:
+        return fakes.link
+
+    v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
+    with caplog.at_level(logging.WARNING):
+        await v.connect(timeout_s=1.0)
+    assert v.counters.rate_request_failures == 1
+    assert "set_rate_unix_epoch_time" in caplog.text
+    await v.close()
+
+
+async def test_unix_epoch_time_reaches_the_snapshot(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """SYSTEM_TIME µs become fcu_unix_time_s, stamped with the adapter's monotonic clock."""
+    assert vehicle.telemetry().fcu_unix_time_s is None
+    assert vehicle.telemetry().fcu_unix_time_stamp_s is None
+    fakes.clock.now_s = 1234.5
+    fakes.tel.push("unix_epoch_time", 1_800_000_000_250_000)
+    await settle()
+    t = vehicle.telemetry()
+    assert t.fcu_unix_time_s == pytest.approx(1_800_000_000.25)
+    assert t.fcu_unix_time_stamp_s == 1234.5
+
+
+async def test_fcu_wall_clock_follows_the_adapter(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """FcuWallClock over telemetry(): system clock on ArduPilot's 0, then extrapolated FCU time."""
+    clock = FcuWallClock(vehicle.telemetry, monotonic=fakes.clock, system_clock=lambda: 5.0)
+    fakes.tel.push("unix_epoch_time", 0)  # no GPS lock yet
+    await settle()
+    assert vehicle.telemetry().fcu_unix_time_s == 0.0
+    assert clock() == 5.0 and clock.source == "system"
+    fakes.tel.push("unix_epoch_time", 1_800_000_000_000_000)
+    await settle()
+    fakes.clock.now_s += 0.75
+    assert clock() == pytest.approx(1_800_000_000.75)
+    assert clock.source == "fcu"
+
+
+@pytest.mark.parametrize("bad", [None, "soon", float("nan"), True])
+async def test_bad_unix_epoch_time_is_dropped_and_counted(
+    vehicle: MavsdkVehicle, fakes: Fakes, bad: Any, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A SYSTEM_TIME value that is not a number is dropped, counted and logged."""
+    fakes.tel.push("unix_epoch_time", 1_800_000_000_000_000)
+    await settle()
+    with caplog.at_level(logging.WARNING):
+        fakes.tel.push("unix_epoch_time", bad)
+        await settle()
+    assert vehicle.counters.bad_unix_times == 1
+    assert "dropped SYSTEM_TIME" in caplog.text
+    assert vehicle.telemetry().fcu_unix_time_s == pytest.approx(1_800_000_000.0)
+
+
+async def test_unix_epoch_stream_failure_restarts(
+    fakes: Fakes, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A failing unix_epoch_time subscription is logged, counted and resubscribed."""
+    fakes.tel.fail_once.add("unix_epoch_time")
+
+    async def opener(*_args: Any) -> MavsdkLink:
+        return fakes.link
+
+    v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
+    with caplog.at_level(logging.ERROR):
+        await v.connect(timeout_s=1.0)
+        await settle()
+    assert v.counters.stream_errors == 1
+    assert "telemetry stream unix_epoch_time failed" in caplog.text
+    fakes.tel.push("unix_epoch_time", 1_800_000_000_000_000)
+    for _ in range(40):  # the restart waits 1 s
+        await asyncio.sleep(0.05)
+        if v.telemetry().fcu_unix_time_s is not None:
+            break
+    assert v.telemetry().fcu_unix_time_s == pytest.approx(1_800_000_000.0)
+    await v.close()

@@ -119,6 +119,15 @@ class SimulatorConfig(BaseModel):
             "ATTITUDE, Hz (0 = only on request)."
         ),
     )
+    fcu_clock_offset_s: float = Field(
+        0.0,
+        ge=-1e9,
+        le=1e9,
+        description=(
+            "The simulated FCU's GPS clock minus the host's time.time(), s: SYSTEM_TIME "
+            "time_unix_usec is host time + this once ready (0 before, like no GPS lock)."
+        ),
+    )
     param_generation: Literal["both", "4.6", "4.7"] = Field(
         "both",
         description=(

@@ -42,6 +42,7 @@ _LOG = logging.getLogger(__name__)
 # Message ids the simulator can stream or send on request.
 MSG_HEARTBEAT = 0
 MSG_SYS_STATUS = 1
+MSG_SYSTEM_TIME = 2
 MSG_GPS_RAW_INT = 24
 MSG_ATTITUDE = 30
 MSG_LOCAL_POSITION_NED = 32
@@ -56,6 +57,7 @@ STREAMABLE = frozenset(
     {
         MSG_HEARTBEAT,
         MSG_SYS_STATUS,
+        MSG_SYSTEM_TIME,
         MSG_GPS_RAW_INT,
         MSG_ATTITUDE,
         MSG_LOCAL_POSITION_NED,
@@ -552,6 +554,7 @@ class CopterSimulator:
         status = self.config.status_rate_hz
         rates = {
             MSG_HEARTBEAT: 1.0,
+            MSG_SYSTEM_TIME: 1.0,
             MSG_SYS_STATUS: status,
             MSG_GPS_RAW_INT: status,
             MSG_ATTITUDE: status,
@@ -614,6 +617,15 @@ class CopterSimulator:
     def _time_boot_ms(self) -> int:
         return int(self._autopilot.time_s * 1000.0) & 0xFFFFFFFF
 
+    def _time_unix_usec(self) -> int:
+        """SYSTEM_TIME.time_unix_usec: host time + ``fcu_clock_offset_s``; 0 until ready.
+
+        ArduPilot learns UNIX time from GPS and sends 0 before it has a lock.
+        """
+        if not self._autopilot.ready:
+            return 0
+        return max(0, round((time.time() + self.config.fcu_clock_offset_s) * 1e6))
+
     def _send_message(self, message_id: int) -> None:
         ap = self._autopilot
         mav = self._mav
@@ -659,6 +671,8 @@ class CopterSimulator:
                     0,
                 )
             )
+        elif message_id == MSG_SYSTEM_TIME:
+            self._send(mav.system_time_encode(self._time_unix_usec(), self._time_boot_ms()))
         elif message_id == MSG_GLOBAL_POSITION_INT:
             if ap.has_position:
                 lat, lon, alt = self._geodetic(estimate.east_m, estimate.north_m, estimate.up_m)
