@@ -14,6 +14,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -23,6 +24,7 @@ import pymap3d
 import pytest
 
 from mapof_service.vehicle.autopilot_params import ParamName
+from mapof_service.vehicle.clock import FcuWallClock
 from mapof_service.vehicle.mavsdk_vehicle import MavsdkVehicle
 from mapof_service.vehicle.protocol import (
     FlightMode,
@@ -120,6 +122,39 @@ async def test_connect_and_wait_ready_waits_out_the_not_ready_period() -> None:
         assert t.lat_deg == pytest.approx(sim.config.home_lat_deg, abs=1e-5)
         assert t.mode.value == sim.snapshot().mode  # exact mode from HEARTBEAT custom_mode
         assert vehicle.counters.rate_request_failures == 0
+
+
+async def test_fcu_gps_time_reaches_telemetry_and_the_wall_clock() -> None:
+    """The FCU's SYSTEM_TIME (an hour off the host) reaches telemetry and FcuWallClock follows it.
+
+    Before readiness (no GPS lock) the FCU sends 0 and the clock answers from the system clock;
+    after a link silence longer than max_age_s it falls back again, then returns to the FCU.
+    """
+    offset_s = 3600.0
+    async with connected(ready_after_s=2.0, fcu_clock_offset_s=offset_s) as (sim, vehicle):
+        clock = FcuWallClock(vehicle.telemetry, max_age_s=1.5)
+        await eventually(
+            lambda: vehicle.telemetry().fcu_unix_time_s is not None, 5.0, "a SYSTEM_TIME"
+        )
+        if not sim.snapshot().ready:
+            assert vehicle.telemetry().fcu_unix_time_s == 0.0
+            assert abs(clock() - time.time()) < 2.0
+            assert clock.source == "system"
+        await eventually(lambda: bool(vehicle.telemetry().fcu_unix_time_s), 10.0, "GPS time")
+        fcu_s = vehicle.telemetry().fcu_unix_time_s
+        assert fcu_s is not None and abs(fcu_s - (time.time() + offset_s)) < 2.0
+        assert abs(clock() - (time.time() + offset_s)) < 2.0
+        assert clock.source == "fcu"
+        assert vehicle.counters.rate_request_failures == 0
+
+        sim.silence_link(3.0)
+        await eventually(lambda: clock() < time.time() + 60.0, 5.0, "system-clock fallback")
+        assert clock.source == "system"
+        await eventually(
+            lambda: abs(clock() - (time.time() + offset_s)) < 2.0, 10.0, "FCU time again"
+        )
+        assert clock.source == "fcu"
+        assert clock.source_changes >= 3
 
 
 async def test_connect_errors_are_mapped() -> None:
