@@ -16,6 +16,7 @@ from mapof_service.logs import log_event
 from mapof_service.mission.health import HealthFile, default_health_path
 from mapof_service.mission.service import MissionService
 from mapof_service.mission.systemd import SystemdNotifier
+from mapof_service.vehicle.clock import FcuWallClock
 from mapof_service.vehicle.protocol import Vehicle
 from mapof_service.vehicle.simulated import SimulatedPhysics, SimulatedVehicle
 from peers.bus import FleetBus
@@ -100,7 +101,12 @@ async def run_service(
         stale_after_s=config.peer_stale_after_s,
         forget_after_s=config.peer_forget_after_s,
     )
-    service = MissionService(config, vehicle, peer_table=peer_table, hooks=hooks)
+    # Command ages (the bus's checks and the service's stale-start check) on the FCU's GPS time
+    # when the autopilot reports it: a Pi without RTC or NTP can be hours off after boot.
+    wall_clock = FcuWallClock(vehicle.telemetry)
+    service = MissionService(
+        config, vehicle, peer_table=peer_table, hooks=hooks, wall_clock=wall_clock
+    )
     bus = FleetBus(
         config.zenoh,
         fleet=config.fleet,
@@ -108,6 +114,7 @@ async def run_service(
         signing=config.signing,
         command_handler=service.handle_command,
         peer_table=peer_table,
+        wall_clock=wall_clock,
     )
     async with bus:
         service.attach_bus(bus)
