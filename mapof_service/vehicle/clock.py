@@ -37,7 +37,9 @@ class FcuWallClock:
     telemetry holds an FCU time that is plausible (after 2020-01-01) and younger than
     ``max_age_s``; otherwise ``system_clock()`` (``time.time()``). ``source`` says which one
     answered the last call. Each change of source is logged once (with the reason) and counted
-    in ``source_changes``; ``fallback_reads`` counts calls answered by the system clock.
+    in ``source_changes`` (a switch away from the FCU is a warning, the initial system-clock
+    answer before GPS lock only info); ``fallback_reads`` counts calls answered by the system
+    clock.
 
     ``telemetry``: returns the latest cached snapshot without waiting (``Vehicle.telemetry``).
     ``monotonic`` must be the clock the adapter stamps telemetry with. Safe to call from any
@@ -115,7 +117,9 @@ class FcuWallClock:
         if source == "fcu":
             _log.info("wall clock: using FCU (GPS) time (was %s)", previous or "unset")
         else:
-            _log.warning(
+            # Losing FCU time is worth a warning; starting without it (before GPS lock) is not.
+            _log.log(
+                logging.WARNING if previous == "fcu" else logging.INFO,
                 "wall clock: falling back to the system clock (%s); was %s",
                 reason,
                 previous or "unset",

@@ -146,6 +146,8 @@ def test_source_changes_are_logged_once_each(
         clock()  # stale -> system: one warning
     messages = [r.getMessage() for r in caplog.records]
     assert len(messages) == 3, messages
+    levels = [r.levelno for r in caplog.records]
+    assert levels == [logging.INFO, logging.INFO, logging.WARNING]  # only losing FCU time warns
     assert "falling back" in messages[0] and "no FCU time" in messages[0]
     assert "using FCU" in messages[1]
     assert "falling back" in messages[2] and "old" in messages[2]
