@@ -40,7 +40,7 @@ import yaml
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from mapof_service.mission.frames import LocalFrame  # noqa: E402
+from mapof_service.core.frames import LocalFrame  # noqa: E402
 from mapof_service.mission.recorder import read_records  # noqa: E402
 from mapof_service.vehicle.simulated import SimulatedPhysics, SimulatedVehicle  # noqa: E402
 from peers.bus import FleetBus  # noqa: E402

@@ -37,8 +37,8 @@ import yaml
 from pydantic import ValidationError
 
 from mapof_service.config import ServiceConfig
+from mapof_service.core.frames import LocalFrame
 from mapof_service.demo.scenario import DroneSpec, FleetScenario
-from mapof_service.mission.frames import LocalFrame
 from mapof_service.vehicle.sim import CopterSimulator, SimulatorConfig
 from mapof_service.vehicle.sim.testing import free_udp_port
 from peers.gcs import CommandResult, GcsClient

@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TextIO
 
-from mapof_service.mission.frames import LocalFrame
+from mapof_service.core.frames import LocalFrame
 from peers.wire import UavState
 
 

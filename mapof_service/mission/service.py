@@ -22,10 +22,10 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from mapof_service.config import ServiceConfig
+from mapof_service.core.frames import LocalFrame, is_valid_fix
 from mapof_service.core.geometry import Obstacle, Vec2
 from mapof_service.core.law import LawResult, mapof_law
 from mapof_service.logs import log_event
-from mapof_service.mission.frames import LocalFrame, is_valid_fix
 from mapof_service.mission.monitors import LoopStats, StuckDetector, geofence_breach
 from mapof_service.mission.recorder import FlightRecorder
 from mapof_service.mission.shaping import ShapingLimits, shape_setpoint, zero_velocity

@@ -16,8 +16,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from mapof_service.core.frames import LocalFrame
 from mapof_service.core.geometry import Vec2
-from mapof_service.mission.frames import LocalFrame
 from mapof_service.vehicle.protocol import (
     GotoSetpoint,
     PositionSetpoint,

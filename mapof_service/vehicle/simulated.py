@@ -26,7 +26,7 @@ import time
 from dataclasses import dataclass
 
 from mapof_service.core.dynamics import second_order_step
-from mapof_service.mission.frames import LocalFrame
+from mapof_service.core.frames import LocalFrame
 from mapof_service.vehicle.protocol import (
     NO_ARM_MODES,
     FlightMode,

@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 
 from mapof_service.config import ServiceConfig
-from mapof_service.mission.frames import LocalFrame
+from mapof_service.core.frames import LocalFrame
 from mapof_service.mission.runner import build_vehicle, run_service
 from mapof_service.mission.service import MissionService
 from mapof_service.vehicle.simulated import SimulatedVehicle

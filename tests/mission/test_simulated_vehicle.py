@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from mapof_service.mission.frames import LocalFrame
+from mapof_service.core.frames import LocalFrame
 from mapof_service.vehicle.protocol import (
     FlightMode,
     LinkLost,

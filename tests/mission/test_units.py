@@ -12,9 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from mapof_service.core.frames import LocalFrame, is_valid_fix
 from mapof_service.core.geometry import Vec2
 from mapof_service.logs import StructuredFormatter, log_event
-from mapof_service.mission.frames import LocalFrame, is_valid_fix
 from mapof_service.mission.monitors import LoopStats, StuckDetector, geofence_breach
 from mapof_service.mission.recorder import FlightRecorder, read_records
 from mapof_service.mission.shaping import ShapingLimits, shape_setpoint
