@@ -13,11 +13,11 @@ import math
 from pathlib import Path
 from typing import Any, Literal, Self
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
 from mapof_service.core.law import MapofParams
+from mapof_service.validation import InputFileError, read_yaml_mapping
 from peers.config import SigningConfig, ZenohConfig
 
 OutputMode = Literal["velocity", "position", "goto"]
@@ -373,22 +373,11 @@ class ConfigFileError(ValueError):
 
 
 def read_config_mapping(path: Path) -> dict[str, Any]:
-    """Read ``path`` as YAML and return its top-level mapping."""
+    """Read ``path`` as YAML and return its top-level mapping (an empty file is ``{}``)."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigFileError(f"cannot read config file {path}: {exc.strerror}") from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigFileError(f"config file {path} is not valid YAML: {exc}") from exc
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ConfigFileError(
-            f"config file {path} must hold a mapping at the top level, got {type(data).__name__}"
-        )
-    return data
+        return read_yaml_mapping(path, empty_ok=True)
+    except InputFileError as exc:
+        raise ConfigFileError(f"config file {exc}") from exc
 
 
 def load_config(path: Path) -> ServiceConfig:

@@ -20,13 +20,12 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from mapof_service.core.dynamics import SecondOrderParams
 from mapof_service.core.geometry import Obstacle, Vec2
 from mapof_service.core.law import MapofParams
-from mapof_service.validation import describe_validation_error
+from mapof_service.validation import InputFileError, describe_validation_error, read_yaml_mapping
 
 Point = Annotated[
     tuple[float, float], Field(description="A point [x, y] in the local frame, metres.")
@@ -77,16 +76,9 @@ class ScenarioError(ValueError):
 def load_scenario(path: Path) -> Scenario:
     """Read and validate a scenario YAML file; raises ``ScenarioError`` with a readable message."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise ScenarioError(f"{path}: cannot read: {error.strerror}") from error
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        raise ScenarioError(f"{path}: not valid YAML: {error}") from error
-    if not isinstance(data, dict):
-        kind = type(data).__name__
-        raise ScenarioError(f"{path}: expected a mapping at the top level, got {kind}")
+        data = read_yaml_mapping(path)
+    except InputFileError as error:
+        raise ScenarioError(str(error)) from error
     try:
         return Scenario.model_validate(data)
     except ValidationError as error:

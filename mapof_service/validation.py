@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any
+
+import yaml
 from pydantic import ValidationError
 
 
@@ -16,3 +20,30 @@ def describe_validation_error(error: ValidationError, source: str) -> str:
         else:
             lines.append(f"  {path}: {message} (got {item.get('input')!r})")
     return "\n".join(lines)
+
+
+class InputFileError(ValueError):
+    """A YAML input file cannot be read, is not YAML, or is not a mapping; names the file."""
+
+
+def read_yaml_mapping(path: Path, *, empty_ok: bool = False) -> dict[str, Any]:
+    """Read ``path`` as YAML and return its top-level mapping.
+
+    Raises ``InputFileError`` (or the subclass the caller catches) naming the file and what is
+    wrong. An empty file is an empty mapping when ``empty_ok`` (a config made of defaults and
+    environment overrides), else an error.
+    """
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as error:
+        raise InputFileError(f"{path}: cannot read: {error.strerror}") from error
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise InputFileError(f"{path}: not valid YAML: {error}") from error
+    if data is None and empty_ok:
+        return {}
+    if not isinstance(data, dict):
+        kind = type(data).__name__
+        raise InputFileError(f"{path}: expected a mapping at the top level, got {kind}")
+    return data

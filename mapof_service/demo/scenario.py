@@ -21,13 +21,12 @@ import math
 from pathlib import Path
 from typing import Annotated, Self
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from mapof_service.config import GeoOrigin
 from mapof_service.core.geometry import Obstacle
 from mapof_service.core.law import MapofParams
-from mapof_service.validation import describe_validation_error
+from mapof_service.validation import InputFileError, describe_validation_error, read_yaml_mapping
 
 #: The fewest and most drones ``--drones`` accepts (the machine runs one service per drone).
 MIN_DRONES = 2
@@ -135,16 +134,9 @@ class FleetScenarioError(ValueError):
 def load_fleet_scenario(path: Path) -> FleetScenario:
     """Read and validate a fleet scenario YAML file (``FleetScenarioError`` when it is bad)."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as error:
-        raise FleetScenarioError(f"{path}: cannot read: {error.strerror}") from error
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        raise FleetScenarioError(f"{path}: not valid YAML: {error}") from error
-    if not isinstance(data, dict):
-        kind = type(data).__name__
-        raise FleetScenarioError(f"{path}: expected a mapping at the top level, got {kind}")
+        data = read_yaml_mapping(path)
+    except InputFileError as error:
+        raise FleetScenarioError(str(error)) from error
     try:
         return FleetScenario.model_validate(data)
     except ValidationError as error:
