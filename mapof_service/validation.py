@@ -2,23 +2,45 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
 import yaml
 from pydantic import ValidationError
 
+_FIELD_FIRST = re.compile(
+    r"^(?:Value error, )?(?P<field>[a-z_]+(?:\.[a-z_0-9]+)+) = (?P<value>\S+)"
+)
+"""Whole-model checks name their field first: ``control.max_speed_m_s = 4.0 m/s ...``."""
+
+
+def _shown(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
 
 def describe_validation_error(error: ValidationError, source: str) -> str:
-    """Render ``error`` as ``source: path.to.key: message (got value)`` lines, no traceback."""
+    """Render ``error`` as one ``source: path.to.key: message (value: ...)`` line per error.
+
+    Errors raised by a whole-model validator carry no location; when their message starts with
+    ``field.path = value`` that path is used, so every line names the key. No traceback.
+    """
     lines = [f"{source}: {error.error_count()} error(s)"]
     for item in error.errors(include_url=False):
-        path = ".".join(str(part) for part in item["loc"]) or "(top level)"
+        location = ".".join(str(part) for part in item["loc"])
         message = item["msg"]
-        if item["type"] == "missing":
-            lines.append(f"  {path}: {message}")
+        if not location:
+            match = _FIELD_FIRST.match(message)
+            if match is None:
+                lines.append(f"  (top level): {message.removeprefix('Value error, ')}")
+                continue
+            location, value = match.group("field"), match.group("value")
+            lines.append(f"  {location}: {message.removeprefix('Value error, ')} (value: {value})")
+        elif item["type"] == "missing":
+            lines.append(f"  {location}: {message}")
         else:
-            lines.append(f"  {path}: {message} (got {item.get('input')!r})")
+            lines.append(f"  {location}: {message} (value: {_shown(item.get('input'))})")
     return "\n".join(lines)
 
 

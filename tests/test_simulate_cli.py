@@ -64,7 +64,7 @@ BASE = "name: x\n" + LAW + "dynamics: {mass_kg: 0.6, k_d: 3}\ngoal: [1, 2]\n"
     [
         (BASE + "starts: [[0, 0]]\nobstacels: []\n", "obstacels: Extra inputs are not permitted"),
         (BASE.replace("k_eta: 1", "k_eta: -1") + "starts: [[0, 0]]\n",
-         "law.k_eta: Input should be greater than 0 (got -1)"),
+         "law.k_eta: Input should be greater than 0 (value: -1)"),
         (BASE + "starts: [[0, 0]]\nobstacles: [[1, 2, 3, 4]]\n", "obstacles.0"),
         (BASE, "starts: Field required"),
         ("name: [unclosed\n", "not valid YAML"),

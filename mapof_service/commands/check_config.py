@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import re
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -11,10 +10,6 @@ if TYPE_CHECKING:
     from pydantic import ValidationError
 
     from mapof_service.config import ServiceConfig
-
-_FIELD_FIRST = re.compile(
-    r"^(?:Value error, )?(?P<field>[a-z_]+(?:\.[a-z_0-9]+)+) = (?P<value>\S+)"
-)
 
 HELP = "Validate a service config: print every error (field path, value) or a summary."
 
@@ -24,30 +19,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", type=Path, help="service YAML config")
 
 
-def _shown(value: object) -> str:
-    text = repr(value)
-    return text if len(text) <= 80 else text[:77] + "..."
-
-
 def format_errors(path: Path, error: ValidationError) -> str:
     """One line per error: ``FILE: field.path: message (value: ...)``."""
-    lines = [f"{path}: {error.error_count()} error(s)"]
-    for item in error.errors(include_url=False):
-        location = ".".join(str(part) for part in item["loc"])
-        message = item["msg"]
-        if not location:
-            # Whole-config checks name their field first: "control.max_speed_m_s = 4.0 m/s ...".
-            match = _FIELD_FIRST.match(message)
-            if match is None:
-                lines.append(f"  (config): {message}")
-                continue
-            location, value = match.group("field"), match.group("value")
-            lines.append(f"  {location}: {message.removeprefix('Value error, ')} (value: {value})")
-        elif item["type"] == "missing":
-            lines.append(f"  {location}: {message}")
-        else:
-            lines.append(f"  {location}: {message} (value: {_shown(item.get('input'))})")
-    return "\n".join(lines)
+    from mapof_service.validation import describe_validation_error
+
+    return describe_validation_error(error, str(path))
 
 
 def summary(config: ServiceConfig) -> str:
