@@ -159,7 +159,9 @@ def _approach(current: float, desired: float, max_change: float) -> float:
 
 
 def _wrap_deg(angle_deg: float) -> float:
-    return angle_deg % 360.0
+    wrapped = angle_deg % 360.0
+    # A tiny negative angle wraps to exactly 360.0 in floating point; keep [0, 360).
+    return 0.0 if wrapped >= 360.0 else wrapped
 
 
 def _turn_heading(current_deg: float, target_deg: float, max_change_deg: float) -> float:

@@ -241,3 +241,10 @@ def test_gps_error_has_the_configured_cep() -> None:
             error = step_position_error(*error, rng.gauss(0, 1), rng.gauss(0, 1), 5.0, cep)
         inside += math.hypot(*error) <= cep
     assert inside / chains == pytest.approx(0.5, abs=0.05)
+
+
+def test_heading_wrap_of_a_tiny_negative_angle_stays_below_360() -> None:
+    """Turning to a heading a hair below 0 deg gives a heading in [0, 360), never 360.0."""
+    command = MotionCommand(horizontal="brake", vertical="altitude", up_m=5.0, heading_deg=-1e-14)
+    state = step(hovering(heading_deg=0.0), command, DT, LIMITS)
+    assert 0.0 <= state.heading_deg < 360.0
