@@ -275,17 +275,21 @@ _VECTORISE_FROM = 48
 def _nearest_vectorised(
     position: Vec2, goal: Vec2, obstacles: ObstacleArray, r_d: float
 ) -> tuple[int, float, float]:
+    # The same IEEE operations in the same order as the loop, so both paths agree to the bit.
     px, py = position
-    distance = np.hypot(obstacles.x_m - px, obstacles.y_m - py)
-    clearance = distance - obstacles.radius_m
+    dx = px - obstacles.x_m
+    dy = py - obstacles.y_m
+    distance_sq = dx * dx + dy * dy
+    reach = r_d + obstacles.radius_m
+    clearance = np.sqrt(distance_sq) - obstacles.radius_m
     checksum = float(clearance.sum()) + px + py + goal[0] + goal[1]
     if checksum - checksum != 0.0 or float(obstacles.radius_m.min()) < 0.0:
         _raise_non_finite(position, goal, obstacles)
-    masked = np.where(clearance < r_d, clearance, np.inf)
+    masked = np.where(distance_sq < reach * reach, clearance, np.inf)
     index = int(masked.argmin())
     if masked[index] == np.inf:
         return -1, 0.0, math.inf
-    return index, float(distance[index]), float(clearance[index])
+    return index, float(math.sqrt(distance_sq[index])), float(clearance[index])
 
 
 def _nearest_loop(

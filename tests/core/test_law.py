@@ -444,12 +444,12 @@ def test_vectorised_search_agrees_with_the_loop(
     goal: tuple[float, float],
     obstacles: list[tuple[float, float, float]],
 ) -> None:
-    """An ObstacleArray (numpy search) gives the same result as the plain list (Python loop)."""
+    """An ObstacleArray (numpy search) gives bit-identical results to the plain list (loop)."""
     plain = law(position, goal, [Obstacle(*o) for o in obstacles])
     packed = law(position, goal, ObstacleArray(obstacles))
     assert packed.region == plain.region
     assert packed.obstacle_index == plain.obstacle_index
-    assert packed.force == pytest.approx(plain.force, abs=1e-9)
+    assert packed.force == plain.force  # same float operations in the same order
 
 
 def test_vectorised_search_rejects_non_finite_obstacles() -> None:
