@@ -268,7 +268,7 @@ def format_summary(summary: FleetSummary) -> str:
     """The summary table and verdict as text."""
     header = (
         f"{'drone':<8}{'arrived':<9}{'path_m':>8}{'min_sep_m':>11}{'min_clear_m':>13}"
-        f"{'switches':>10}{'max_v_m_s':>11}{'time_s':>8}  final state"
+        f"{'switches':>10}{'max_v_m_s':>11}{'time_s':>8}  outcome before landing"
     )
     lines = [header]
     for d in summary.drones:
