@@ -22,6 +22,8 @@ class LocalFrame:
     _TOLERANCE_M = 1e-4
 
     def __init__(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> None:
+        # Built once: pymap3d otherwise looks the ellipsoid up by name on every call (~25 %).
+        self._ellipsoid = pymap3d.Ellipsoid.from_name("wgs84")
         self.lat_deg = lat_deg
         self.lon_deg = lon_deg
         self.alt_amsl_m = alt_amsl_m
@@ -34,7 +36,13 @@ class LocalFrame:
     def to_local(self, lat_deg: float, lon_deg: float) -> Vec2:
         """Project a geodetic point (at the origin's altitude) into the local frame, metres."""
         east, north, _ = pymap3d.geodetic2enu(
-            lat_deg, lon_deg, self.alt_amsl_m, self.lat_deg, self.lon_deg, self.alt_amsl_m
+            lat_deg,
+            lon_deg,
+            self.alt_amsl_m,
+            self.lat_deg,
+            self.lon_deg,
+            self.alt_amsl_m,
+            ell=self._ellipsoid,
         )
         return Vec2(float(east), float(north))
 
