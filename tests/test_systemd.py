@@ -317,8 +317,6 @@ def test_unit_exec_start_parses_with_the_cli() -> None:
     """The unit's ExecStart arguments are a valid `mapof-service` command line."""
     from mapof_service import cli
 
-    if "run" not in dict(cli.COMMANDS):
-        pytest.skip("the `run` sub-command is not registered yet")
     program, *argv = shlex.split(EXEC_START)
     assert program.endswith("/mapof-service")
     args = cli.build_parser().parse_args(argv)
