@@ -341,8 +341,10 @@ class FleetBus:
             if parsed.id == self.uav_id:
                 return
             self._counters["uav_alive_put" if present else "uav_alive_delete"] += 1
-            if not present:
-                self.peer_table.mark_lost(parsed.id)
+            if present:
+                self.peer_table.mark_alive(parsed.id)
+            else:
+                self.peer_table.mark_lost(parsed.id, self._monotonic())
             return
         before = self.gcs_present
         if present:

@@ -189,9 +189,10 @@ class GcsClient:
             return
         if present:
             self.alive_uavs.add(parsed.id)
+            self.peer_table.mark_alive(parsed.id)
         else:
             self.alive_uavs.discard(parsed.id)
-            self.peer_table.mark_lost(parsed.id)
+            self.peer_table.mark_lost(parsed.id, time.monotonic())
 
     async def _consume(self) -> None:
         assert self._inbox is not None

@@ -12,6 +12,12 @@ Staleness ("never fly blind toward a vanished peer"): ages are ``now_s - receive
 ``stale_after_s`` (or lost: its liveliness token went away) stays an obstacle at its last position
 with its radius grown by ``max_speed_m_s * age_s`` -- the farthest it can have moved since -- until
 ``forget_after_s``, when it is removed.
+
+Lost is cleared by the peer's liveliness token coming back (:meth:`PeerTable.mark_alive`), by a
+sender restart (a new ``boot_id``), or by a state of the same boot received more than
+``TRAILING_STATE_WINDOW_S`` after the DELETE. States and liveliness travel on different paths
+(priorities, queues), so a state published just before the token was undeclared can be processed
+after the DELETE: it must not resurrect a dead peer.
 """
 
 from __future__ import annotations
@@ -40,7 +46,8 @@ class PeerEntry:
     stale: bool
     """Older than ``stale_after_s``, or lost."""
     lost: bool
-    """Its liveliness token was deleted (cleared when it publishes again)."""
+    """Its liveliness token was deleted (cleared when the token returns, the sender restarts, or
+    it keeps publishing past the trailing-state window)."""
     obstacle_radius_m: float
     """Radius to avoid around the last position: own radius, + max speed x age if stale."""
 
@@ -55,6 +62,7 @@ class _Peer:
     state: UavState
     received_at_s: float
     lost: bool = False
+    lost_at_s: float = 0.0
     retired_boots: deque[str] = field(default_factory=lambda: deque(maxlen=_RETIRED_BOOTS_KEPT))
 
 
@@ -73,8 +81,14 @@ class PeerTable:
         "self",
         "lost",
         "lost_unknown",
+        "found",
+        "state_while_lost",
         "forgotten",
     )
+
+    #: After a liveliness DELETE, states of the same boot received within this window are taken
+    #: as trailing (sent before the token went away) and leave the peer lost, s.
+    TRAILING_STATE_WINDOW_S = 1.0
 
     def __init__(
         self,
@@ -135,22 +149,45 @@ class PeerTable:
             return self._drop("duplicate", state)
         elif state.seq < peer.state.seq:
             return self._drop("out_of_order", state)
+        if peer.lost:
+            new_boot = state.boot_id != peer.state.boot_id
+            if new_boot or received_at_s - peer.lost_at_s > self.TRAILING_STATE_WINDOW_S:
+                self._found(peer, state.uav_id, "restarted" if new_boot else "publishing again")
+            else:
+                # Sent before the token went away, processed after the DELETE: keep its position,
+                # keep the peer lost.
+                self._counters["state_while_lost"] += 1
         peer.state = state
         peer.received_at_s = received_at_s
-        peer.lost = False
         self._counters["accepted"] += 1
         return True
 
-    def mark_lost(self, uav_id: str) -> None:
-        """Mark a peer lost at once (its liveliness token was deleted); it stays an obstacle."""
+    def _found(self, peer: _Peer, uav_id: str, why: str) -> None:
+        peer.lost = False
+        self._counters["found"] += 1
+        _log.info("peer %s found again (%s)", uav_id, why)
+
+    def mark_lost(self, uav_id: str, now_s: float) -> None:
+        """Mark a peer lost at monotonic ``now_s`` (its liveliness token was deleted).
+
+        It stays an obstacle; states of the same boot received up to
+        :attr:`TRAILING_STATE_WINDOW_S` after ``now_s`` do not clear the flag.
+        """
         peer = self._peers.get(uav_id)
         if peer is None:
             self._counters["lost_unknown"] += 1
             return
         if not peer.lost:
             peer.lost = True
+            peer.lost_at_s = now_s
             self._counters["lost"] += 1
             _log.warning("peer %s lost (liveliness token deleted)", uav_id)
+
+    def mark_alive(self, uav_id: str) -> None:
+        """Clear a peer's lost flag: its liveliness token is present (again)."""
+        peer = self._peers.get(uav_id)
+        if peer is not None and peer.lost:
+            self._found(peer, uav_id, "liveliness token present")
 
     def forget_expired(self, now_s: float) -> list[str]:
         """Remove peers older than ``forget_after_s``; return their ids."""

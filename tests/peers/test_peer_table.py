@@ -87,26 +87,62 @@ def test_mark_lost_is_immediate_and_peer_stays_an_obstacle() -> None:
     """A liveliness DELETE marks the peer lost (and stale) at once; it is still listed."""
     table = _table()
     table.update(make_state("f", "a", radius_m=2.0, max_speed_m_s=5.0), 0.0)
-    table.mark_lost("a")
+    table.mark_lost("a", 0.05)
     (entry,) = table.entries(0.1)
     assert entry.lost and entry.stale
     assert entry.obstacle_radius_m == pytest.approx(2.0 + 5.0 * 0.1)
     assert table.counters["lost"] == 1
 
 
-def test_lost_peer_that_publishes_again_is_no_longer_lost() -> None:
-    """A fresh state from a lost peer clears the lost flag."""
+def test_trailing_state_after_the_delete_keeps_the_peer_lost() -> None:
+    """A same-boot state processed just after the DELETE updates the position but stays lost."""
     table = _table()
     table.update(make_state("f", "a", seq=1, boot_id="b"), 0.0)
-    table.mark_lost("a")
-    table.update(make_state("f", "a", seq=2, boot_id="b"), 0.2)
+    table.mark_lost("a", 0.30)
+    assert table.update(make_state("f", "a", seq=2, boot_id="b", lat_deg=1.0), 0.29)
+    assert table.update(make_state("f", "a", seq=3, boot_id="b", lat_deg=2.0), 0.30 + 0.9)
+    (entry,) = table.entries(1.2)
+    assert entry.lost and entry.stale and entry.state.lat_deg == 2.0
+    assert table.counters["state_while_lost"] == 2 and table.counters["found"] == 0
+
+
+def test_lost_peer_that_keeps_publishing_past_the_window_is_found() -> None:
+    """Same-boot states received after the trailing window clear the lost flag."""
+    table = _table()
+    table.update(make_state("f", "a", seq=1, boot_id="b"), 0.0)
+    table.mark_lost("a", 0.2)
+    later_s = 0.2 + PeerTable.TRAILING_STATE_WINDOW_S + 0.01
+    table.update(make_state("f", "a", seq=2, boot_id="b"), later_s)
+    assert not table.entries(1.3)[0].lost
+    assert table.counters["found"] == 1
+
+
+def test_lost_peer_restarting_is_found_at_once() -> None:
+    """A state with a new boot id right after the DELETE is a restart: no longer lost."""
+    table = _table()
+    table.update(make_state("f", "a", seq=9, boot_id="old"), 0.0)
+    table.mark_lost("a", 0.2)
+    table.update(make_state("f", "a", seq=1, boot_id="new"), 0.25)
+    assert not table.entries(0.25)[0].lost
+
+
+def test_liveliness_token_back_clears_lost() -> None:
+    """mark_alive (the token reappeared) clears lost; on an unknown or live peer it is a no-op."""
+    table = _table()
+    table.update(make_state("f", "a"), 0.0)
+    table.mark_alive("a")
+    table.mark_alive("ghost")
+    assert table.counters["found"] == 0
+    table.mark_lost("a", 0.1)
+    table.mark_alive("a")
     assert not table.entries(0.2)[0].lost
+    assert table.counters["found"] == 1
 
 
 def test_mark_lost_of_unknown_peer_is_counted() -> None:
     """Losing a peer never seen is counted, not an error."""
     table = _table()
-    table.mark_lost("ghost")
+    table.mark_lost("ghost", 0.0)
     assert table.counters["lost_unknown"] == 1
 
 
