@@ -6,10 +6,12 @@ watches the fleet's tokens (peer loss, GCS presence), and serves the command que
 
 Threads and queues: Zenoh callbacks (Zenoh's threads) only copy bytes and push into a
 :class:`~peers.session.DropOldestInbox`; all decoding and state changes happen on the event loop.
-Telemetry and commands have separate inboxes and separate consumer tasks, so a telemetry burst
-cannot delay a command. Commands are verified (signature, fleet, targets, clock, replay counter,
-which is persisted) *before* the handler runs; every rejection is answered with an ack carrying
-a counted reason, and every query is dropped (finalised) so the GCS never waits for a timeout.
+Telemetry and commands have separate inboxes, so a telemetry burst cannot delay a command: state
+batches are decoded by a plain loop callback straight from their inbox (no task wake-up: the
+20 Hz hop is ~0.1 ms shorter), commands by their own task (handlers are async). Commands are
+verified (signature, fleet, targets, clock, replay counter, which is persisted) *before* the
+handler runs; every rejection is answered with an ack carrying a counted reason, and every query
+is dropped (finalised) so the GCS never waits for a timeout.
 """
 
 from __future__ import annotations
@@ -178,6 +180,7 @@ class FleetBus:
                 out[f"{name}_received"] = inbox.received
                 out[f"{name}_queue_dropped"] = inbox.dropped
                 out[f"{name}_lost_at_shutdown"] = inbox.lost_at_shutdown
+                out[f"{name}_deliver_errors"] = inbox.deliver_errors
         for name, value in self.peer_table.counters.items():
             out[f"table_{name}"] = value
         return out
@@ -193,7 +196,9 @@ class FleetBus:
 
     async def __aenter__(self) -> Self:
         loop = asyncio.get_running_loop()
-        self._telemetry = DropOldestInbox(loop, self._telemetry_queue_size, name="state")
+        self._telemetry = DropOldestInbox(
+            loop, self._telemetry_queue_size, name="state", deliver=self._handle_states
+        )
         self._commands = DropOldestInbox(
             loop, self._command_queue_size, name="cmd", on_evicted=self._reject_evicted
         )
@@ -207,7 +212,6 @@ class FleetBus:
             self._session = None
             raise
         self._tasks = [
-            asyncio.create_task(self._consume_telemetry(), name=f"bus-telemetry-{self.uav_id}"),
             asyncio.create_task(self._consume_commands(), name=f"bus-commands-{self.uav_id}"),
         ]
         _log.info("FleetBus %s/%s open: %s", self.fleet, self.uav_id, link_summary(self._session))
@@ -260,6 +264,8 @@ class FleetBus:
 
     async def aclose(self) -> None:
         """Cancel the bus tasks, finalise pending queries, and close the session (bounded)."""
+        if self._telemetry is not None:
+            self._telemetry.close()
         for task in self._tasks:
             task.cancel()
         for task in self._tasks:
@@ -304,12 +310,10 @@ class FleetBus:
 
     # ------------------------------------------------------------------ telemetry
 
-    async def _consume_telemetry(self) -> None:
-        inbox = self._telemetry
-        assert inbox is not None
-        while True:
-            for key, payload, received_at_s in await inbox.get_batch():
-                self._handle_state(key, payload, received_at_s)
+    def _handle_states(self, batch: list[tuple[str, bytes, float]]) -> None:
+        """Loop thread, straight from the inbox (no task hop): decode a batch of states."""
+        for key, payload, received_at_s in batch:
+            self._handle_state(key, payload, received_at_s)
 
     def _handle_state(self, key: str, payload: bytes, received_at_s: float) -> None:
         """Decode one state sample (never raises: every outcome is counted)."""

@@ -83,6 +83,12 @@ class DropOldestInbox(Generic[T]):
 
     ``on_evicted`` (if given) is called *on the loop* with each evicted item, e.g. to answer an
     evicted query.
+
+    Two ways to consume: a task awaiting :meth:`get_batch`, or ``deliver``: a plain function run
+    *on the loop* (scheduled with ``call_soon_threadsafe``) with every batch. ``deliver`` saves
+    the task wake-up (an ``asyncio.Event`` costs one more loop iteration: ~0.1 ms of the 20 Hz
+    hop on the test VM) and suits non-blocking handlers; it must not raise (an exception is
+    counted in :attr:`deliver_errors` and logged, never propagated into the loop).
     """
 
     def __init__(
@@ -92,6 +98,7 @@ class DropOldestInbox(Generic[T]):
         *,
         name: str,
         on_evicted: Callable[[T], None] | None = None,
+        deliver: Callable[[list[T]], None] | None = None,
     ) -> None:
         if maxsize < 1:
             raise ValueError(f"{name} queue size {maxsize!r} must be >= 1")
@@ -103,6 +110,10 @@ class DropOldestInbox(Generic[T]):
         self._wake = asyncio.Event()
         self._wake_pending = False
         self._on_evicted = on_evicted
+        self._deliver = deliver
+        self._closed = False
+        self.deliver_errors = 0
+        """Batches whose ``deliver`` call raised (logged; the items are lost)."""
         self.received = 0
         """Items pushed (including later-evicted ones)."""
         self.dropped = 0
@@ -126,12 +137,29 @@ class DropOldestInbox(Generic[T]):
             self._wake_pending = True
         try:
             if wake:
-                self._loop.call_soon_threadsafe(self._wake.set)
+                self._loop.call_soon_threadsafe(
+                    self._wake.set if self._deliver is None else self._deliver_pending
+                )
             if has_evicted:
                 self._loop.call_soon_threadsafe(self._evicted, evicted)
         except RuntimeError:  # loop closed during shutdown
             with self._lock:
                 self.lost_at_shutdown += 1
+
+    def _deliver_pending(self) -> None:
+        """Loop thread: hand every queued item to ``deliver`` (unless closed)."""
+        items = self.drain_nowait()
+        if not items or self._closed or self._deliver is None:
+            return
+        try:
+            self._deliver(items)
+        except Exception:
+            self.deliver_errors += 1
+            _log.exception("%s inbox: deliver raised; %d items lost", self.name, len(items))
+
+    def close(self) -> None:
+        """Stop delivering (loop thread): later batches, already scheduled or not, are dropped."""
+        self._closed = True
 
     def _evicted(self, item: T | None) -> None:
         now_s = time.monotonic()

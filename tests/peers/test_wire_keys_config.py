@@ -234,6 +234,58 @@ async def test_drop_oldest_inbox_bounds_counts_and_reports_evictions() -> None:
         DropOldestInbox(asyncio.get_running_loop(), 0, name="bad")
 
 
+async def test_drop_oldest_inbox_deliver_runs_on_the_loop_in_batches() -> None:
+    """deliver mode hands pushes from another thread to a loop callback, in order, coalesced."""
+    import asyncio
+    import threading
+
+    from peers.session import DropOldestInbox
+
+    loop = asyncio.get_running_loop()
+    batches: list[tuple[list[int], bool]] = []
+    done = asyncio.Event()
+
+    def deliver(items: list[int]) -> None:
+        batches.append((items, threading.current_thread() is threading.main_thread()))
+        if sum(len(b) for b, _ in batches) == 100:
+            done.set()
+
+    inbox: DropOldestInbox[int] = DropOldestInbox(loop, 1000, name="t", deliver=deliver)
+    thread = threading.Thread(target=lambda: [inbox.push(i) for i in range(100)])
+    thread.start()
+    await asyncio.wait_for(done.wait(), 5)
+    thread.join(5)
+    assert [i for b, _ in batches for i in b] == list(range(100))
+    assert all(on_loop for _, on_loop in batches)
+    assert inbox.received == 100 and inbox.dropped == 0
+
+
+async def test_drop_oldest_inbox_deliver_errors_are_counted_and_close_stops_delivery(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """A raising deliver is counted and logged, never raised into the loop; close() stops it."""
+    import asyncio
+
+    from peers.session import DropOldestInbox
+
+    seen: list[int] = []
+
+    def deliver(items: list[int]) -> None:
+        seen.extend(items)
+        raise RuntimeError("handler bug")
+
+    inbox: DropOldestInbox[int] = DropOldestInbox(
+        asyncio.get_running_loop(), 8, name="t", deliver=deliver)
+    inbox.push(1)
+    await asyncio.sleep(0.01)
+    assert seen == [1] and inbox.deliver_errors == 1
+    assert any("deliver raised" in r.message for r in caplog.records)
+    inbox.push(2)
+    inbox.close()  # the delivery for 2 is already scheduled: it must be dropped
+    await asyncio.sleep(0.01)
+    assert seen == [1] and inbox.deliver_errors == 1
+
+
 async def test_close_session_is_bounded_when_close_hangs() -> None:
     """close_session gives up after its timeout (zenoh #2675: close can block ~10 s under loss).
 
