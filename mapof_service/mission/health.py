@@ -17,7 +17,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
-import tempfile
 import time
 from pathlib import Path
 from typing import Final
@@ -74,6 +73,8 @@ class HealthFile:
         if min_interval_s < 0:
             raise ValueError(f"min_interval_s={min_interval_s!r} must be >= 0")
         self.path = Path(path)
+        self._tmp_path = self.path.with_name(f".{self.path.name}.tmp")
+        self._parent_ready = False
         self.min_interval_s = min_interval_s
         self._last_attempt_s: float | None = None
         self._last_attempt_state: str | None = None
@@ -116,13 +117,19 @@ class HealthFile:
         self._last_attempt_state = record.state
         tmp_name: str | None = None
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp_name = tempfile.mkstemp(
-                dir=self.path.parent, prefix=f".{self.path.name}.", suffix=".tmp"
-            )
-            with os.fdopen(fd, "wb") as tmp:
-                tmp.write(payload)
-            os.chmod(tmp_name, 0o644)  # readable by a health check run as another user
+            if not self._parent_ready:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._parent_ready = True
+            # One writer per health file (one service per path): a fixed temporary name saves
+            # mkstemp's random names and O_EXCL retries; 0o644 so a health check run as another
+            # user can read it (os.open's mode is filtered by the umask, hence the fchmod).
+            tmp_name = str(self._tmp_path)
+            fd = os.open(tmp_name, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            try:
+                os.fchmod(fd, 0o644)
+                os.write(fd, payload)
+            finally:
+                os.close(fd)
             os.replace(tmp_name, self.path)
         except OSError as error:
             self.write_failure_count += 1
@@ -137,6 +144,7 @@ class HealthFile:
                     error,
                     self.write_failure_count,
                 )
+            self._parent_ready = False  # the folder may have gone: recreate it on the next write
             if tmp_name is not None:
                 with contextlib.suppress(OSError):
                     os.unlink(tmp_name)

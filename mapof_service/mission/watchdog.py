@@ -73,12 +73,18 @@ class StallWatchdog:
         self._fired.clear()
 
     def _run(self) -> None:
-        period = min(0.05, self.timeout_s / 5)
-        while not self._stop.wait(period):
+        # Sleep until the current deadline (last kick + timeout), not on a fixed poll: the loop
+        # kicks every tick, so the thread wakes about once per timeout_s instead of at 20 Hz,
+        # and fires at the deadline itself. Disarmed, it rechecks every timeout_s (arm() resets
+        # the kick time, so a deadline is never missed by more than one wait).
+        wait_s = self.timeout_s
+        while not self._stop.wait(wait_s):
             with self._lock:
-                stalled = self._armed and time.monotonic() - self._last_kick_s > self.timeout_s
+                remaining_s = self._last_kick_s + self.timeout_s - time.monotonic()
+                stalled = self._armed and remaining_s <= 0.0
                 if stalled:
                     self._armed = False
+                wait_s = remaining_s if self._armed and remaining_s > 0.0 else self.timeout_s
             if stalled:
                 self.fire_count += 1
                 log_event(

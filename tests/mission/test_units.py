@@ -162,6 +162,30 @@ def test_watchdog_quiet_while_kicked() -> None:
         dog.stop()
 
 
+def test_watchdog_sleeps_to_the_deadline_instead_of_polling() -> None:
+    """While kicked every 20 ms, the thread wakes about once per timeout, not once per tick."""
+
+    class CountingEvent(threading.Event):
+        waits = 0
+
+        def wait(self, timeout: float | None = None) -> bool:
+            CountingEvent.waits += 1
+            return super().wait(timeout)
+
+    dog = StallWatchdog(0.2, lambda: None)
+    dog._stop = CountingEvent()  # count the thread's sleeps
+    dog.start()
+    try:
+        dog.arm()
+        for _ in range(50):  # 1 s of kicks
+            dog.kick()
+            time.sleep(0.02)
+        assert CountingEvent.waits <= 12  # a 20 Hz poll would be ~50
+        assert not dog.fired
+    finally:
+        dog.stop()
+
+
 def test_recorder_writes_jsonl_per_mission(tmp_path: Path) -> None:
     """Each mission gets its own JSONL file; NaN becomes null; records read back in order."""
     recorder = FlightRecorder(tmp_path, "uav1")
