@@ -225,3 +225,17 @@ def test_install_steps_work_in_a_fresh_venv(tmp_path: Path) -> None:
     )
     assert gone.returncode == 1
     assert "gone" in gone.stdout
+
+    # The drone image carries neither bench extra; the commands that need them say which.
+    for module in ("pymavlink", "matplotlib"):
+        absent_module = subprocess.run(
+            [str(venv / "bin" / "python"), "-c", f"import {module}"],
+            env=env, capture_output=True, text=True, timeout=120, check=False,
+        )
+        assert absent_module.returncode != 0, f"{module} is installed in the drone venv"
+    no_sim = subprocess.run(
+        [str(service), "sim-vehicle"],
+        env=env, capture_output=True, text=True, timeout=120, check=False,
+    )
+    assert no_sim.returncode == 2, no_sim.stdout + no_sim.stderr
+    assert "'sim' extra" in no_sim.stderr

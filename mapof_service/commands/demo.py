@@ -43,6 +43,10 @@ def run(args: argparse.Namespace) -> int:
     import sys
     import warnings
 
+    from mapof_service.extras import require_extra
+
+    if not require_extra("sim", "demo") or (not args.no_plot and not require_extra("plot", "demo")):
+        return 2
     from mapof_service.core.law import PaperConditionWarning
     from mapof_service.demo.fleet import FleetOptions
     from mapof_service.demo.runner import format_outcome, run_demo

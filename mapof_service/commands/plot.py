@@ -76,10 +76,14 @@ def plot_log(records: list[dict[str, Any]], output: Path, title: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Exit 0 after writing the PNG, 2 on an unreadable or empty log."""
+    """Exit 0 after writing the PNG, 2 on an unreadable or empty log or a missing plot extra."""
     import sys
 
+    from mapof_service.extras import require_extra
     from mapof_service.mission.recorder import read_records
+
+    if not require_extra("plot", "plot"):
+        return 2
 
     try:
         records = read_records(args.log)

@@ -317,6 +317,10 @@ def _apply_fault(simulators: Sequence[CopterSimulator], fault: ScheduledFault) -
 
 def run(args: argparse.Namespace) -> int:
     """Start the simulators, inject the scheduled faults and run until stopped."""
+    from mapof_service.extras import require_extra
+
+    if not require_extra("sim", "sim-vehicle"):
+        return 2
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
     try:
         simulators = _build(args)

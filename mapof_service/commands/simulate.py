@@ -115,7 +115,11 @@ def _plot(scenario: Scenario, law: LawChoice, results: list[StartResult], path: 
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the command; exit 0 on success, 2 on a bad scenario file."""
+    """Run the command; exit 0 on success, 2 on a bad scenario file or a missing plot extra."""
+    from mapof_service.extras import require_extra
+
+    if args.plot is not None and not require_extra("plot", "simulate --plot"):
+        return 2
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
