@@ -140,70 +140,6 @@ class ExecutorPort:
         return call
 
 
-#: The Telemetry streams MAVSDK derives from one GLOBAL_POSITION_INT, delivered together.
-KINEMATICS_STREAMS: tuple[str, ...] = ("position", "velocity_ned", "heading")
-
-
-class KinematicsStream:
-    """``position``, ``velocity_ned`` and ``heading`` as one async stream of batches.
-
-    MAVSDK fills all three from each GLOBAL_POSITION_INT, calling their callbacks back to back
-    on its own thread. Through ``mavsdk.asyncio`` each is a ``call_soon_threadsafe``, a Queue
-    and a task step: three loop wake-ups per message (60/s at 20 Hz). Here the synchronous
-    plugin's callbacks only store the latest value per stream under a lock and schedule one
-    wake-up per burst; the consumer gets ``{stream name: latest value}`` dicts. Latest-value
-    semantics bound the memory whatever the loop's delay (the cache keeps only the newest).
-    """
-
-    def __init__(self, plugin: Any) -> None:
-        """``plugin``: the synchronous Telemetry plugin (``subscribe_position(cb)`` …)."""
-        self._plugin = plugin
-        self.coalesced = 0
-        """Values overwritten before the loop read them (newer ones replaced them)."""
-
-    async def subscribe(self) -> AsyncIterator[dict[str, Any]]:
-        """Yield batches of the newest values until closed; unsubscribes on exit."""
-        loop = asyncio.get_running_loop()
-        lock = threading.Lock()
-        latest: dict[str, Any] = {}
-        ready = asyncio.Event()
-        wake_scheduled = False
-
-        def callback_for(name: str) -> Callable[[Any, Any], None]:
-            def on_value(data: Any, _user_data: Any) -> None:  # MAVSDK thread: store, wake once
-                nonlocal wake_scheduled
-                with lock:
-                    if name in latest:
-                        self.coalesced += 1
-                    latest[name] = data
-                    wake = not wake_scheduled
-                    wake_scheduled = True
-                if wake:
-                    with contextlib.suppress(RuntimeError):  # loop closed during shutdown
-                        loop.call_soon_threadsafe(ready.set)
-
-            return on_value
-
-        handles: list[tuple[str, Any]] = []
-        try:
-            for name in KINEMATICS_STREAMS:
-                subscribe = getattr(self._plugin, f"subscribe_{name}")
-                handles.append((name, subscribe(callback_for(name))))
-            while True:
-                await ready.wait()
-                ready.clear()
-                with lock:
-                    batch = dict(latest)
-                    latest.clear()
-                    wake_scheduled = False
-                if batch:
-                    yield batch
-        finally:
-            for name, handle in handles:
-                with contextlib.suppress(Exception):
-                    getattr(self._plugin, f"unsubscribe_{name}")(handle)
-
-
 @dataclass
 class MavsdkLink:
     """The MAVSDK objects ``MavsdkVehicle`` uses, gathered so unit tests can supply fakes.
@@ -216,10 +152,7 @@ class MavsdkLink:
     system_id: int
     """The autopilot's MAVLink system id."""
     telemetry_streams: Any
-    """``TelemetryAsync``: ``subscribe_armed()`` … async generators (the low-rate streams)."""
-    kinematics: Any
-    """:class:`KinematicsStream`: ``subscribe()`` yields ``{name: value}`` batches of
-    :data:`KINEMATICS_STREAMS` (one loop wake-up per GLOBAL_POSITION_INT instead of three)."""
+    """``TelemetryAsync``: ``subscribe_position()`` … async generators."""
     mavlink_streams: Any
     """``MavlinkDirectAsync``: ``subscribe_message(name)``."""
     connection_states: Callable[[], AsyncIterator[bool]]
@@ -298,7 +231,6 @@ async def open_mavsdk_link(
     return MavsdkLink(
         system_id=found_id,
         telemetry_streams=telemetry,
-        kinematics=KinematicsStream(telemetry._plugin),
         mavlink_streams=mavlink,
         connection_states=system.is_connected_state,
         is_connected=raw_system.is_connected,
@@ -484,7 +416,9 @@ class MavsdkVehicle:
 
     def _start_streams(self, link: MavsdkLink) -> None:
         tel = link.telemetry_streams
-        self._spawn("kinematics", link.kinematics.subscribe, self._on_kinematics)
+        self._spawn("position", tel.subscribe_position, self._on_position)
+        self._spawn("velocity_ned", tel.subscribe_velocity_ned, self._on_velocity)
+        self._spawn("heading", tel.subscribe_heading, self._on_heading)
         self._spawn("armed", tel.subscribe_armed, self._on_armed)
         self._spawn("in_air", tel.subscribe_in_air, self._on_in_air)
         self._spawn("battery", tel.subscribe_battery, self._on_battery)
@@ -633,15 +567,6 @@ class MavsdkVehicle:
         _log.info("closed link to %s", self.url)
 
     # ------------------------------------------------------------------ telemetry handlers
-
-    def _on_kinematics(self, batch: dict[str, Any]) -> None:
-        # Velocity and heading before position: the position stamp marks the snapshot fresh.
-        if "velocity_ned" in batch:
-            self._on_velocity(batch["velocity_ned"])
-        if "heading" in batch:
-            self._on_heading(batch["heading"])
-        if "position" in batch:
-            self._on_position(batch["position"])
 
     def _on_position(self, p: Any) -> None:
         s = self._state

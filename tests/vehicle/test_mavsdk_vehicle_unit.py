@@ -15,7 +15,6 @@ from collections import defaultdict
 from collections.abc import AsyncIterator, Callable
 from concurrent.futures import Executor
 from dataclasses import dataclass
-from types import SimpleNamespace
 from typing import Any
 from unittest.mock import AsyncMock, MagicMock, call
 
@@ -44,9 +43,7 @@ from mapof_service.vehicle import mavsdk_logging, mavsdk_modes
 from mapof_service.vehicle.autopilot_params import staggered_rtl_altitude_m
 from mapof_service.vehicle.clock import FcuWallClock
 from mapof_service.vehicle.mavsdk_vehicle import (
-    KINEMATICS_STREAMS,
     ExecutorPort,
-    KinematicsStream,
     MavsdkLink,
     MavsdkVehicle,
     map_mavsdk_error,
@@ -87,10 +84,7 @@ class FakeStreams:
         self.fail_once: set[str] = set()  # streams whose next subscription raises
 
     def push(self, name: str, item: Any) -> None:
-        if name in KINEMATICS_STREAMS:  # production batches these (KinematicsStream)
-            self.queues["kinematics"].put_nowait({name: item})
-        else:
-            self.queues[name].put_nowait(item)
+        self.queues[name].put_nowait(item)
 
     def stream(self, name: str) -> Callable[..., AsyncIterator[Any]]:
         async def gen(*_args: Any) -> AsyncIterator[Any]:
@@ -213,7 +207,6 @@ def make_fakes() -> Fakes:
     link = MavsdkLink(
         system_id=1,
         telemetry_streams=tel,
-        kinematics=SimpleNamespace(subscribe=tel.stream("kinematics")),
         mavlink_streams=mav,
         connection_states=conn.stream("connection"),
         is_connected=lambda: True,
@@ -377,7 +370,7 @@ async def test_broken_stream_is_counted_and_restarted(
     fakes: Fakes, caplog: pytest.LogCaptureFixture
 ) -> None:
     """A subscription that raises is logged, counted and resubscribed; telemetry flows again."""
-    fakes.tel.fail_once.add("kinematics")  # position, velocity, heading
+    fakes.tel.fail_once.add("position")
 
     async def opener(*_args: Any) -> MavsdkLink:
         return fakes.link
@@ -387,7 +380,7 @@ async def test_broken_stream_is_counted_and_restarted(
         await v.connect(timeout_s=1.0)
         await settle()
     assert v.counters.stream_errors == 1
-    assert "telemetry stream kinematics failed" in caplog.text
+    assert "telemetry stream position failed" in caplog.text
     fakes.position(HOME[0], HOME[1], HOME[2], 0.0)
     for _ in range(40):  # the restart waits 1 s
         await asyncio.sleep(0.05)
@@ -1044,7 +1037,7 @@ async def test_close_stops_streams_and_destroys(fakes: Fakes) -> None:
     v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
     await v.connect(timeout_s=1.0)
     await settle()
-    assert fakes.tel.open_streams == 9 and fakes.mav.open_streams == 1  # 8 + kinematics
+    assert fakes.tel.open_streams == 11 and fakes.mav.open_streams == 1
     fakes.offboard_sync.is_active.return_value = True
     await v.close()
     assert fakes.tel.open_streams == 0 and fakes.mav.open_streams == 0
@@ -1370,69 +1363,3 @@ async def test_unix_epoch_stream_failure_restarts(
             break
     assert v.telemetry().fcu_unix_time_s == pytest.approx(1_800_000_000.0)
     await v.close()
-
-
-class FakeSyncTelemetry:
-    """The synchronous Telemetry plugin: callbacks registered per stream, fired by the test."""
-
-    def __init__(self) -> None:
-        self.callbacks: dict[str, Callable[[Any, Any], None]] = {}
-        self.unsubscribed: list[str] = []
-
-    def __getattr__(self, attr: str) -> Any:
-        if attr.startswith("subscribe_"):
-            name = attr.removeprefix("subscribe_")
-
-            def subscribe(callback: Callable[[Any, Any], None]) -> str:
-                self.callbacks[name] = callback
-                return f"handle-{name}"
-
-            return subscribe
-        if attr.startswith("unsubscribe_"):
-            return self.unsubscribed.append
-        raise AttributeError(attr)
-
-    def fire(self, name: str, value: Any) -> None:
-        self.callbacks[name](value, None)
-
-
-async def test_kinematics_stream_coalesces_one_message_into_one_batch() -> None:
-    """Position, velocity, heading fired back to back on MAVSDK's thread: one batch, newest wins."""
-    plugin = FakeSyncTelemetry()
-    stream = KinematicsStream(plugin)
-    gen = stream.subscribe()
-    first = asyncio.ensure_future(gen.__anext__())
-    await asyncio.sleep(0.01)  # subscribed, waiting
-    assert set(plugin.callbacks) == set(KINEMATICS_STREAMS)
-
-    def mavsdk_thread() -> None:  # one GLOBAL_POSITION_INT, then a newer position
-        plugin.fire("position", "p1")
-        plugin.fire("velocity_ned", "v1")
-        plugin.fire("heading", "h1")
-        plugin.fire("position", "p2")
-
-    thread = threading.Thread(target=mavsdk_thread)
-    thread.start()
-    thread.join(5)
-    batch = await asyncio.wait_for(first, 5)
-    assert batch == {"position": "p2", "velocity_ned": "v1", "heading": "h1"}
-    assert stream.coalesced == 1
-    await gen.aclose()
-    assert sorted(plugin.unsubscribed) == sorted(f"handle-{n}" for n in KINEMATICS_STREAMS)
-
-
-async def test_kinematics_batch_feeds_the_telemetry_cache(
-    vehicle: MavsdkVehicle, fakes: Fakes
-) -> None:
-    """One batch updates velocity, heading and position of the snapshot together."""
-    fakes.tel.queues["kinematics"].put_nowait({
-        "position": Position(47.4, 8.5, 500.0, 12.0),
-        "velocity_ned": VelocityNed(1.0, 2.0, -0.5),
-        "heading": Heading(45.0),
-    })
-    await settle()
-    snapshot = vehicle.telemetry()
-    assert (snapshot.lat_deg, snapshot.lon_deg, snapshot.alt_rel_m) == (47.4, 8.5, 12.0)
-    assert (snapshot.velocity_north_m_s, snapshot.velocity_east_m_s) == (1.0, 2.0)
-    assert snapshot.heading_deg == 45.0
-    assert snapshot.position_stamp_s == fakes.clock.now_s
