@@ -177,10 +177,14 @@ def test_watchdog_sleeps_to_the_deadline_instead_of_polling() -> None:
     dog.start()
     try:
         dog.arm()
-        for _ in range(50):  # 1 s of kicks
+        started_s = time.monotonic()
+        for _ in range(50):  # about 1 s of kicks, one per 20 ms
             dog.kick()
             time.sleep(0.02)
-        assert CountingEvent.waits <= 12  # a 20 Hz poll would be ~50
+        elapsed_s = time.monotonic() - started_s
+        # About one sleep per timeout (elapsed / 0.2 s), whatever the load; a 20 Hz poll would
+        # be elapsed / 0.04 s, five times as many.
+        assert CountingEvent.waits <= elapsed_s / 0.2 + 3
         assert not dog.fired
     finally:
         dog.stop()
