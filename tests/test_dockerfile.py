@@ -13,6 +13,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -55,6 +56,11 @@ def _stages() -> list[list[tuple[str, str]]]:
 def _build_stage() -> list[tuple[str, str]]:
     (stage,) = [s for s in _stages() if any(INSTALL_SCRIPT in a for k, a in s if k == "RUN")]
     return stage
+
+
+def _run(args: list[str], **kwargs: Any) -> subprocess.CompletedProcess[str]:
+    """Run a command of the replayed venv: text output captured, 120 s bound, no raise."""
+    return subprocess.run(args, capture_output=True, text=True, timeout=120, check=False, **kwargs)
 
 
 def test_hadolint_is_clean() -> None:
@@ -154,7 +160,7 @@ def test_install_steps_work_in_a_fresh_venv(tmp_path: Path) -> None:
     service = venv / "bin" / "mapof-service"
     assert service.exists()
     # The installed package is the copied one, not the repository on sys.path.
-    probe = subprocess.run(
+    probe = _run(
         [
             str(venv / "bin" / "python"),
             "-c",
@@ -162,10 +168,6 @@ def test_install_steps_work_in_a_fresh_venv(tmp_path: Path) -> None:
         ],
         cwd=tmp_path,
         env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
     )
     assert probe.returncode == 0, probe.stderr
     assert str(venv) in probe.stdout
@@ -173,14 +175,7 @@ def test_install_steps_work_in_a_fresh_venv(tmp_path: Path) -> None:
     # The HEALTHCHECK command as the image runs it: unhealthy without a ticking service ...
     health_file = tmp_path / "health.json"
     check_env = {**env, "MAPOF_HEALTH_FILE": str(health_file)}
-    absent = subprocess.run(
-        [str(service), "health"],
-        env=check_env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
+    absent = _run([str(service), "health"], env=check_env)
     assert absent.returncode == 1, absent.stdout + absent.stderr
     assert "no health file" in absent.stdout
     # ... healthy while a process of that venv keeps refreshing the file, unhealthy once it dies.
@@ -202,40 +197,20 @@ def test_install_steps_work_in_a_fresh_venv(tmp_path: Path) -> None:
         deadline_s = time.monotonic() + 60.0
         while not health_file.exists() and time.monotonic() < deadline_s:
             time.sleep(0.05)
-        alive = subprocess.run(
-            [str(service), "health"],
-            env=check_env,
-            capture_output=True,
-            text=True,
-            timeout=120,
-            check=False,
-        )
+        alive = _run([str(service), "health"], env=check_env)
         assert alive.returncode == 0, alive.stdout + alive.stderr
         assert "state flying" in alive.stdout
     finally:
         writer.kill()
         writer.wait(timeout=30)
-    gone = subprocess.run(
-        [str(service), "health"],
-        env=check_env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
+    gone = _run([str(service), "health"], env=check_env)
     assert gone.returncode == 1
     assert "gone" in gone.stdout
 
     # The drone image carries neither bench extra; the commands that need them say which.
     for module in ("pymavlink", "matplotlib"):
-        absent_module = subprocess.run(
-            [str(venv / "bin" / "python"), "-c", f"import {module}"],
-            env=env, capture_output=True, text=True, timeout=120, check=False,
-        )
+        absent_module = _run([str(venv / "bin" / "python"), "-c", f"import {module}"], env=env)
         assert absent_module.returncode != 0, f"{module} is installed in the drone venv"
-    no_sim = subprocess.run(
-        [str(service), "sim-vehicle"],
-        env=env, capture_output=True, text=True, timeout=120, check=False,
-    )
+    no_sim = _run([str(service), "sim-vehicle"], env=env)
     assert no_sim.returncode == 2, no_sim.stdout + no_sim.stderr
     assert "'sim' extra" in no_sim.stderr

@@ -271,6 +271,15 @@ def make_fakes() -> Fakes:
     return fakes
 
 
+def unconnected_vehicle(fakes: Fakes) -> MavsdkVehicle:
+    """An unconnected MavsdkVehicle (default settings) whose link opener returns fakes.link."""
+
+    async def opener(*_args: Any) -> MavsdkLink:
+        return fakes.link
+
+    return MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
+
+
 async def settle() -> None:
     """Let the stream tasks consume what was pushed."""
     for _ in range(10):
@@ -325,22 +334,23 @@ async def test_connect_requests_telemetry_rates(vehicle: MavsdkVehicle, fakes: F
     assert vehicle.counters.rate_request_failures == 0
 
 
+@pytest.mark.parametrize(
+    ("request_name", "result"),
+    [("set_rate_position", TelemetryResult.COMMAND_DENIED),
+     ("set_rate_unix_epoch_time", TelemetryResult.UNSUPPORTED)],
+)
 async def test_rate_request_failure_is_only_a_warning(
-    fakes: Fakes, caplog: pytest.LogCaptureFixture
+    fakes: Fakes, caplog: pytest.LogCaptureFixture, request_name: str, result: TelemetryResult
 ) -> None:
-    """A refused set_rate_* is counted and logged, and connect() still succeeds."""
-    fakes.telemetry_rates.set_rate_position.side_effect = TelemetryError(
-        TelemetryResult.COMMAND_DENIED, "set_rate_position()"
+    """A refused set_rate_* (position, SYSTEM_TIME) is counted and logged; connect() succeeds."""
+    getattr(fakes.telemetry_rates, request_name).side_effect = TelemetryError(
+        result, f"{request_name}()"
     )
-
-    async def opener(*_args: Any) -> MavsdkLink:
-        return fakes.link
-
-    v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
+    v = unconnected_vehicle(fakes)
     with caplog.at_level(logging.WARNING):
         await v.connect(timeout_s=1.0)
     assert v.counters.rate_request_failures == 1
-    assert "set_rate_position" in caplog.text
+    assert request_name in caplog.text
     await v.close()
 
 
@@ -350,10 +360,7 @@ async def test_rate_timeout_skips_the_rest_and_wait_ready_asks_again(fakes: Fake
         TelemetryResult.TIMEOUT, "set_rate_position()"
     )
 
-    async def opener(*_args: Any) -> MavsdkLink:
-        return fakes.link
-
-    v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
+    v = unconnected_vehicle(fakes)
     await v.connect(timeout_s=1.0)
     assert v.counters.rate_request_failures == 1
     fakes.telemetry_rates.set_rate_in_air.assert_not_awaited()
@@ -372,10 +379,7 @@ async def test_broken_stream_is_counted_and_restarted(
     """A subscription that raises is logged, counted and resubscribed; telemetry flows again."""
     fakes.tel.fail_once.add("position")
 
-    async def opener(*_args: Any) -> MavsdkLink:
-        return fakes.link
-
-    v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
+    v = unconnected_vehicle(fakes)
     with caplog.at_level(logging.ERROR):
         await v.connect(timeout_s=1.0)
         await settle()
@@ -476,10 +480,7 @@ async def test_bad_heartbeat_dropped_and_counted(
 async def test_mavsdk_mode_is_fallback_before_first_heartbeat(fakes: Fakes) -> None:
     """Until an autopilot HEARTBEAT is seen, MAVSDK's mode is used (HOLD → BRAKE, the safe read)."""
 
-    async def opener(*_args: Any) -> MavsdkLink:
-        return fakes.link
-
-    v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
+    v = unconnected_vehicle(fakes)
     await v.connect(timeout_s=1.0)
     fakes.tel.push("flight_mode", MavsdkFlightMode.HOLD)
     await settle()
@@ -1031,10 +1032,7 @@ async def test_emergency_hold_before_connect_is_link_lost() -> None:
 async def test_close_stops_streams_and_destroys(fakes: Fakes) -> None:
     """close() zeroes an active stream, closes every subscription and destroys MAVSDK once."""
 
-    async def opener(*_args: Any) -> MavsdkLink:
-        return fakes.link
-
-    v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
+    v = unconnected_vehicle(fakes)
     await v.connect(timeout_s=1.0)
     await settle()
     assert fakes.tel.open_streams == 11 and fakes.mav.open_streams == 1
@@ -1281,25 +1279,6 @@ async def test_connect_requests_system_time_rate(vehicle: MavsdkVehicle, fakes: 
     fakes.telemetry_rates.set_rate_unix_epoch_time.assert_awaited_once_with(1.0)
 
 
-async def test_system_time_rate_failure_is_only_a_warning(
-    fakes: Fakes, caplog: pytest.LogCaptureFixture
-) -> None:
-    """A refused set_rate_unix_epoch_time is counted and logged; connect() still succeeds."""
-    fakes.telemetry_rates.set_rate_unix_epoch_time.side_effect = TelemetryError(
-        TelemetryResult.UNSUPPORTED, "set_rate_unix_epoch_time()"
-    )
-
-    async def opener(*_args: Any) -> MavsdkLink:
-        return fakes.link
-
-    v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
-    with caplog.at_level(logging.WARNING):
-        await v.connect(timeout_s=1.0)
-    assert v.counters.rate_request_failures == 1
-    assert "set_rate_unix_epoch_time" in caplog.text
-    await v.close()
-
-
 async def test_unix_epoch_time_reaches_the_snapshot(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
     """SYSTEM_TIME µs become fcu_unix_time_s, stamped with the adapter's monotonic clock."""
     assert vehicle.telemetry().fcu_unix_time_s is None
@@ -1347,10 +1326,7 @@ async def test_unix_epoch_stream_failure_restarts(
     """A failing unix_epoch_time subscription is logged, counted and resubscribed."""
     fakes.tel.fail_once.add("unix_epoch_time")
 
-    async def opener(*_args: Any) -> MavsdkLink:
-        return fakes.link
-
-    v = MavsdkVehicle("udpin://127.0.0.1:1", link_opener=opener)
+    v = unconnected_vehicle(fakes)
     with caplog.at_level(logging.ERROR):
         await v.connect(timeout_s=1.0)
         await settle()
