@@ -89,10 +89,68 @@ def _bitangents(a: Disc, b: Disc) -> list[tuple[tuple[float, float], tuple[float
     return lines
 
 
+class Arc(NamedTuple):
+    """A piece of a disc's boundary: centre, radius, start angle and signed sweep (radians)."""
+
+    x_m: float
+    y_m: float
+    radius_m: float
+    start_rad: float
+    sweep_rad: float
+    """Positive counter-clockwise, negative clockwise."""
+
+
+Edge = tuple[int, float, Arc | None]
+"""A graph edge: neighbour node, length (m), and the arc it follows (None: a straight segment)."""
+
+
+class ShortestPath(NamedTuple):
+    """The shortest collision-free path: its length and its pieces."""
+
+    length_m: float
+    """Total length, metres."""
+    nodes: tuple[tuple[float, float], ...]
+    """Start, the tangent points in order, goal."""
+    arcs: tuple[Arc | None, ...]
+    """Per consecutive node pair: the arc followed between them, or None for a straight segment."""
+
+    def polyline(self, max_sag_m: float = 0.05) -> list[tuple[float, float]]:
+        """The path as points; arcs are sampled so no chord lies more than ``max_sag_m`` inside.
+
+        A chord of an arc of radius R spanning angle ``a`` lies ``R (1 - cos(a/2))`` inside the
+        arc; arcs are cut into pieces short enough to keep that below ``max_sag_m``.
+        """
+        points = [self.nodes[0]]
+        for node, arc in zip(self.nodes[1:], self.arcs, strict=True):
+            if arc is not None and arc.radius_m > max_sag_m:
+                step = 2.0 * math.acos(1.0 - max_sag_m / arc.radius_m)
+                pieces = max(1, math.ceil(abs(arc.sweep_rad) / step))
+                for k in range(1, pieces):
+                    angle = arc.start_rad + arc.sweep_rad * k / pieces
+                    points.append(
+                        (arc.x_m + arc.radius_m * math.cos(angle),
+                         arc.y_m + arc.radius_m * math.sin(angle))
+                    )
+            points.append(node)
+        return points
+
+
 def shortest_path_length(
     start: tuple[float, float], goal: tuple[float, float], discs: Sequence[Disc]
 ) -> float | None:
     """Length in metres of the shortest path from ``start`` to ``goal`` avoiding every disc.
+
+    Returns None when the start or the goal lies inside a disc, or no path exists (the goal is
+    enclosed by overlapping discs).
+    """
+    path = shortest_path(start, goal, discs)
+    return None if path is None else path.length_m
+
+
+def shortest_path(
+    start: tuple[float, float], goal: tuple[float, float], discs: Sequence[Disc]
+) -> ShortestPath | None:
+    """The shortest path from ``start`` to ``goal`` avoiding every disc (segments and arcs).
 
     Returns None when the start or the goal lies inside a disc, or no path exists (the goal is
     enclosed by overlapping discs).
@@ -102,11 +160,13 @@ def shortest_path_length(
     if _point_inside(*start, discs, tolerance) or _point_inside(*goal, discs, tolerance):
         return None
     if _segment_clear(*start, *goal, discs, tolerance):
-        return math.hypot(goal[0] - start[0], goal[1] - start[1])
+        return ShortestPath(
+            math.hypot(goal[0] - start[0], goal[1] - start[1]), (start, goal), (None,)
+        )
 
     nodes: list[tuple[float, float]] = [start, goal]
     on_disc: list[list[int]] = [[] for _ in discs]
-    edges: dict[int, list[tuple[int, float]]] = {}
+    edges: dict[int, list[Edge]] = {}
 
     def add_node(point: tuple[float, float], disc_index: int | None) -> int:
         nodes.append(point)
@@ -115,9 +175,12 @@ def shortest_path_length(
             on_disc[disc_index].append(index)
         return index
 
-    def add_edge(i: int, j: int, length: float) -> None:
-        edges.setdefault(i, []).append((j, length))
-        edges.setdefault(j, []).append((i, length))
+    def add_edge(i: int, j: int, length: float, arc: Arc | None = None) -> None:
+        edges.setdefault(i, []).append((j, length, arc))
+        back = None if arc is None else arc._replace(
+            start_rad=arc.start_rad + arc.sweep_rad, sweep_rad=-arc.sweep_rad
+        )
+        edges.setdefault(j, []).append((i, length, back))
 
     for endpoint_index in (0, 1):
         px, py = nodes[endpoint_index]
@@ -138,7 +201,11 @@ def shortest_path_length(
     for disc_index, members in enumerate(on_disc):
         _add_arcs(disc_index, members, nodes, discs, tolerance, add_edge)
 
-    return _dijkstra(edges, 0, 1)
+    found = _dijkstra(edges, 0, 1)
+    if found is None:
+        return None
+    length, order, arcs = found
+    return ShortestPath(length, tuple(nodes[n] for n in order), tuple(arcs))
 
 
 def _add_arcs(
@@ -147,7 +214,7 @@ def _add_arcs(
     nodes: list[tuple[float, float]],
     discs: Sequence[Disc],
     tolerance: float,
-    add_edge: Callable[[int, int, float], None],
+    add_edge: Callable[[int, int, float, Arc | None], None],
 ) -> None:
     if len(members) < 2:
         return
@@ -163,7 +230,8 @@ def _add_arcs(
         end_angle = angles[(k + 1) % count] if k + 1 < count else angles[0] + math.tau
         sweep = end_angle - start_angle
         if _arc_clear(cx, cy, radius, start_angle, sweep, others, tolerance):
-            add_edge(by_angle[k], by_angle[(k + 1) % count], radius * sweep)
+            arc = Arc(cx, cy, radius, start_angle, sweep)
+            add_edge(by_angle[k], by_angle[(k + 1) % count], radius * sweep, arc)
 
 
 def _arc_clear(
@@ -191,18 +259,30 @@ def _arc_clear(
     return True
 
 
-def _dijkstra(edges: dict[int, list[tuple[int, float]]], source: int, target: int) -> float | None:
+def _dijkstra(
+    edges: dict[int, list[Edge]], source: int, target: int
+) -> tuple[float, list[int], list[Arc | None]] | None:
     best = {source: 0.0}
+    came_from: dict[int, tuple[int, Arc | None]] = {}
     queue = [(0.0, source)]
     while queue:
         cost, node = heapq.heappop(queue)
         if node == target:
-            return cost
+            order = [node]
+            arcs: list[Arc | None] = []
+            while node != source:
+                node, arc = came_from[node]
+                order.append(node)
+                arcs.append(arc)
+            order.reverse()
+            arcs.reverse()
+            return cost, order, arcs
         if cost > best.get(node, math.inf):
             continue
-        for neighbour, length in edges.get(node, ()):
+        for neighbour, length, arc in edges.get(node, ()):
             candidate = cost + length
             if candidate < best.get(neighbour, math.inf):
                 best[neighbour] = candidate
+                came_from[neighbour] = (node, arc)
                 heapq.heappush(queue, (candidate, neighbour))
     return None

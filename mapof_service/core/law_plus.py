@@ -1,0 +1,829 @@
+"""``mapof_plus``: the fleet-grade MAPOF law (pure, I/O-free).
+
+The paper's law steers one drone around the nearest obstacle; ``mapof_plus`` keeps its idea (a
+partition of the plane, an attraction to a temporary target on the chosen side) and adds what a
+fleet needs. Each addition has a switch in ``MapofPlusParams`` so it can be turned off for
+ablation (docs/mapof-law.md, "mapof_plus"):
+
+``route``
+    The shortest collision-free route around the known static obstacles' inflated discs
+    (``r_m + radius + route_margin_m``; core/shortest_path.py), flown by pure pursuit: the
+    temporary target is the point ``lookahead_m`` further along the route. Planned by
+    ``plan_route`` (pure, milliseconds: run it off the control loop) only when the goal or the
+    obstacle set changes, or when the drone was pushed more than ``replan_deviation_m`` off it.
+``clusters`` / ``tangent_cone``
+    The obstacle that blocks the straight way to the current target (not merely the nearest),
+    overlapping security circles as one cluster, and the shadow as the true tangent cone of the
+    inflated disc (``sin θ = R / D``; the paper's ``tan θ`` leaves a sliver from which the straight
+    line still cuts the circle). The temporary target lies on the tangent outside every circle.
+``peer_intent``
+    Peers are predicted from their published velocity (position advanced by the message age), the
+    closest approach over ``horizon_s`` decides whether one is in conflict, and the radius grows by
+    ``position_uncertainty_m`` plus the distance the peer may have flown since its message.
+``reciprocal``
+    Both drones apply the same rule: pass on the right (each turns its relative velocity to the
+    right edge of the other's collision cone, and takes half the change); a drone whose direction
+    to the other is undefined breaks the tie by id. Without it each drone picks the nearer side
+    and takes all the change.
+``safety_filter``
+    The last line: the commanded velocity is the one nearest the nominal velocity that satisfies,
+    for every peer and static obstacle near enough to matter, a half-plane constraint
+    ``n·v >= b`` keeping the separation above ``r_m + safety_margin_m`` given the drone's response
+    lag and braking acceleration; solved exactly by the incremental 2-D linear program RVO2 uses
+    (closed-form, no iterations). Inside the separation the constraint demands a separating speed
+    proportional to the depth, so the escape never vanishes (not even with a peer right on top).
+    When the constraints cannot all hold, the velocity with the least worst violation is taken
+    (static obstacles stay hard); braking is always feasible unless an escape is demanded.
+
+Output: ``PlusCommand.velocity`` is a horizontal velocity command, m/s, east/north in the local
+frame. The paper's second-order model (eqs. 9-10) consumes it as the force ``F = k_d · v``
+(its steady state is then exactly ``v``, reached with the time constant ``m / k_d``);
+core/copter.py as ``MotionCommand(horizontal="velocity", velocity_east_m_s=v.x,
+velocity_north_m_s=v.y)``; the service sends it as a velocity setpoint (NED north = ``v.y``,
+east = ``v.x``) or, in position modes, as the target ``ξ + v · position_lookahead_s``.
+
+Typical use (one ``MapofPlusLaw`` per drone)::
+
+    law = MapofPlusLaw(params, plus, uav_id="uav1")
+    law.set_static_obstacles(obstacles)                 # clusters; cheap
+    law.set_route(plan_route(start, goal, obstacles, params, plus))   # off the loop
+    command = law.command(position, velocity, goal, peers)   # every tick
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Literal, NamedTuple
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from mapof_service.core.geometry import NonFiniteInputError, Obstacle, Vec2
+from mapof_service.core.law import (
+    REGION_ATTRACT,
+    REGION_AVOID_P1,
+    REGION_AVOID_P2,
+    REGION_REPEL,
+    MapofParams,
+)
+from mapof_service.core.shortest_path import Disc, shortest_path
+
+Mode = Literal["goal", "route", "avoid_static", "avoid_peer", "filtered", "escape", "hold_short"]
+"""What shaped the command: flying to the goal, along the route, around a static cluster, around
+a peer (the reciprocal rule), clipped by the safety filter, escaping from inside a separation, or
+holding short of a goal occupied by a hovering peer."""
+
+
+class MapofPlusParams(BaseModel):
+    """Parameters of ``mapof_plus`` beyond the paper's (``MapofParams`` keeps r_m, r_d, gains)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    route: bool = Field(default=True, description="Fly the shortest route around static obstacles.")
+    clusters: bool = Field(
+        default=True, description="Treat overlapping security circles as one obstacle."
+    )
+    tangent_cone: bool = Field(
+        default=True, description="Shadow cone sin θ = R/D (off: the paper's tan θ)."
+    )
+    peer_intent: bool = Field(
+        default=True,
+        description="Predict peers from their velocity and message age (off: peers as points).",
+    )
+    reciprocal: bool = Field(
+        default=True, description="Pass on the right, half the change each (off: nearer side)."
+    )
+    safety_filter: bool = Field(default=True, description="Last-line half-plane velocity filter.")
+
+    max_speed_m_s: float = Field(default=2.0, gt=0, le=15, description="Speed limit, m/s.")
+    approach_gain_1_s: float = Field(
+        default=1.0, gt=0, description="Speed per metre to the goal when near it, 1/s."
+    )
+    accel_limit_m_s2: float = Field(
+        default=2.5, gt=0, description="The vehicle's horizontal acceleration limit, m/s²."
+    )
+    braking_fraction: float = Field(
+        default=0.5,
+        gt=0,
+        le=1,
+        description="Share of the acceleration limit the filter counts on for braking.",
+    )
+    response_lag_s: float = Field(
+        default=0.3,
+        ge=0,
+        le=5,
+        description="Command-to-motion lag the filter allows for (loop + telemetry + FCU), s.",
+    )
+    safety_margin_m: float = Field(
+        default=0.25, ge=0, description="Extra separation the filter keeps beyond r_m, metres."
+    )
+    route_margin_m: float = Field(
+        default=0.3, ge=0, description="Planning inflation of static discs beyond r_m, metres."
+    )
+    lookahead_m: float = Field(
+        default=1.0, gt=0, description="Pure-pursuit distance along the route, metres."
+    )
+    replan_deviation_m: float = Field(
+        default=3.0, gt=0, description="Off the route by more than this → re-plan, metres."
+    )
+    horizon_s: float = Field(
+        default=4.0, gt=0, le=30, description="Prediction horizon for peer conflicts, seconds."
+    )
+    position_uncertainty_m: float = Field(
+        default=0.2, ge=0, description="Peer position uncertainty added to its radius, metres."
+    )
+    peer_conflict_margin_m: float = Field(
+        default=1.0,
+        ge=0,
+        description="A peer is in conflict when its predicted miss distance is below the "
+        "separation plus this, metres.",
+    )
+    side_hysteresis_rad: float = Field(
+        default=0.3, ge=0, description="Keep the chosen side of a cluster unless the other is "
+        "better by this much, radians."
+    )
+    hover_speed_m_s: float = Field(
+        default=0.3, ge=0, description="A peer slower than this counts as hovering, m/s."
+    )
+
+
+class PeerState(NamedTuple):
+    """A peer as the law sees it (from its published ``UavState``)."""
+
+    uav_id: str
+    position: Vec2
+    """Position at the time of its message, local metres."""
+    velocity: Vec2
+    """Published velocity, m/s (east, north)."""
+    age_s: float = 0.0
+    """Age of the message, seconds."""
+    radius_m: float = 0.0
+    """The peer's own radius (its size, our size, a stale peer's grown uncertainty), metres."""
+
+
+class Route(NamedTuple):
+    """A planned route: points from the start to the goal (arcs sampled), for one obstacle set."""
+
+    points: tuple[Vec2, ...]
+    length_m: float
+    """Length of the exact shortest path (segments and arcs), metres."""
+    goal: Vec2
+
+
+class PlusCommand(NamedTuple):
+    """One evaluation of ``mapof_plus``."""
+
+    velocity: Vec2
+    """Commanded horizontal velocity, m/s (east, north)."""
+    nominal_velocity: Vec2
+    """The velocity before the safety filter, m/s."""
+    mode: Mode
+    region: int
+    """The paper's σ for logs and plots: 1 attract, 2/3 avoid (right/left), 4 escape/repel."""
+    temporary_target: Vec2
+    """The point the nominal velocity aims at (route carrot, tangent point, hold-short point)."""
+    route: tuple[Vec2, ...]
+    """The route being flown (empty: none)."""
+    filter_active: bool
+    """The safety filter changed the nominal velocity."""
+    replan_needed: bool
+    """The drone is far off its route: plan a new one from here (off the loop)."""
+    peer_id: str | None = None
+    """The peer that shaped the command (reciprocal rule or hold short), if any."""
+    cluster: int | None = None
+    """The static cluster being avoided, if any."""
+
+
+def acting_distance_m(params: MapofParams, plus: MapofPlusParams, speed_m_s: float) -> float:
+    """Centre distance, m, at which ``mapof_plus`` starts acting on a peer flying at its speed.
+
+    A head-on peer closes at ``2 v``; a conflict is acted on when predicted within ``horizon_s``,
+    so the law acts from ``r_m + margin + 2 v · horizon_s``. The speed bound of config.py
+    (``2·v·(L+τ) + v²/a ≤ D_act − r_m``) holds at every speed with
+    ``2·(horizon_s − L − τ) ≥ v / a``.
+    """
+    separation = params.r_m + plus.safety_margin_m + plus.peer_conflict_margin_m
+    return separation + 2.0 * speed_m_s * plus.horizon_s
+
+
+def largest_speed_for_acting_m_s(
+    params: MapofParams, plus: MapofPlusParams, latency_s: float, accel_m_s2: float
+) -> float:
+    """Largest speed, m/s, with ``2·v·(L+τ) + v²/a ≤ D_act(v) − r_m`` (τ = ``response_lag_s``)."""
+    reach = 2.0 * (plus.horizon_s - latency_s - plus.response_lag_s)
+    if reach <= 0.0:
+        return 0.0
+    return accel_m_s2 * reach
+
+
+def plan_route(
+    start: Vec2,
+    goal: Vec2,
+    static_obstacles: Sequence[Obstacle],
+    params: MapofParams,
+    plus: MapofPlusParams,
+) -> Route | None:
+    """The shortest route around the inflated discs, as points (pure; ~10 ms for 30 discs).
+
+    Discs are inflated to ``r_m + radius + route_margin_m``; arcs are sampled so no chord cuts
+    more than a fifth of the margin into a disc. A start inside an inflated disc plans from the
+    nearest point outside it. Returns None when the goal is unreachable (inside a disc or
+    enclosed).
+    """
+    discs = [
+        Disc(o.x_m, o.y_m, params.r_m + o.radius_m + plus.route_margin_m) for o in static_obstacles
+    ]
+    origin = _outside_discs(start, discs)
+    path = shortest_path(origin, goal, discs)
+    if path is None:
+        return None
+    sag = max(0.02, plus.route_margin_m / 5.0)
+    points = [Vec2(x, y) for x, y in path.polyline(sag)]
+    if origin != (start.x, start.y):
+        points.insert(0, start)
+    return Route(tuple(points), path.length_m, goal)
+
+
+def _outside_discs(point: Vec2, discs: Sequence[Disc]) -> tuple[float, float]:
+    x, y = point
+    for _ in range(4):
+        moved = False
+        for cx, cy, radius in discs:
+            dx, dy = x - cx, y - cy
+            distance = math.hypot(dx, dy)
+            if distance < radius:
+                if distance == 0.0:
+                    dx, dy, distance = 1.0, 0.0, 1.0
+                scale = (radius + 1e-6) / distance
+                x, y = cx + dx * scale, cy + dy * scale
+                moved = True
+        if not moved:
+            break
+    return x, y
+
+
+class MapofPlusLaw:
+    """The per-drone ``mapof_plus`` law: holds the route, the clusters and the chosen sides."""
+
+    def __init__(self, params: MapofParams, plus: MapofPlusParams, uav_id: str = "") -> None:
+        """Create the law for drone ``uav_id`` (the id breaks ties of the reciprocal rule)."""
+        self.params = params
+        self.plus = plus
+        self.uav_id = uav_id
+        self.route: Route | None = None
+        self._segment = 0
+        self._sides: dict[int, int] = {}
+        self.set_static_obstacles(())
+
+    # ----------------------------------------------------------------- set-up (off the loop)
+
+    def set_static_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
+        """Install the static obstacles: arrays and clusters (union of overlapping circles)."""
+        self.obstacles = tuple(Obstacle(*o) for o in obstacles)
+        count = len(self.obstacles)
+        data = np.array([tuple(o) for o in self.obstacles], dtype=float).reshape(-1, 3)
+        self._ox = data[:, 0].copy()
+        self._oy = data[:, 1].copy()
+        self._security = self.params.r_m + data[:, 2]
+        parent = list(range(count))
+
+        def find(i: int) -> int:
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        if self.plus.clusters:
+            for i in range(count):
+                for j in range(i + 1, count):
+                    reach = self._security[i] + self._security[j]
+                    if math.hypot(self._ox[i] - self._ox[j], self._oy[i] - self._oy[j]) < reach:
+                        parent[find(i)] = find(j)
+        self._cluster = [find(i) for i in range(count)]
+        self._members: dict[int, list[int]] = {}
+        for i, label in enumerate(self._cluster):
+            self._members.setdefault(label, []).append(i)
+        self._sides.clear()
+
+    def set_route(self, route: Route | None) -> None:
+        """Install a route from ``plan_route`` (None: fly straight at the goal)."""
+        self.route = route if self.plus.route else None
+        self._segment = 0
+
+    def plan(self, start: Vec2, goal: Vec2) -> Route | None:
+        """Plan and install the route from ``start`` to ``goal`` (synchronous; for simulations)."""
+        route = plan_route(start, goal, self.obstacles, self.params, self.plus)
+        self.set_route(route)
+        return route
+
+    # ----------------------------------------------------------------------- every tick
+
+    def command(
+        self,
+        position: Vec2,
+        velocity: Vec2,
+        goal: Vec2,
+        peers: Sequence[PeerState] = (),
+    ) -> PlusCommand:
+        """The velocity command for this tick (m/s, east/north) and what shaped it.
+
+        ``position`` (m) and ``velocity`` (m/s) are the drone's own; ``goal`` the mission goal;
+        ``peers`` the other drones. Raises ``NonFiniteInputError`` on NaN/inf input.
+        """
+        px, py = position
+        vx, vy = velocity
+        if not all(math.isfinite(v) for v in (px, py, vx, vy, goal[0], goal[1])):
+            for name, value in (("position", position), ("velocity", velocity), ("goal", goal)):
+                if not (math.isfinite(value[0]) and math.isfinite(value[1])):
+                    raise NonFiniteInputError(name, tuple(value))
+        plus = self.plus
+        predicted = [_predict(peer, self.params, plus) for peer in peers]
+
+        # 1. The target: the route's carrot, or the goal; held short of a hovering peer.
+        mode: Mode = "goal"
+        peer_id: str | None = None
+        target, replan = self._carrot(position, goal)
+        if self.route is not None and target != goal:
+            mode = "route"
+        hold = self._hold_short(position, goal, predicted)
+        if hold is not None:
+            target, peer_id = hold
+            mode = "hold_short"
+
+        # 2. Static obstacles: the cluster blocking the way to the target.
+        region = REGION_ATTRACT
+        cluster: int | None = None
+        aim = target
+        inside = self._inside_static(position)
+        if inside is not None:
+            region, mode = REGION_REPEL, "escape"
+            ox, oy = self._ox[inside], self._oy[inside]
+            away = _unit(px - ox, py - oy, goal[1] - oy, ox - goal[0])
+            aim = Vec2(px + away[0] * plus.lookahead_m, py + away[1] * plus.lookahead_m)
+        else:
+            avoided = self._avoid_static(position, target)
+            if avoided is not None:
+                aim, region, cluster = avoided
+                mode = "avoid_static"
+
+        speed = min(plus.max_speed_m_s, plus.approach_gain_1_s * math.hypot(
+            target[0] - px, target[1] - py) if mode == "hold_short" else plus.max_speed_m_s)
+        if mode != "hold_short":
+            to_goal = math.hypot(goal[0] - px, goal[1] - py)
+            speed = min(plus.max_speed_m_s, plus.approach_gain_1_s * to_goal)
+        direction = _unit(aim[0] - px, aim[1] - py, 0.0, 0.0)
+        nominal = Vec2(direction[0] * speed, direction[1] * speed)
+
+        # 3. Peers: the reciprocal rule turns the nominal velocity to pass on the right.
+        if predicted and region != REGION_REPEL:
+            turned, conflict = self._pass_peers(position, nominal, predicted, peer_id)
+            if conflict is not None:
+                nominal = turned
+                peer_id = conflict
+                if mode != "hold_short":
+                    mode = "avoid_peer"
+
+        # 4. The last line.
+        command = nominal
+        filtered = False
+        if plus.safety_filter:
+            command, filtered, escaping = self._filter(position, velocity, nominal, predicted)
+            if escaping:
+                mode, region = "escape", REGION_REPEL
+            elif filtered and mode in ("goal", "route"):
+                mode = "filtered"
+        route = self.route.points if self.route is not None else ()
+        return PlusCommand(
+            command, nominal, mode, region, aim, route, filtered, replan, peer_id, cluster
+        )
+
+    # ------------------------------------------------------------------------ pieces
+
+    def _carrot(self, position: Vec2, goal: Vec2) -> tuple[Vec2, bool]:
+        route = self.route
+        if route is None or route.goal != goal or len(route.points) < 2:
+            return goal, False
+        points = route.points
+        px, py = position
+        best = (math.inf, self._segment, 0.0)
+        last = len(points) - 2
+        for k in range(self._segment, min(self._segment + 4, last + 1)):
+            ax, ay = points[k]
+            bx, by = points[k + 1]
+            dx, dy = bx - ax, by - ay
+            length_sq = dx * dx + dy * dy
+            t = 0.0 if length_sq == 0.0 else ((px - ax) * dx + (py - ay) * dy) / length_sq
+            t = min(1.0, max(0.0, t))
+            distance = math.hypot(ax + t * dx - px, ay + t * dy - py)
+            if distance < best[0] - 1e-9:
+                best = (distance, k, t)
+        distance, k, t = best
+        self._segment = k
+        # Walk lookahead_m along the route from the projection.
+        remaining = self.plus.lookahead_m
+        ax, ay = points[k]
+        bx, by = points[k + 1]
+        cx, cy = ax + t * (bx - ax), ay + t * (by - ay)
+        while True:
+            bx, by = points[k + 1]
+            piece = math.hypot(bx - cx, by - cy)
+            if piece >= remaining:
+                scale = remaining / piece if piece > 0.0 else 0.0
+                carrot = Vec2(cx + (bx - cx) * scale, cy + (by - cy) * scale)
+                break
+            remaining -= piece
+            k += 1
+            cx, cy = bx, by
+            if k > last:
+                carrot = goal
+                break
+        return carrot, distance > self.plus.replan_deviation_m
+
+    def _hold_short(
+        self, position: Vec2, goal: Vec2, peers: Sequence[_Predicted]
+    ) -> tuple[Vec2, str] | None:
+        px, py = position
+        for peer in peers:
+            if peer.speed_m_s > self.plus.hover_speed_m_s:
+                continue
+            reach = peer.separation_m + self.plus.peer_conflict_margin_m
+            if math.hypot(goal[0] - peer.x, goal[1] - peer.y) < reach:
+                ux, uy = _unit(px - peer.x, py - peer.y, 1.0, 0.0)
+                return Vec2(peer.x + ux * reach, peer.y + uy * reach), peer.uav_id
+        return None
+
+    def _inside_static(self, position: Vec2) -> int | None:
+        if not self.obstacles:
+            return None
+        dx = position[0] - self._ox
+        dy = position[1] - self._oy
+        depth = self._security - np.sqrt(dx * dx + dy * dy)
+        index = int(depth.argmax())
+        return index if depth[index] > 0.0 else None
+
+    def _avoid_static(self, position: Vec2, target: Vec2) -> tuple[Vec2, int, int] | None:
+        """The tangent aim point around the cluster blocking the way to ``target``, if any."""
+        if not self.obstacles:
+            return None
+        px, py = position
+        tx, ty = target
+        dx, dy = tx - px, ty - py
+        length_sq = dx * dx + dy * dy
+        if length_sq == 0.0:
+            return None
+        wx = self._ox - px
+        wy = self._oy - py
+        t = np.clip((wx * dx + wy * dy) / length_sq, 0.0, 1.0)
+        qx = wx - t * dx
+        qy = wy - t * dy
+        detect = self.params.r_d + (self._security - self.params.r_m)
+        centre_sq = wx * wx + wy * wy
+        blocking = (qx * qx + qy * qy < self._security * self._security) & (
+            centre_sq < detect * detect
+        )
+        if not blocking.any():
+            return None
+        candidates = np.flatnonzero(blocking)
+        first = int(candidates[np.argmin(t[candidates])])
+        label = self._cluster[first]
+        members = self._members[label] if self.plus.clusters else [first]
+        heading = math.atan2(dy, dx)
+        left = -math.inf
+        right = math.inf
+        margin = self.plus.route_margin_m
+        for index in members:
+            ox, oy = self._ox[index] - px, self._oy[index] - py
+            distance = math.hypot(ox, oy)
+            radius = self._security[index] + margin
+            if distance <= radius:
+                half = math.pi / 2.0
+            elif self.plus.tangent_cone:
+                half = math.asin(radius / distance)
+            else:
+                half = math.atan(radius / distance)
+            centre = _wrap(math.atan2(oy, ox) - heading)
+            left = max(left, centre + half)
+            right = min(right, centre - half)
+        # Side: the smaller turn, kept unless the other is better by the hysteresis.
+        left_turn, right_turn = abs(left), abs(right)
+        previous = self._sides.get(label)
+        if previous == REGION_AVOID_P1:
+            side = REGION_AVOID_P1 if left_turn <= right_turn + self.plus.side_hysteresis_rad \
+                else REGION_AVOID_P2
+        elif previous == REGION_AVOID_P2:
+            side = REGION_AVOID_P2 if right_turn <= left_turn + self.plus.side_hysteresis_rad \
+                else REGION_AVOID_P1
+        else:
+            side = REGION_AVOID_P1 if left_turn < right_turn else REGION_AVOID_P2
+        self._sides[label] = side
+        angle = heading + (left if side == REGION_AVOID_P1 else right)
+        reach = max(self.plus.lookahead_m, math.sqrt(length_sq))
+        aim = Vec2(px + math.cos(angle) * reach, py + math.sin(angle) * reach)
+        return aim, side, label
+
+    def _pass_peers(
+        self,
+        position: Vec2,
+        nominal: Vec2,
+        peers: Sequence[_Predicted],
+        skip: str | None,
+    ) -> tuple[Vec2, str | None]:
+        plus = self.plus
+        px, py = position
+        vx, vy = nominal
+        conflict: str | None = None
+        for _ in range(2):
+            worst: tuple[float, float, float, str] | None = None
+            for peer in peers:
+                if peer.uav_id == skip:
+                    continue
+                rx, ry = peer.x - px, peer.y - py
+                distance = math.hypot(rx, ry)
+                reach = peer.separation_m + plus.peer_conflict_margin_m
+                acting = reach + 2.0 * plus.max_speed_m_s * plus.horizon_s
+                if distance > acting or distance < 1e-9:
+                    continue
+                wx, wy = vx - peer.vx, vy - peer.vy
+                closing_sq = wx * wx + wy * wy
+                if closing_sq < 1e-12:
+                    continue
+                approach = rx * wx + ry * wy
+                if approach <= 0.0:
+                    continue
+                t = approach / closing_sq
+                if distance > reach:
+                    if t > plus.horizon_s:
+                        continue
+                    if math.hypot(rx - wx * t, ry - wy * t) >= reach:
+                        continue
+                if worst is None or t < worst[0]:
+                    # The cone's half-angle aims past the separation by half the margin; inside
+                    # the reach it is a right angle: slide round the peer, not into it.
+                    aim = reach + 0.5 * plus.peer_conflict_margin_m
+                    cone = math.asin(min(1.0, aim / distance))
+                    offset = _wrap(math.atan2(wy, wx) - math.atan2(ry, rx))
+                    if plus.reciprocal:
+                        turn = -(offset + cone)  # onto the right edge (clockwise)
+                    else:
+                        turn = (cone - offset) if offset >= 0.0 else -(offset + cone)
+                    worst = (t, turn, math.sqrt(closing_sq), peer.uav_id)
+            if worst is None:
+                break
+            _, turn, _, conflict = worst
+            # The relative velocity turned onto the cone's edge; this drone's share of the change.
+            peer = next(p for p in peers if p.uav_id == conflict)
+            wx, wy = vx - peer.vx, vy - peer.vy
+            cos_t, sin_t = math.cos(turn), math.sin(turn)
+            new_wx = wx * cos_t - wy * sin_t
+            new_wy = wx * sin_t + wy * cos_t
+            share = 0.5 if plus.reciprocal else 1.0
+            vx += share * (new_wx - wx)
+            vy += share * (new_wy - wy)
+            speed = math.hypot(vx, vy)
+            if speed > plus.max_speed_m_s:
+                vx, vy = vx * plus.max_speed_m_s / speed, vy * plus.max_speed_m_s / speed
+        return Vec2(vx, vy), conflict
+
+    def _filter(
+        self,
+        position: Vec2,
+        velocity: Vec2,
+        nominal: Vec2,
+        peers: Sequence[_Predicted],
+    ) -> tuple[Vec2, bool, bool]:
+        plus = self.plus
+        px, py = position
+        lag = plus.response_lag_s
+        brake = plus.accel_limit_m_s2 * plus.braking_fraction
+        vmax = plus.max_speed_m_s
+        reach = plus.safety_margin_m + vmax * (lag + 1.0) + vmax * vmax / brake
+        hard: list[tuple[float, float, float]] = []
+        soft: list[tuple[float, float, float]] = []
+        escaping = False
+        if self.obstacles:
+            off_x = px - self._ox
+            off_y = py - self._oy
+            distance = np.sqrt(off_x * off_x + off_y * off_y)
+            gap = distance - self._security - plus.safety_margin_m
+            for index in np.flatnonzero(gap < reach):
+                d = float(distance[index])
+                if d > 0.0:
+                    nx, ny = float(off_x[index]) / d, float(off_y[index]) / d
+                else:
+                    nx, ny = 1.0, 0.0
+                h = float(gap[index])
+                allowed = _allowed_closing(h, lag, brake, vmax)
+                hard.append((nx, ny, -allowed))
+                escaping = escaping or h < 0.0
+        for peer in peers:
+            dx = px - peer.x
+            dy = py - peer.y
+            d = math.hypot(dx, dy)
+            h = d - peer.separation_m - plus.safety_margin_m
+            if h > reach * 2.0:
+                continue
+            if d > 1e-9:
+                nx, ny = dx / d, dy / d
+            else:
+                # Right on top: split deterministically by id (the escape never vanishes).
+                nx, ny = (1.0, 0.0) if self.uav_id > peer.uav_id else (-1.0, 0.0)
+            peer_normal = nx * peer.vx + ny * peer.vy
+            if plus.reciprocal:
+                allowed = _allowed_closing(h, lag, 2.0 * brake, 2.0 * vmax)
+                own_normal = nx * velocity[0] + ny * velocity[1]
+                bound = 0.5 * (own_normal + peer_normal) - 0.5 * allowed
+                # Never ask less than the full-responsibility bound against a receding peer.
+                bound = max(bound, peer_normal - allowed) if peer_normal > 0.0 else bound
+            else:
+                allowed = _allowed_closing(h, lag, brake, vmax)
+                bound = peer_normal - allowed
+            soft.append((nx, ny, min(bound, vmax)))
+            escaping = escaping or h < 0.0
+        if not hard and not soft:
+            return nominal, False, False
+        result = _solve(hard, soft, nominal, vmax)
+        changed = math.hypot(result[0] - nominal[0], result[1] - nominal[1]) > 1e-6
+        return result, changed, escaping and changed
+
+
+class _Predicted(NamedTuple):
+    uav_id: str
+    x: float
+    y: float
+    vx: float
+    vy: float
+    speed_m_s: float
+    separation_m: float
+    """r_m + the peer's radius + uncertainty (the centre distance to keep), metres."""
+
+
+def _predict(peer: PeerState, params: MapofParams, plus: MapofPlusParams) -> _Predicted:
+    x, y = peer.position
+    vx, vy = peer.velocity
+    if not all(math.isfinite(v) for v in (x, y, vx, vy, peer.age_s, peer.radius_m)):
+        raise NonFiniteInputError(f"peer {peer.uav_id}", tuple(peer))
+    age = max(0.0, peer.age_s)
+    separation = params.r_m + peer.radius_m
+    if plus.peer_intent:
+        # Advanced along its velocity by the message age; the radius grows by the uncertainty
+        # and by how far a change of velocity since the message could have taken it.
+        x += vx * age
+        y += vy * age
+        separation += plus.position_uncertainty_m + 0.5 * plus.accel_limit_m_s2 * age * age
+    else:
+        vx = vy = 0.0
+    return _Predicted(peer.uav_id, x, y, vx, vy, math.hypot(vx, vy), separation)
+
+
+def _allowed_closing(gap_m: float, lag_s: float, brake_m_s2: float, cap_m_s: float) -> float:
+    """Closing speed, m/s, from which braking after ``lag_s`` still stops within ``gap_m``.
+
+    Solves ``w·lag + w²/(2·a) = gap`` for ``w``; a negative gap (inside the separation) gives a
+    negative value: the separating speed demanded, ``gap / lag`` (at least ``gap / 0.2 s``),
+    capped at ``cap_m_s``.
+    """
+    if gap_m >= 0.0:
+        return brake_m_s2 * (-lag_s + math.sqrt(lag_s * lag_s + 2.0 * gap_m / brake_m_s2))
+    return max(-cap_m_s, gap_m / max(lag_s, 0.2))
+
+
+def _unit(x: float, y: float, fallback_x: float, fallback_y: float) -> tuple[float, float]:
+    norm = math.hypot(x, y)
+    if norm > 1e-12:
+        return x / norm, y / norm
+    norm = math.hypot(fallback_x, fallback_y)
+    if norm > 1e-12:
+        return fallback_x / norm, fallback_y / norm
+    return 1.0, 0.0
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % math.tau - math.pi
+
+
+# ---------------------------------------------------------------------------------------------
+# The incremental 2-D linear program (after RVO2's linearProgram1-3), on half-planes n·v >= b.
+# A half-plane is stored as RVO2's directed line: point b·n, direction (n_y, -n_x); the valid
+# side is the left of the direction.
+
+_EPSILON = 1e-9
+_Line = tuple[float, float, float, float]  # point x, y, direction x, y
+
+
+def _line(nx: float, ny: float, b: float) -> _Line:
+    return (b * nx, b * ny, ny, -nx)
+
+
+def _det(ax: float, ay: float, bx: float, by: float) -> float:
+    return ax * by - ay * bx
+
+
+def _lp1(
+    lines: Sequence[_Line],
+    index: int,
+    radius: float,
+    opt: tuple[float, float],
+    direction_opt: bool,
+) -> tuple[float, float] | None:
+    qx, qy, ux, uy = lines[index]
+    dot = qx * ux + qy * uy
+    discriminant = dot * dot + radius * radius - (qx * qx + qy * qy)
+    if discriminant < 0.0:
+        return None
+    root = math.sqrt(discriminant)
+    t_left = -dot - root
+    t_right = -dot + root
+    for i in range(index):
+        px, py, dx, dy = lines[i]
+        denominator = _det(ux, uy, dx, dy)
+        numerator = _det(dx, dy, qx - px, qy - py)
+        if abs(denominator) <= _EPSILON:
+            if numerator < 0.0:
+                return None
+            continue
+        t = numerator / denominator
+        if denominator >= 0.0:
+            t_right = min(t_right, t)
+        else:
+            t_left = max(t_left, t)
+        if t_left > t_right:
+            return None
+    if direction_opt:
+        t = t_right if opt[0] * ux + opt[1] * uy > 0.0 else t_left
+    else:
+        t = ux * (opt[0] - qx) + uy * (opt[1] - qy)
+        t = min(t_right, max(t_left, t))
+    return (qx + t * ux, qy + t * uy)
+
+
+def _lp2(
+    lines: Sequence[_Line],
+    radius: float,
+    opt: tuple[float, float],
+    direction_opt: bool,
+) -> tuple[int, tuple[float, float]]:
+    ox, oy = opt
+    if direction_opt:
+        result = (ox * radius, oy * radius)
+    elif ox * ox + oy * oy > radius * radius:
+        norm = math.hypot(ox, oy)
+        result = (ox / norm * radius, oy / norm * radius)
+    else:
+        result = (ox, oy)
+    for i, (px, py, dx, dy) in enumerate(lines):
+        if _det(dx, dy, px - result[0], py - result[1]) > 0.0:
+            found = _lp1(lines, i, radius, opt, direction_opt)
+            if found is None:
+                return i, result
+            result = found
+    return len(lines), result
+
+
+def _lp3(
+    lines: Sequence[_Line], hard_count: int, begin: int, radius: float, result: tuple[float, float]
+) -> tuple[float, float]:
+    distance = 0.0
+    for i in range(begin, len(lines)):
+        px, py, dx, dy = lines[i]
+        if _det(dx, dy, px - result[0], py - result[1]) > distance:
+            projected = list(lines[:hard_count])
+            for j in range(hard_count, i):
+                qx, qy, ex, ey = lines[j]
+                determinant = _det(dx, dy, ex, ey)
+                if abs(determinant) <= _EPSILON:
+                    if dx * ex + dy * ey > 0.0:
+                        continue
+                    point = (0.5 * (px + qx), 0.5 * (py + qy))
+                else:
+                    s = _det(ex, ey, px - qx, py - qy) / determinant
+                    point = (px + s * dx, py + s * dy)
+                wx, wy = ex - dx, ey - dy
+                norm = math.hypot(wx, wy)
+                if norm <= _EPSILON:
+                    continue
+                projected.append((point[0], point[1], wx / norm, wy / norm))
+            count, candidate = _lp2(projected, radius, (-dy, dx), True)
+            if count == len(projected):
+                result = candidate
+            distance = _det(dx, dy, px - result[0], py - result[1])
+    return result
+
+
+def _solve(
+    hard: Sequence[tuple[float, float, float]],
+    soft: Sequence[tuple[float, float, float]],
+    preferred: Vec2,
+    max_speed_m_s: float,
+) -> Vec2:
+    """The velocity nearest ``preferred`` within ``max_speed_m_s`` meeting every ``n·v >= b``.
+
+    ``hard`` constraints (static obstacles) are kept whenever they can be; when the ``soft`` ones
+    (peers) cannot all hold, the velocity with the smallest worst violation among them is taken.
+    """
+    lines = [_line(*c) for c in hard] + [_line(*c) for c in soft]
+    count, result = _lp2(lines, max_speed_m_s, (preferred[0], preferred[1]), False)
+    if count < len(lines):
+        hard_count = len(hard) if count >= len(hard) else 0
+        result = _lp3(lines, hard_count, count, max_speed_m_s, result)
+    return Vec2(result[0], result[1])
