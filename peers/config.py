@@ -86,6 +86,14 @@ class ZenohConfig(BaseModel):
         default=False,
         description="Fail session open when a connect/listen endpoint fails (true in tests).",
     )
+    reconnect_period_max_ms: int = Field(
+        default=500,
+        ge=50,
+        le=60_000,
+        description="Longest pause between attempts to (re)connect an endpoint, ms (first retry "
+        "after min(100, this), doubling; Zenoh's own default grows to 4000). Keeps a drone's "
+        "reconnect to a one-shot GCS shorter than the GCS's discovery_s (docs/deployment.md).",
+    )
     max_message_size_bytes: int = Field(
         default=1 << 20, ge=1024, description="Largest message accepted, bytes (Zenoh: 1 GiB)."
     )
@@ -126,6 +134,13 @@ class ZenohConfig(BaseModel):
         if wanted("exit_on_failure"):
             out.append(("exit_on_failure", "connect/exit_on_failure", self.exit_on_failure))
             out.append(("exit_on_failure", "listen/exit_on_failure", self.exit_on_failure))
+        if wanted("reconnect_period_max_ms"):
+            retry = {
+                "period_init_ms": min(100, self.reconnect_period_max_ms),
+                "period_max_ms": self.reconnect_period_max_ms,
+                "period_increase_factor": 2,
+            }
+            out.append(("reconnect_period_max_ms", "connect/retry", retry))
         if wanted("max_message_size_bytes"):
             out.append(
                 (

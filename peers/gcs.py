@@ -11,7 +11,9 @@ Command line (see ``mapof-gcs --help``)::
           | goal LAT LON ALT | obstacles FILE | make-certs DIR --gcs ID --drones ID,ID
 
 Every command prints who accepted, who refused (with the reason) and who did not answer, and
-exits 0 only if every target accepted.
+exits 0 only if every target accepted. A one-shot command first waits for the drones it
+addresses (``--targets``, or ``expect`` / ``--expect``; else it listens ``discovery_s``): in the
+documented topology the GCS listens and the drones reconnect to it (docs/gcs.md).
 """
 
 from __future__ import annotations
@@ -26,14 +28,14 @@ import signal
 import sys
 import time
 import uuid
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal, Self
 
 import zenoh as zn
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from peers import keys
 from peers.config import ZenohConfig
@@ -122,6 +124,7 @@ class GcsClient:
         self._inbox: DropOldestInbox[tuple[str, bytes, float]] | None = None
         self.alive_uavs: set[str] = set()
         """Drones whose liveliness token is currently present."""
+        self._alive_changed: asyncio.Event | None = None
         self.counters: dict[str, int] = {"state_invalid": 0, "ack_invalid": 0, "ack_valid": 0}
 
     @property
@@ -137,6 +140,7 @@ class GcsClient:
             loop, 1024, name="gcs-state"
         )
         self._inbox = inbox
+        self._alive_changed = asyncio.Event()
         self._session = session = await open_session(
             self.zenoh_config.to_zenoh_config(), timeout_s=self._open_timeout_s
         )
@@ -193,6 +197,35 @@ class GcsClient:
         else:
             self.alive_uavs.discard(parsed.id)
             self.peer_table.mark_lost(parsed.id, time.monotonic())
+        if self._alive_changed is not None:
+            self._alive_changed.set()
+
+    async def wait_for_drones(
+        self, expected: Iterable[str], timeout_s: float, *, with_state: bool = False
+    ) -> set[str]:
+        """Wait until every ``expected`` drone holds its liveliness token; the missing ones.
+
+        Returns as soon as all are present (an empty set), or after ``timeout_s`` with the ids
+        still missing. With ``with_state`` a drone counts only once its state was received too
+        (what ``status`` shows). A one-shot GCS that listens needs this: the drones connect to
+        it, each after its own reconnect period.
+        """
+        wanted = set(expected)
+        deadline = time.monotonic() + timeout_s
+
+        def missing() -> set[str]:
+            known = {e.uav_id for e in self.entries()} if with_state else wanted
+            return {u for u in wanted if u not in self.alive_uavs or u not in known}
+
+        while missing() and (left_s := deadline - time.monotonic()) > 0:
+            event = self._alive_changed
+            if event is None:
+                raise RuntimeError("GcsClient is not open")
+            event.clear()
+            # States arrive at the control rate; re-check at least every 50 ms for them.
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(event.wait(), min(left_s, 0.05 if with_state else 1.0))
+        return missing()
 
     async def _consume(self) -> None:
         assert self._inbox is not None
@@ -282,10 +315,15 @@ class GcsClient:
         goal: GeoGoal | None = None,
         obstacles: Sequence[GeoObstacle] | None = None,
         timeout_s: float = 3.0,
+        expected: Iterable[str] = (),
     ) -> list[CommandResult]:
-        """Build, sign and send a command; one result per target (sorted by id)."""
+        """Build, sign and send a command; one result per target (sorted by id).
+
+        ``expected``: drones that must answer a command to ``"all"`` (reported as no answer
+        when they do not), besides those alive now.
+        """
         command = self.build_command(verb, targets, goal=goal, obstacles=obstacles)
-        results = await self.send_command(command, timeout_s=timeout_s)
+        results = await self.send_command(command, timeout_s=timeout_s, expected=expected)
         if verb is CommandVerb.SET_OBSTACLES and obstacles is not None and any(
             result.accepted for result in results
         ):
@@ -299,19 +337,20 @@ class GcsClient:
         return results
 
     async def send_command(
-        self, command: MissionCommand, *, timeout_s: float = 3.0
+        self, command: MissionCommand, *, timeout_s: float = 3.0, expected: Iterable[str] = ()
     ) -> list[CommandResult]:
         """Send a prepared command and collect the acks.
 
         Targets ``"all"``: one query to every command queryable; the expected answerers are the
-        drones alive now (liveliness snapshot) plus every drone that answers.
+        drones alive now (liveliness snapshot), the ``expected`` ones and every drone that
+        answers.
         """
         payload = command.model_dump_json().encode()
         if command.targets == "all":
-            expected = await self.alive_snapshot(timeout_s=min(1.0, timeout_s))
+            answerers = await self.alive_snapshot(timeout_s=min(1.0, timeout_s)) | set(expected)
             replies = await self.query(keys.all_uav_cmds(self.fleet), payload, timeout_s)
         else:
-            expected = set(command.targets)
+            answerers = set(command.targets)
             per_target = await asyncio.gather(
                 *(
                     self.query(keys.uav_cmd(self.fleet, uav_id), payload, timeout_s)
@@ -325,7 +364,7 @@ class GcsClient:
             if ack is not None:
                 acks[ack.uav_id] = ack
         results = []
-        for uav_id in sorted(expected | set(acks)):
+        for uav_id in sorted(answerers | set(acks)):
             found = acks.get(uav_id)
             if found is None:
                 results.append(
@@ -426,6 +465,29 @@ class GcsSettings(BaseModel):
         default=None, description="File persisting this key's command counter."
     )
     insecure: bool = Field(default=False, description="Send unsigned commands (bench only).")
+    expect: list[str] = Field(
+        default_factory=list,
+        description="Drone ids this GCS expects. A one-shot command waits until each holds its "
+        "liveliness token (at most expect_timeout_s) and reports a missing one as not answering.",
+    )
+    expect_timeout_s: float = Field(
+        default=5.0,
+        ge=0.0,
+        le=120.0,
+        description="Longest wait for the expected drones (or the --targets), s.",
+    )
+    discovery_s: float = Field(
+        default=1.5,
+        ge=0.0,
+        le=60.0,
+        description="Without expect or --targets: how long a one-shot command listens for drones "
+        "before it sends, s. Keep it above the drones' zenoh.reconnect_period_max_ms.",
+    )
+
+    @field_validator("expect")
+    @classmethod
+    def _check_expect(cls, value: list[str]) -> list[str]:
+        return [keys.validate_uav_id(uav_id, "expect") for uav_id in value]
 
 
 _VERBS: dict[str, CommandVerb] = {
@@ -461,12 +523,21 @@ def build_parser() -> argparse.ArgumentParser:
                         help='comma-separated drone ids, or "all" (default)')
     parser.add_argument("--timeout-s", type=float, default=3.0,
                         help="how long to wait for acks, s (default 3)")
+    parser.add_argument("--expect", metavar="IDS",
+                        help="comma-separated drone ids to wait for before sending "
+                             "(overrides the config's expect)")
+    parser.add_argument("--expect-timeout-s", type=float, metavar="S",
+                        help="longest wait for the expected drones, s (default 5)")
+    parser.add_argument("--discovery-s", type=float, metavar="S",
+                        help="without --expect/--targets: listen this long for drones before "
+                             "sending, s (default 1.5)")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
     status = sub.add_parser("status", help="live table of the fleet (refreshes in place)")
     status.add_argument("--once", action="store_true", help="print one table and exit")
-    status.add_argument("--wait-s", type=float, default=1.0,
-                        help="with --once: how long to listen first, s")
+    status.add_argument("--wait-s", type=float, default=None,
+                        help="with --once and nothing to expect: how long to listen first, s "
+                             "(default: the discovery time)")
     status.add_argument("--period-s", type=float, default=0.5, help="refresh period, s")
     start = sub.add_parser("start", help="start the mission")
     start.add_argument("--goal", nargs=3, type=float, metavar=("LAT", "LON", "ALT_REL"),
@@ -520,6 +591,12 @@ def _load_settings(args: argparse.Namespace) -> GcsSettings:
         data["counter_path"] = args.counter_file
     if args.insecure:
         data["insecure"] = True
+    if args.expect is not None:
+        data["expect"] = [uav_id for uav_id in args.expect.split(",") if uav_id]
+    if args.expect_timeout_s is not None:
+        data["expect_timeout_s"] = args.expect_timeout_s
+    if args.discovery_s is not None:
+        data["discovery_s"] = args.discovery_s
     return GcsSettings.model_validate(data)
 
 
@@ -619,11 +696,42 @@ def format_results(verb: str, results: Sequence[CommandResult]) -> str:
     return "\n".join(lines)
 
 
-async def _run_status(client: GcsClient, args: argparse.Namespace) -> int:
+async def wait_for_fleet(
+    client: GcsClient,
+    settings: GcsSettings,
+    targets: Literal["all"] | Sequence[str],
+    *,
+    with_state: bool = False,
+    discovery_s: float | None = None,
+) -> set[str]:
+    """Before a one-shot command: wait for the drones it addresses; the ids still missing.
+
+    Explicit ``targets`` or the configured ``expect`` list: until each is present (liveliness
+    token, and a state with ``with_state``), at most ``expect_timeout_s``. Neither: listen
+    ``discovery_s`` (default the settings'), the time the drones need to (re)connect to a
+    listening GCS.
+    """
+    expected = list(targets) if targets != "all" else settings.expect
+    if expected:
+        return await client.wait_for_drones(
+            expected, settings.expect_timeout_s, with_state=with_state
+        )
+    await asyncio.sleep(settings.discovery_s if discovery_s is None else discovery_s)
+    return set()
+
+
+async def _run_status(
+    client: GcsClient, settings: GcsSettings, args: argparse.Namespace
+) -> int:
     if args.once:
-        await asyncio.sleep(args.wait_s)
+        missing = await wait_for_fleet(
+            client, settings, "all", with_state=True, discovery_s=args.wait_s
+        )
         await client.alive_snapshot()
         print(format_status(client.entries(), client.alive_uavs), flush=True)
+        if missing:
+            print(f"not seen: {', '.join(sorted(missing))}", flush=True)
+            return 1
         return 0
     while True:
         table = format_status(client.entries(), client.alive_uavs)
@@ -652,12 +760,15 @@ async def _run_async(args: argparse.Namespace, settings: GcsSettings) -> int:
     )
     async with _make_client(settings, needs_signer=args.verb != "status") as client:
         if args.verb == "status":
-            return await _run_status(client, args)
-        if targets == "all":
-            # Give the liveliness history a moment so "all" knows whom to expect.
-            await asyncio.sleep(0.2)
+            return await _run_status(client, settings, args)
+        await wait_for_fleet(client, settings, targets)
         results = await client.send(
-            _VERBS[args.verb], targets, goal=goal, obstacles=obstacles, timeout_s=args.timeout_s
+            _VERBS[args.verb],
+            targets,
+            goal=goal,
+            obstacles=obstacles,
+            timeout_s=args.timeout_s,
+            expected=settings.expect,
         )
         print(format_results(args.verb, results), flush=True)
         return 0 if results and all(result.accepted for result in results) else 1
