@@ -447,7 +447,7 @@ class MapofPlusLaw:
         for peer in peers:
             if peer.speed_m_s > self.plus.hover_speed_m_s:
                 continue
-            reach = peer.separation_m + self.plus.peer_conflict_margin_m
+            reach = peer.separation_m + self.plus.safety_margin_m
             if math.hypot(goal[0] - peer.x, goal[1] - peer.y) < reach:
                 ux, uy = _unit(px - peer.x, py - peer.y, 1.0, 0.0)
                 return Vec2(peer.x + ux * reach, peer.y + uy * reach), peer.uav_id

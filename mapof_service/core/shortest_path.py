@@ -15,6 +15,8 @@ import math
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
+import numpy as np
+
 _EPS = 1e-9
 
 
@@ -43,6 +45,30 @@ def _segment_clear(
         if limit > 0.0 and qx * qx + qy * qy < limit * limit:
             return False
     return True
+
+
+def _segments_clear(
+    segments: Sequence[tuple[float, float, float, float, int, int]],
+    discs: Sequence[Disc],
+    tolerance: float,
+) -> list[bool]:
+    """``_segment_clear`` for many segments at once (numpy; the same arithmetic)."""
+    if not segments:
+        return []
+    data = np.array([s[:4] for s in segments], dtype=float)
+    ax, ay = data[:, 0:1], data[:, 1:2]
+    dx, dy = data[:, 2:3] - ax, data[:, 3:4] - ay
+    circles = np.array(discs, dtype=float).reshape(-1, 3)
+    cx, cy, radius = circles[:, 0], circles[:, 1], circles[:, 2]
+    length_sq = dx * dx + dy * dy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(length_sq == 0.0, 0.0, ((cx - ax) * dx + (cy - ay) * dy) / length_sq)
+    t = np.clip(t, 0.0, 1.0)
+    qx = ax + t * dx - cx
+    qy = ay + t * dy - cy
+    limit = radius - tolerance
+    blocked = (limit > 0.0) & (qx * qx + qy * qy < limit * limit)
+    return [not row for row in blocked.any(axis=1)]
 
 
 def _point_inside(x: float, y: float, discs: Sequence[Disc], tolerance: float) -> bool:
@@ -182,21 +208,24 @@ def shortest_path(
         )
         edges.setdefault(j, []).append((i, length, back))
 
+    # Every candidate segment first, then one vectorised clearance check of all of them.
+    candidates: list[tuple[float, float, float, float, int, int]] = []  # a, b, owner a, owner b
     for endpoint_index in (0, 1):
         px, py = nodes[endpoint_index]
         for disc_index, disc in enumerate(discs):
             for tx, ty in _point_tangents(px, py, disc):
-                if _segment_clear(px, py, tx, ty, discs, tolerance):
-                    node = add_node((tx, ty), disc_index)
-                    add_edge(endpoint_index, node, math.hypot(tx - px, ty - py))
-
+                candidates.append((px, py, tx, ty, -1 - endpoint_index, disc_index))
     for i in range(len(discs)):
         for j in range(i + 1, len(discs)):
             for (ax, ay), (bx, by) in _bitangents(discs[i], discs[j]):
-                if _segment_clear(ax, ay, bx, by, discs, tolerance):
-                    node_a = add_node((ax, ay), i)
-                    node_b = add_node((bx, by), j)
-                    add_edge(node_a, node_b, math.hypot(bx - ax, by - ay))
+                candidates.append((ax, ay, bx, by, i, j))
+    clear = _segments_clear(candidates, discs, tolerance)
+    for (ax, ay, bx, by, owner_a, owner_b), is_clear in zip(candidates, clear, strict=True):
+        if not is_clear:
+            continue
+        node_a = -1 - owner_a if owner_a < 0 else add_node((ax, ay), owner_a)
+        node_b = add_node((bx, by), owner_b)
+        add_edge(node_a, node_b, math.hypot(bx - ax, by - ay))
 
     for disc_index, members in enumerate(on_disc):
         _add_arcs(disc_index, members, nodes, discs, tolerance, add_edge)
@@ -219,7 +248,12 @@ def _add_arcs(
     if len(members) < 2:
         return
     cx, cy, radius = discs[disc_index]
-    others = [d for k, d in enumerate(discs) if k != disc_index]
+    # Only a disc that overlaps this one can cut one of its arcs.
+    others = [
+        d
+        for k, d in enumerate(discs)
+        if k != disc_index and math.hypot(d.x_m - cx, d.y_m - cy) < d.radius_m + radius - tolerance
+    ]
     by_angle = sorted(
         members, key=lambda n: math.atan2(nodes[n][1] - cy, nodes[n][0] - cx) % math.tau
     )
