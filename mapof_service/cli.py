@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 from collections.abc import Sequence
 from typing import Protocol, cast
@@ -51,10 +52,36 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: A value that starts like a negative number and goes on as a list: ``-35.36,149.16,584``.
+_NEGATIVE_LIST = re.compile(r"^-\d[\d.]*[,:]")
+
+
+def join_negative_values(argv: Sequence[str]) -> list[str]:
+    """``--opt -35.36,149.16,584`` → ``--opt=-35.36,149.16,584``.
+
+    argparse takes a separate word that starts with ``-`` for an option unless it is a plain
+    negative number, so ``--home -35.36,149.16,584`` (as the help shows it) failed with
+    "expected one argument". No option of ours starts with a digit, so joining is unambiguous.
+    """
+    words = list(argv)
+    out: list[str] = []
+    index = 0
+    while index < len(words):
+        word = words[index]
+        following = words[index + 1] if index + 1 < len(words) else ""
+        if word.startswith("--") and "=" not in word and _NEGATIVE_LIST.match(following):
+            out.append(f"{word}={following}")
+            index += 2
+        else:
+            out.append(word)
+            index += 1
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``mapof-service`` console script; returns the process exit code."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_negative_values(sys.argv[1:] if argv is None else argv))
     try:
         return int(args._run(args))
     except KeyboardInterrupt:

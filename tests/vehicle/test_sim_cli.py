@@ -118,3 +118,18 @@ async def test_cli_runs_several_instances_with_their_own_ports_and_ids() -> None
         stdout, _ = await asyncio.wait_for(process.communicate(), 10.0)
     assert process.returncode == 0  # SIGTERM is a clean stop
     assert f"udpin://127.0.0.1:{port + 1}".encode() in stdout
+
+
+def test_negative_home_and_start_are_accepted_as_the_help_shows() -> None:
+    """`--home -35.36,149.16,584 --start -5,-3` parses (argparse took them for options) and runs."""
+    from mapof_service.cli import join_negative_values
+
+    argv = ["sim-vehicle", "--home", "-35.36,149.16,584", "--start", "-5,-3"]
+    args = build_parser().parse_args(join_negative_values(argv))
+    assert args.home == [-35.36, 149.16, 584.0]
+    assert args.start == [[-5.0, -3.0]]
+    assert join_negative_values(["--home=-1,2,3", "-v", "--ready-after", "-1"]) == [
+        "--home=-1,2,3", "-v", "--ready-after", "-1"
+    ]
+    port = str(free_udp_port())
+    assert main([*argv, "--port", port, "--duration", "0.2", "--status-period", "0"]) == 0
