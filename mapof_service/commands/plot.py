@@ -18,6 +18,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--title", help="figure title (default: the log's name)")
 
 
+def never_flown_reason(records: list[dict[str, Any]]) -> str:
+    """Why a mission log holds no ticks: its last transition's reason (or "no transitions")."""
+    transitions = [r for r in records if r.get("type") == "transition"]
+    if not transitions:
+        return "no transitions recorded"
+    last = transitions[-1]
+    return f"{last.get('to')}: {last.get('reason', '')}"
+
+
 def plot_log(records: list[dict[str, Any]], output: Path, title: str) -> int:
     """Draw ``records`` into ``output``; return the number of ticks drawn."""
     import matplotlib
@@ -28,12 +37,16 @@ def plot_log(records: list[dict[str, Any]], output: Path, title: str) -> int:
 
     header = next((r for r in records if r.get("type") == "mission"), None)
     ticks = [r for r in records if r.get("type") == "tick" and r.get("x_m") is not None]
+    if not ticks and header is None:
+        raise ValueError("the log holds no tick records and no mission header")
     if not ticks:
-        raise ValueError("the log holds no tick records")
+        # A mission that never flew (e.g. a start refused at arming): draw the set-up and why.
+        title = f"{title}\nnot flown: {never_flown_reason(records)}"
     figure, axes = plt.subplots(figsize=(8, 6))
     xs = [t["x_m"] for t in ticks]
     ys = [t["y_m"] for t in ticks]
-    axes.plot(xs, ys, "-", color="black", linewidth=1.2, label="flown path")
+    if ticks:
+        axes.plot(xs, ys, "-", color="black", linewidth=1.2, label="flown path")
     previous = None
     labelled: set[int] = set()
     for tick in ticks:
@@ -45,9 +58,10 @@ def plot_log(records: list[dict[str, Any]], output: Path, title: str) -> int:
             labelled.add(sigma)
         if sigma is not None:
             previous = sigma
-    axes.plot(xs[0], ys[0], "s", color="tab:purple", label="start")
+    if ticks:
+        axes.plot(xs[0], ys[0], "s", color="tab:purple", label="start")
     if header is not None:
-        r_m, r_d = float(header["r_m"]), float(header["r_d"])
+        r_m, r_d = float(header.get("r_m", 0.0)), float(header.get("r_d", 0.0))
         own = float(header.get("vehicle_radius_m", 0.0))  # the law inflates obstacles by it
         for index, (ox, oy, obstacle_radius) in enumerate(header.get("obstacles") or []):
             radius = obstacle_radius + own
@@ -67,7 +81,8 @@ def plot_log(records: list[dict[str, Any]], output: Path, title: str) -> int:
     axes.set_ylabel("north (m)")
     axes.set_aspect("equal", adjustable="datalim")
     axes.grid(True, linewidth=0.3)
-    axes.legend(loc="best", fontsize=8)
+    if axes.get_legend_handles_labels()[0]:
+        axes.legend(loc="best", fontsize=8)
     axes.set_title(title)
     output.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(output, dpi=120, bbox_inches="tight")
@@ -76,7 +91,10 @@ def plot_log(records: list[dict[str, Any]], output: Path, title: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Exit 0 after writing the PNG, 2 on an unreadable or empty log or a missing plot extra."""
+    """Exit 0 after writing the PNG (also of a mission never flown), else 2.
+
+    2: an unreadable log, one with neither header nor ticks, or the plot extra missing.
+    """
     import sys
 
     from mapof_service.extras import require_extra
@@ -91,5 +109,9 @@ def run(args: argparse.Namespace) -> int:
     except (OSError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {args.output} ({count} ticks)")
+    if count:
+        print(f"wrote {args.output} ({count} ticks)")
+    else:
+        print(f"wrote {args.output} (0 ticks, the mission was not flown: "
+              f"{never_flown_reason(records)})")
     return 0

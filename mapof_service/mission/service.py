@@ -281,6 +281,9 @@ class MissionService:
             log_event(_log, "autopilot_configure_failed", logging.ERROR, error=str(exc))
         telemetry = self.vehicle.telemetry()
         if telemetry.in_air:
+            if self.recorder is not None:
+                # The adopted leg is a mission too: record it from adoption on.
+                self._record_mission_header(str(self.recorder.open_mission()))
             self._begin(
                 S.HOLDING,
                 "adopted in the air after a restart: holding for the GCS",

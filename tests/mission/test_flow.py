@@ -56,8 +56,8 @@ async def test_start_takeoff_avoid_arrive(fleet: Fleet) -> None:
 def test_plot_refuses_a_log_without_ticks(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """plot exits 2 naming the problem when the log holds no tick records."""
+    """plot exits 2 naming the problem when the log holds no tick records and no header."""
     log = tmp_path / "empty.jsonl"
-    log.write_text('{"type": "mission"}\n')
+    log.write_text('{"type": "transition", "t_s": 0.0}\n')
     assert main(["plot", str(log), "-o", str(tmp_path / "x.png")]) == 2
     assert "no tick records" in capsys.readouterr().err
