@@ -7,32 +7,32 @@ from collections import deque
 from dataclasses import dataclass
 
 
-class StuckDetector:
-    """Reports *stuck* when the goal has not come ``min_progress_m`` closer for ``stuck_time_s``."""
+@dataclass(frozen=True, slots=True)
+class Progress:
+    """Progress toward the goal (immutable).
 
-    def __init__(self, stuck_time_s: float, min_progress_m: float) -> None:
-        self.stuck_time_s = stuck_time_s
-        self.min_progress_m = min_progress_m
-        self._best_m = math.inf
-        self._best_at_s = 0.0
+    *Stuck* when the goal has not come ``min_progress_m`` closer for ``stuck_time_s``.
+    """
 
-    def reset(self, now_s: float) -> None:
+    best_m: float = math.inf
+    """The closest distance to the goal since the last reset, m."""
+    best_at_s: float = 0.0
+    """Monotonic time of the last real progress, s."""
+
+    @staticmethod
+    def reset(now_s: float) -> Progress:
         """Start measuring progress afresh (new goal, resume)."""
-        self._best_m = math.inf
-        self._best_at_s = now_s
+        return Progress(math.inf, now_s)
 
-    def update(self, now_s: float, distance_to_goal_m: float) -> bool:
-        """Feed the current distance to the goal; return whether the vehicle is stuck."""
-        if distance_to_goal_m < self._best_m - self.min_progress_m or math.isinf(self._best_m):
-            self._best_m = distance_to_goal_m
-            self._best_at_s = now_s
-            return False
-        return now_s - self._best_at_s > self.stuck_time_s
+    def update(self, now_s: float, distance_to_goal_m: float, min_progress_m: float) -> Progress:
+        """Feed the current distance to the goal (``self`` if it is no real progress)."""
+        if distance_to_goal_m < self.best_m - min_progress_m or math.isinf(self.best_m):
+            return Progress(distance_to_goal_m, now_s)
+        return self
 
-    @property
-    def best_distance_at_s(self) -> float:
-        """Monotonic time of the last real progress, seconds."""
-        return self._best_at_s
+    def stuck(self, now_s: float, stuck_time_s: float) -> bool:
+        """Whether the last real progress is more than ``stuck_time_s`` ago."""
+        return now_s - self.best_at_s > stuck_time_s
 
 
 def geofence_breach(

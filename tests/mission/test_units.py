@@ -15,10 +15,10 @@ from hypothesis import strategies as st
 from mapof_service.core.frames import LocalFrame, is_valid_fix
 from mapof_service.core.geometry import Vec2
 from mapof_service.logs import StructuredFormatter, log_event
-from mapof_service.mission.monitors import LoopStats, StuckDetector, geofence_breach
+from mapof_service.mission.machine import ACCEPTED_VERBS, refusal_reason
+from mapof_service.mission.monitors import LoopStats, Progress, geofence_breach
 from mapof_service.mission.recorder import FlightRecorder, read_records
 from mapof_service.mission.shaping import ShapingLimits, shape_setpoint
-from mapof_service.mission.states import ACCEPTED_VERBS, refusal_reason
 from mapof_service.mission.watchdog import StallWatchdog
 from mapof_service.vehicle.protocol import GotoSetpoint, PositionSetpoint, VelocitySetpoint
 from peers.wire import CommandVerb, MissionState
@@ -98,15 +98,19 @@ def test_no_setpoint_exceeds_the_limits(px: float, py: float, gx: float, gy: flo
 
 def test_stuck_detector() -> None:
     """Stuck only after stuck_time without min_progress toward the goal; progress resets it."""
-    stuck = StuckDetector(stuck_time_s=2.0, min_progress_m=0.5)
-    assert not stuck.update(0.0, 10.0)
-    assert not stuck.update(1.9, 9.8)
-    assert stuck.update(2.1, 9.7)
-    assert not stuck.update(2.2, 9.0)
-    assert not stuck.update(4.1, 9.0)
-    assert stuck.update(4.3, 9.0)
-    stuck.reset(5.0)
-    assert not stuck.update(6.0, 9.0)
+    progress = Progress.reset(0.0).update(0.0, 10.0, 0.5)
+    assert not progress.stuck(0.0, 2.0)
+    progress = progress.update(1.9, 9.8, 0.5)
+    assert not progress.stuck(1.9, 2.0)
+    progress = progress.update(2.1, 9.7, 0.5)
+    assert progress.stuck(2.1, 2.0)
+    progress = progress.update(2.2, 9.0, 0.5)
+    assert not progress.stuck(2.2, 2.0)
+    progress = progress.update(4.1, 9.0, 0.5)
+    assert not progress.stuck(4.1, 2.0)
+    assert progress.update(4.3, 9.0, 0.5).stuck(4.3, 2.0)
+    progress = Progress.reset(5.0).update(6.0, 9.0, 0.5)
+    assert not progress.stuck(6.0, 2.0)
 
 
 def test_geofence() -> None:

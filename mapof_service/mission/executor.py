@@ -1,0 +1,317 @@
+"""The effect executor: performs what ``machine.step`` decided, on the vehicle, bus, recorder, log.
+
+``perform(effects)`` never waits: vehicle actions run as one task at a time under the service's
+TaskGroup (a new one cancels the previous) and report their outcome back as machine events;
+setpoints go through a one-slot mailbox to a sender task (a newer setpoint replaces an unsent one,
+an expired one is dropped). So a slow round trip (``offboard.start`` when the stream (re)starts, a
+goto's DO_REPOSITION ack) delays the vehicle's setpoints, never the control loop's tick.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections.abc import Callable
+from typing import Any
+
+from mapof_service.core.law import LawResult
+from mapof_service.logs import log_event
+from mapof_service.mission.machine import (
+    Ack,
+    ActionDone,
+    ActionFailed,
+    ActionKind,
+    ActionTimedOut,
+    CancelAction,
+    CancelSetpoints,
+    CloseMission,
+    Count,
+    Effect,
+    Event,
+    FinalAction,
+    LawEvaluated,
+    Log,
+    OpenMission,
+    ReasonChanged,
+    RunAction,
+    SendSetpoint,
+    SetWatchdog,
+    Transitioned,
+    ZeroSetpoint,
+)
+from mapof_service.mission.recorder import FlightRecorder
+from mapof_service.mission.shaping import zero_velocity
+from mapof_service.mission.watchdog import StallWatchdog
+from mapof_service.vehicle.protocol import Setpoint, Vehicle, VehicleError
+from peers.wire import MissionState
+
+_log = logging.getLogger(__name__)
+
+S = MissionState
+
+#: Bound on one setpoint send (a goto's ack, an offboard (re)start), s.
+SETPOINT_SEND_TIMEOUT_S = 5.0
+#: Bound on the zero setpoint sent when the link is lost, s.
+ZERO_SETPOINT_TIMEOUT_S = 2.0
+
+
+class SetpointSender:
+    """Sends setpoints in order of arrival, one at a time, the newest replacing an unsent one."""
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        clock: Callable[[], float],
+        count: Callable[[str], None],
+    ) -> None:
+        self._vehicle = vehicle
+        self._clock = clock
+        self._count = count
+        self._next: SendSetpoint | None = None
+        self._task: asyncio.Task[None] | None = None
+        self._tg: asyncio.TaskGroup | None = None
+        self.sent = 0
+        """Setpoints handed to the vehicle."""
+
+    def attach(self, tg: asyncio.TaskGroup | None) -> None:
+        """Run send tasks in ``tg`` (``None``: stop sending)."""
+        self._tg = tg
+        if tg is None:
+            self.cancel()
+
+    def submit(self, effect: SendSetpoint) -> None:
+        """Queue ``effect``; it replaces a setpoint still waiting."""
+        if self._next is not None:
+            self._count("setpoint_superseded")
+        self._next = effect
+        if self._tg is not None and (self._task is None or self._task.done()):
+            self._task = self._tg.create_task(self._drain(), name="setpoint-sender")
+
+    def cancel(self) -> None:
+        """Drop the waiting setpoint and abandon one in flight."""
+        self._next = None
+        if self._task is not None and not self._task.done():
+            self._task.cancel()
+        self._task = None
+
+    async def _drain(self) -> None:
+        while (item := self._next) is not None:
+            self._next = None
+            if self._clock() >= item.expires_s:
+                self._count("setpoint_expired_unsent")
+                continue
+            try:
+                async with asyncio.timeout(SETPOINT_SEND_TIMEOUT_S):
+                    await self._vehicle.send_setpoint(item.setpoint)
+                self.sent += 1
+            except (VehicleError, TimeoutError) as exc:
+                self._count("setpoint_error")
+                log_event(
+                    _log,
+                    "setpoint_failed",
+                    logging.WARNING,
+                    error=str(exc) or type(exc).__name__,
+                )
+
+
+class EffectExecutor:
+    """Performs ``machine`` effects; action outcomes come back through ``feed``."""
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        *,
+        feed: Callable[[Event], object],
+        clock: Callable[[], float],
+        watchdog: StallWatchdog,
+        recorder: FlightRecorder | None,
+        publish: Callable[[], None],
+        on_transition: Callable[[str, str], None] | None,
+        mission_header: Callable[[OpenMission, str], dict[str, Any]],
+    ) -> None:
+        self.vehicle = vehicle
+        self._feed = feed
+        self._clock = clock
+        self.watchdog = watchdog
+        self.recorder = recorder
+        self._publish = publish
+        self._on_transition = on_transition
+        self._mission_header = mission_header
+        self.counters: dict[str, int] = {}
+        self.transitions: list[tuple[MissionState, MissionState, str]] = []
+        self.setpoints = SetpointSender(vehicle, clock, self.count)
+        self._tg: asyncio.TaskGroup | None = None
+        self._action: asyncio.Task[None] | None = None
+        self.last_law: LawResult | None = None
+        """The law result of the last performed tick (``None`` when none was evaluated)."""
+        self.last_setpoint: Setpoint | None = None
+        """The setpoint the last performed tick queued (``None``: none)."""
+
+    def count(self, name: str) -> None:
+        """Increment counter ``name``."""
+        self.counters[name] = self.counters.get(name, 0) + 1
+
+    def attach(self, tg: asyncio.TaskGroup | None) -> None:
+        """Run actions and sends in ``tg`` (``None``: detach and cancel them)."""
+        self._tg = tg
+        self.setpoints.attach(tg)
+        if tg is None:
+            self._cancel_action()
+
+    # ------------------------------------------------------------------ the synchronous path
+
+    def perform(self, effects: tuple[Effect, ...]) -> Ack | None:
+        """Perform ``effects`` in order without waiting; return the command's ack, if any."""
+        ack: Ack | None = None
+        self.last_law = None
+        self.last_setpoint = None
+        for effect in effects:
+            if isinstance(effect, SendSetpoint):
+                self.setpoints.submit(effect)
+                self.last_setpoint = effect.setpoint
+            elif isinstance(effect, LawEvaluated):
+                self.last_law = effect.law
+            elif isinstance(effect, Ack):
+                ack = effect
+            elif isinstance(effect, FinalAction):
+                raise RuntimeError("FinalAction needs perform_final (the shutdown path)")
+            else:
+                self._perform_one(effect)
+        return ack
+
+    async def perform_final(self, effects: tuple[Effect, ...]) -> None:
+        """The shutdown path: as ``perform``, but waits for the final action (bounded)."""
+        for effect in effects:
+            if isinstance(effect, FinalAction):
+                await self._final_action(effect)
+            else:
+                self.perform((effect,))
+
+    def _perform_one(self, effect: Effect) -> None:
+        if isinstance(effect, Transitioned):
+            self._transitioned(effect)
+        elif isinstance(effect, Count):
+            self.count(effect.name)
+        elif isinstance(effect, Log):
+            log_event(_log, effect.event, effect.level, **dict(effect.fields))
+        elif isinstance(effect, SetWatchdog):
+            if effect.armed:
+                self.watchdog.arm()
+            else:
+                self.watchdog.disarm()
+        elif isinstance(effect, CancelSetpoints):
+            self.setpoints.cancel()
+        elif isinstance(effect, CancelAction):
+            self._cancel_action()
+        elif isinstance(effect, RunAction):
+            self._run_action(effect)
+        elif isinstance(effect, ZeroSetpoint):
+            self._zero_setpoint(effect)
+        elif isinstance(effect, ReasonChanged):
+            log_event(_log, "state_reason", state=effect.state.value, reason=effect.reason)
+        elif isinstance(effect, OpenMission):
+            if self.recorder is not None:
+                path = self.recorder.open_mission()
+                self.recorder.record(self._mission_header(effect, str(path)))
+        elif isinstance(effect, CloseMission):
+            if self.recorder is not None:
+                self.recorder.close()
+        else:  # pragma: no cover - a new effect without an executor branch
+            raise TypeError(f"no executor for {type(effect).__name__}")
+
+    def _transitioned(self, effect: Transitioned) -> None:
+        old, new, reason = effect.from_state, effect.to_state, effect.reason
+        self.transitions.append((old, new, reason))
+        if self._on_transition is not None:
+            try:
+                self._on_transition(new.value, reason)
+            except Exception:
+                self.count("hook_error")
+                _log.exception("transition hook failed")
+        level = logging.WARNING if new in (S.FAILSAFE, S.STOOD_DOWN) else logging.INFO
+        log_event(
+            _log, "transition", level, from_state=old.value, to_state=new.value, reason=reason
+        )
+        if self.recorder is not None:
+            self.recorder.record(
+                {
+                    "type": "transition",
+                    "t_s": self._clock(),
+                    "from": old.value,
+                    "to": new.value,
+                    "reason": reason,
+                }
+            )
+        self._publish()
+
+    # ------------------------------------------------------------------ vehicle actions
+
+    def _cancel_action(self) -> None:
+        if self._action is not None and not self._action.done():
+            self._action.cancel()
+        self._action = None
+
+    def _run_action(self, effect: RunAction) -> None:
+        self._cancel_action()
+        if self._tg is None:
+            raise RuntimeError("service is not running")
+        vehicle = self.vehicle
+
+        async def runner() -> None:
+            mode_before = vehicle.telemetry().mode
+            try:
+                async with asyncio.timeout(effect.timeout_s):
+                    await self._action_call(effect)
+            except TimeoutError:
+                outcome: Event = ActionTimedOut(
+                    effect.epoch, effect.timeout_s, in_air=vehicle.telemetry().in_air
+                )
+            except Exception as exc:  # VehicleError, or anything the adapter let through
+                error = str(exc) or type(exc).__name__
+                outcome = ActionFailed(effect.epoch, error, in_air=vehicle.telemetry().in_air)
+            else:
+                outcome = ActionDone(effect.epoch, mode_before)
+            self._feed(outcome)
+
+        self._action = self._tg.create_task(runner(), name=f"action-{effect.kind.value}")
+
+    async def _action_call(self, effect: RunAction) -> None:
+        vehicle, kind = self.vehicle, effect.kind
+        if kind is ActionKind.TAKEOFF:
+            await vehicle.set_guided()
+            await vehicle.arm()
+            await vehicle.takeoff(effect.altitude_m)
+        elif kind is ActionKind.GUIDED:
+            await vehicle.set_guided()
+        elif kind is ActionKind.HOLD:
+            await vehicle.hold()
+        elif kind is ActionKind.LAND:
+            await vehicle.land()
+        else:
+            await vehicle.rtl()
+
+    def _zero_setpoint(self, effect: ZeroSetpoint) -> None:
+        # MAVSDK re-sends the last setpoint; replace it with a stop (fails harmlessly if unlinked).
+        self.setpoints.cancel()
+        if self._tg is None:
+            return
+
+        async def zero() -> None:
+            try:
+                async with asyncio.timeout(ZERO_SETPOINT_TIMEOUT_S):
+                    await self.vehicle.send_setpoint(zero_velocity(effect.heading_deg))
+            except (VehicleError, TimeoutError) as exc:
+                log_event(_log, "zero_setpoint_failed", logging.WARNING, error=str(exc))
+
+        self._tg.create_task(zero(), name="zero-setpoint")
+
+    async def _final_action(self, effect: FinalAction) -> None:
+        call = self.vehicle.hold if effect.kind is ActionKind.HOLD else self.vehicle.land
+        try:
+            async with asyncio.timeout(effect.timeout_s):
+                await call()
+        except (VehicleError, TimeoutError) as exc:
+            log_event(_log, "shutdown_action_failed", logging.ERROR, error=str(exc))
+            with contextlib.suppress(Exception):
+                await asyncio.to_thread(self.vehicle.emergency_hold_sync)

@@ -1,0 +1,1250 @@
+"""The mission state machine as a pure function: ``step(state, event, now_s) -> (state, effects)``.
+
+Everything the service *decides* happens here; nothing here *does* anything. The module imports no
+asyncio, no vehicle adapter and no bus (``tests/mission/test_machine.py`` checks it, transitively
+for our own modules): the inputs are data (a tick's telemetry sample and obstacles, a command,
+an action's outcome) and so are the outputs (``Effect`` values that ``mission/executor.py``
+performs on the vehicle, the bus, the recorder and the log).
+
+- ``MachineState`` is one immutable value: the mission state, the reason, the action in flight
+  (with its epoch: an outcome of an older action is ignored), the modes tolerated right after an
+  action, the link, goal, static obstacles, the law's previous result, the progress (stuck)
+  tracker and the once-per-mission failsafe flags.
+- ``Tick`` is the per-tick input. Its detectors turn it into discrete events (``LinkLost``,
+  ``DownlinkSilent``, ``LinkBack``, ``Stall``, ``ModeChanged``, ``TakeoffReached``, ...) in a
+  fixed order; each event, and every other input, goes through one ``Rule`` of ``TABLE``.
+- ``TABLE`` is the transition table: which events each state handles and which states each rule
+  may enter. The GCS verbs a state accepts, the docs' state diagram
+  (``scripts/state_diagram.py`` writes it into docs/service.md) and the tests' expectations all
+  come from it; ``step`` refuses to enter a state its rule does not list.
+
+Adding a rule: a new event class (a frozen dataclass with a ``key``), a handler and one ``Rule``
+row; a detector in ``_detect`` if a ``Tick`` should raise it. Then regenerate the diagram.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field, replace
+from enum import StrEnum
+from typing import ClassVar, Final
+
+from mapof_service.core.frames import LocalFrame, is_valid_fix
+from mapof_service.core.geometry import Obstacle, Vec2
+from mapof_service.core.law import LawResult, MapofParams, mapof_law
+from mapof_service.mission.monitors import Progress, geofence_breach
+from mapof_service.mission.shaping import ShapingLimits, shape_setpoint
+from mapof_service.mission.states import COMMANDING_STATES, EXPECTED_MODES
+from mapof_service.vehicle.protocol import FlightMode, Setpoint, Telemetry
+from peers.wire import CommandVerb, MissionCommand, MissionState
+
+S = MissionState
+V = CommandVerb
+
+#: Log levels of ``Log`` effects (the ``logging`` module's numbers, without importing it).
+DEBUG: Final = 10
+INFO: Final = 20
+WARNING: Final = 30
+ERROR: Final = 40
+
+
+class ActionKind(StrEnum):
+    """The vehicle actions the executor runs (one at a time; a new one cancels the previous)."""
+
+    TAKEOFF = "takeoff"
+    """GUIDED, arm, takeoff to ``RunAction.altitude_m``."""
+    GUIDED = "guided"
+    """Switch to GUIDED (a resume)."""
+    HOLD = "hold"
+    LAND = "land"
+    RTL = "rtl"
+
+
+class OnFailure(StrEnum):
+    """What a failed or timed-out action leads to."""
+
+    FALLBACK_HOLD = "fallback_hold"
+    """Hold (in HOLDING already, with this hold failing: FAILSAFE)."""
+    TAKEOFF = "takeoff"
+    """In the air: fall back to hold; on the ground: READY ("start failed")."""
+    FAILSAFE = "failsafe"
+    """The fallback hold itself failed: FAILSAFE."""
+
+
+# ---------------------------------------------------------------------------------------- config
+
+
+@dataclass(frozen=True, slots=True)
+class MachineConfig:
+    """What the decisions depend on (built from ``ServiceConfig`` by ``machine_config``)."""
+
+    frame: LocalFrame
+    mapof: MapofParams
+    limits: ShapingLimits
+    home_alt_amsl_m: float
+    """Origin altitude, used when the autopilot has not reported home."""
+    telemetry_max_age_s: float
+    setpoint_lifetime_s: float
+    """How long a setpoint stays valid after the tick that computed it, s."""
+    start_timeout_s: float
+    arrival_tolerance_m: float
+    arrived_action: str
+    takeoff_altitude_tolerance_m: float
+    takeoff_timeout_s: float
+    stuck_time_s: float
+    stuck_min_progress_m: float
+    gcs_lost_grace_s: float
+    gcs_lost_action: str
+    geofence_max_distance_m: float
+    geofence_max_altitude_m: float
+    geofence_action: str
+    low_battery_percent: float
+    shutdown_action: str
+    action_timeout_s: float = 15.0
+    """Upper bound on any single vehicle action, s."""
+    mode_confirm_grace_s: float = 3.0
+    """After an action, the mode from before it may still show this long (1 Hz heartbeats), s."""
+
+
+# ----------------------------------------------------------------------------------------- state
+
+
+@dataclass(frozen=True, slots=True)
+class PendingAction:
+    """The one vehicle action in flight."""
+
+    kind: ActionKind
+    epoch: int
+    on_failure: OnFailure
+    fallback_reason: str = ""
+    """For ``OnFailure.FAILSAFE``: why the hold was commanded."""
+
+
+@dataclass(frozen=True, slots=True)
+class MachineState:
+    """The whole decision state of one drone's service (immutable; ``step`` returns a new one)."""
+
+    config: MachineConfig
+    mission: MissionState = S.CONNECTING
+    reason: str = "starting"
+    epoch: int = 0
+    """Incremented by every action start or cancel: outcomes of older actions are ignored."""
+    action: PendingAction | None = None
+    stale_mode: FlightMode | None = None
+    """The mode from before the last action, tolerated until ``stale_mode_until_s``."""
+    stale_mode_until_s: float = 0.0
+    link_ok: bool = False
+    autopilot_configured: bool = False
+    goal: Vec2 | None = None
+    altitude_m: float = 0.0
+    """Flight altitude above home, m."""
+    static_obstacles: tuple[Obstacle, ...] = ()
+    previous_law: LawResult | None = None
+    progress: Progress = field(default_factory=Progress)
+    takeoff_started_s: float = 0.0
+    gcs_lost_since_s: float | None = None
+    gcs_action_done: bool = False
+    battery_rtl_done: bool = False
+    stale_peers: frozenset[str] = frozenset()
+
+    @property
+    def expected_modes(self) -> frozenset[FlightMode] | None:
+        """Modes the vehicle must be in now (``None``: not checked, e.g. an action is running)."""
+        if self.action is not None:
+            return None
+        return EXPECTED_MODES.get(self.mission)
+
+
+def initial_state(
+    config: MachineConfig,
+    *,
+    goal: Vec2 | None,
+    altitude_m: float,
+    static_obstacles: Iterable[Obstacle] = (),
+) -> MachineState:
+    """The state at start-up: CONNECTING, with the configured goal and obstacles."""
+    return MachineState(
+        config=config, goal=goal, altitude_m=altitude_m, static_obstacles=tuple(static_obstacles)
+    )
+
+
+# ---------------------------------------------------------------------------------------- events
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """An input of ``step``; ``key`` names it in the table."""
+
+    key: ClassVar[str] = ""
+
+
+@dataclass(frozen=True, slots=True)
+class Tick(Event):
+    """One control tick: the cached telemetry and what the shell gathered for the law."""
+
+    key: ClassVar[str] = "tick"
+    telemetry: Telemetry
+    position: Vec2 | None
+    """Local position, m (``None`` without a valid fix)."""
+    obstacles: tuple[Obstacle, ...] = ()
+    """Static obstacles and peers, radii already grown by this drone's radius."""
+    gcs_present: bool | None = None
+    """``None``: no GCS ever seen (or no bus)."""
+    stall_fired: bool = False
+    """The stall watchdog fired since the last tick."""
+    stale_peers: frozenset[str] = frozenset()
+
+
+@dataclass(frozen=True, slots=True)
+class Connected(Event):
+    """Start-up is done: the FCU link is up (and the autopilot configured, or not)."""
+
+    key: ClassVar[str] = "connected"
+    in_air: bool
+    autopilot_configured: bool
+
+
+@dataclass(frozen=True, slots=True)
+class ConnectFailed(Event):
+    """One connection attempt failed (start-up retries)."""
+
+    key: ClassVar[str] = "connect_failed"
+    error: str
+
+
+@dataclass(frozen=True, slots=True)
+class Command(Event):
+    """A verified GCS command, with the telemetry and FCU wall time at its arrival."""
+
+    key: ClassVar[str] = "command"
+    """Table rules are keyed by the verb instead (``event_key``)."""
+    command: MissionCommand
+    telemetry: Telemetry
+    wall_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class ActionDone(Event):
+    """The action of ``epoch`` completed; ``mode_before`` is the mode when it started."""
+
+    key: ClassVar[str] = "action_done"
+    epoch: int
+    mode_before: FlightMode
+
+
+@dataclass(frozen=True, slots=True)
+class ActionFailed(Event):
+    """The action of ``epoch`` failed (the autopilot refused, the link was down, ...)."""
+
+    key: ClassVar[str] = "action_failed"
+    epoch: int
+    error: str
+    in_air: bool
+
+
+@dataclass(frozen=True, slots=True)
+class ActionTimedOut(Event):
+    """The action of ``epoch`` did not finish within its timeout."""
+
+    key: ClassVar[str] = "action_timed_out"
+    epoch: int
+    timeout_s: float
+    in_air: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Shutdown(Event):
+    """The service is stopping (SIGTERM/SIGINT)."""
+
+    key: ClassVar[str] = "shutdown"
+    in_air: bool
+
+
+@dataclass(frozen=True, slots=True)
+class InternalError(Event):
+    """A tick raised: a bug; the service must still end in a defined state."""
+
+    key: ClassVar[str] = "internal_error"
+    detail: str = ""
+
+
+# Discrete events a Tick's detectors raise (tests also feed them directly).
+
+
+@dataclass(frozen=True, slots=True)
+class LinkLost(Event):
+    """No heartbeat from the FCU (``link_alive`` false)."""
+
+    key: ClassVar[str] = "link_lost"
+    age_s: float = math.nan
+    heading_deg: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class DownlinkSilent(Event):
+    """Heartbeats still arrive but the position is older than ``telemetry_max_age_s``."""
+
+    key: ClassVar[str] = "downlink_silent"
+    age_s: float = math.nan
+    heading_deg: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class LinkBack(Event):
+    """Fresh telemetry again after a loss."""
+
+    key: ClassVar[str] = "link_back"
+    in_air: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class Stall(Event):
+    """The stall watchdog fired (it already commanded the hold from its own thread)."""
+
+    key: ClassVar[str] = "stall"
+
+
+@dataclass(frozen=True, slots=True)
+class ModeChanged(Event):
+    """A known mode outside the state's expected set: a pilot or an autopilot failsafe."""
+
+    key: ClassVar[str] = "mode_changed"
+    mode: FlightMode = FlightMode.LOITER
+
+
+@dataclass(frozen=True, slots=True)
+class TakeoffReached(Event):
+    """The takeoff altitude is reached."""
+
+    key: ClassVar[str] = "takeoff_reached"
+    alt_rel_m: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class TakeoffTimedOut(Event):
+    """The takeoff altitude was not reached within ``takeoff_timeout_s``."""
+
+    key: ClassVar[str] = "takeoff_timeout"
+    alt_rel_m: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class Touchdown(Event):
+    """On the ground after LAND or RTL."""
+
+    key: ClassVar[str] = "touchdown"
+
+
+@dataclass(frozen=True, slots=True)
+class LowBattery(Event):
+    """Battery at or below ``low_battery_percent``."""
+
+    key: ClassVar[str] = "low_battery"
+    percent: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class GcsLost(Event):
+    """The GCS presence is gone for longer than ``gcs_lost_grace_s``."""
+
+    key: ClassVar[str] = "gcs_lost"
+    lost_for_s: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class PeerStale(Event):
+    """A peer's state became stale (it stays an obstacle with a grown radius)."""
+
+    key: ClassVar[str] = "peer_stale"
+    peer_id: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class Geofence(Event):
+    """The position is outside the fence."""
+
+    key: ClassVar[str] = "geofence"
+    breach: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class Arrived(Event):
+    """Within ``arrival_tolerance_m`` of the goal."""
+
+    key: ClassVar[str] = "arrived"
+    distance_m: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class Stuck(Event):
+    """No progress toward the goal for ``stuck_time_s``."""
+
+    key: ClassVar[str] = "stuck"
+    distance_m: float = 0.0
+
+
+# --------------------------------------------------------------------------------------- effects
+
+
+@dataclass(frozen=True, slots=True)
+class Effect:
+    """An output of ``step``: something for the executor to do."""
+
+
+@dataclass(frozen=True, slots=True)
+class Transitioned(Effect):
+    """The state changed: log it, record it, tell the hooks, publish the state now."""
+
+    from_state: MissionState
+    to_state: MissionState
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class ReasonChanged(Effect):
+    """Same state, new reason (re-entered): logged only."""
+
+    state: MissionState
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class SetWatchdog(Effect):
+    """Arm (the loop streams setpoints) or disarm the stall watchdog."""
+
+    armed: bool
+
+
+@dataclass(frozen=True, slots=True)
+class SendSetpoint(Effect):
+    """Send this setpoint (off the tick path); drop it if still unsent at ``expires_s``."""
+
+    setpoint: Setpoint
+    expires_s: float
+    epoch: int
+
+
+@dataclass(frozen=True, slots=True)
+class ZeroSetpoint(Effect):
+    """Replace the setpoint the adapter re-sends with a stop (no liveness gate)."""
+
+    heading_deg: float
+
+
+@dataclass(frozen=True, slots=True)
+class CancelSetpoints(Effect):
+    """Drop any setpoint not yet sent (the loop stopped commanding)."""
+
+
+@dataclass(frozen=True, slots=True)
+class RunAction(Effect):
+    """Run ``kind`` as the one action in flight (cancelling any other), within ``timeout_s``.
+
+    The executor reports ``ActionDone`` / ``ActionFailed`` / ``ActionTimedOut`` with ``epoch``.
+    """
+
+    kind: ActionKind
+    epoch: int
+    timeout_s: float
+    altitude_m: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class CancelAction(Effect):
+    """Cancel the action in flight (its outcome will be ignored anyway: the epoch moved on)."""
+
+
+@dataclass(frozen=True, slots=True)
+class FinalAction(Effect):
+    """At shutdown: run ``kind`` (hold/land) and wait, bounded (emergency hold if it fails)."""
+
+    kind: ActionKind
+    timeout_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class OpenMission(Effect):
+    """Open a new flight-recorder file and write its mission header."""
+
+    goal: Vec2 | None
+    static_obstacles: tuple[Obstacle, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class CloseMission(Effect):
+    """Close the flight-recorder file (the mission is over)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Count(Effect):
+    """Increment a service counter."""
+
+    name: str
+
+
+@dataclass(frozen=True, slots=True)
+class Log(Effect):
+    """One structured log line (``event=<event> key=value ...``)."""
+
+    event: str
+    level: int = INFO
+    fields: tuple[tuple[str, object], ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Ack(Effect):
+    """The answer to the command being handled."""
+
+    accepted: bool
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class LawEvaluated(Effect):
+    """The law result of this tick (for the recorder and ``last_tick``)."""
+
+    law: LawResult
+
+
+def _log(event: str, level: int = INFO, **fields: object) -> Log:
+    return Log(event, level, tuple(fields.items()))
+
+
+# ------------------------------------------------------------------------------------ the table
+
+Outcome = tuple[MachineState, tuple[Effect, ...]]
+Handler = Callable[[MachineState, Event, float], Outcome]
+
+_ALL_BUT_STOPPED: Final = frozenset(S) - {S.STOPPED}
+_FLYING: Final = frozenset({S.TAKEOFF, S.AVOIDING})
+"""States in which the service commands motion (takeoff climb, streamed setpoints)."""
+_WITH_ACTIONS: Final = frozenset(
+    {S.TAKEOFF, S.AVOIDING, S.ARRIVED, S.HOLDING, S.LANDING, S.RETURNING}
+)
+"""States that may have an action in flight (entering any other cancels it)."""
+_AIRBORNE_VERBS_STATES: Final = frozenset(
+    {S.TAKEOFF, S.AVOIDING, S.ARRIVED, S.HOLDING, S.STOOD_DOWN, S.FAILSAFE}
+)
+_TERMINAL_ACTION_STATES: Final = frozenset({S.HOLDING, S.LANDING, S.RETURNING})
+_ACTION_STATE: Final = {"hold": S.HOLDING, "land": S.LANDING, "rtl": S.RETURNING}
+
+
+@dataclass(frozen=True, slots=True)
+class Rule:
+    """One row of the transition table: ``key`` handled in ``sources``, may enter ``targets``."""
+
+    key: str
+    sources: frozenset[MissionState]
+    targets: frozenset[MissionState]
+    handler: Handler = field(compare=False)
+    note: str = ""
+    """What the rule does (for the docs)."""
+
+
+# ------------------------------------------------------------------------------------- helpers
+
+
+def _enter(m: MachineState, new: MissionState, reason: str) -> Outcome:
+    """Change state (or re-state the reason) without touching the action."""
+    old = m.mission
+    m = replace(m, mission=new, reason=reason)
+    if old == new:
+        return m, (ReasonChanged(new, reason),)
+    return m, (
+        Transitioned(old, new, reason),
+        SetWatchdog(armed=new == S.AVOIDING),
+    )
+
+
+def _begin(
+    m: MachineState,
+    new: MissionState,
+    reason: str,
+    action: ActionKind | None,
+    *,
+    on_failure: OnFailure = OnFailure.FALLBACK_HOLD,
+    fallback_reason: str = "",
+) -> Outcome:
+    """Enter ``new`` now and start ``action`` as the one action in flight (``None``: no action)."""
+    epoch = m.epoch + 1
+    pending = (
+        PendingAction(action, epoch, on_failure, fallback_reason) if action is not None else None
+    )
+    m = replace(m, epoch=epoch, action=pending)
+    effects: list[Effect] = [CancelSetpoints(), CancelAction()]
+    m, entered = _enter(m, new, reason)
+    effects.extend(entered)
+    if action is not None:
+        effects.append(
+            RunAction(action, epoch, m.config.action_timeout_s, altitude_m=m.altitude_m)
+        )
+    return m, tuple(effects)
+
+
+def _do(m: MachineState, action: str, reason: str) -> Outcome:
+    """A terminal failsafe/GCS action: hold, land or rtl (``continue``: nothing)."""
+    if action == "hold":
+        return _begin(m, S.HOLDING, reason, ActionKind.HOLD)
+    if action == "land":
+        return _begin(m, S.LANDING, reason, ActionKind.LAND)
+    if action == "rtl":
+        return _begin(m, S.RETURNING, reason, ActionKind.RTL)
+    return m, ()
+
+
+def _fallback_hold(m: MachineState, reason: str) -> Outcome:
+    if m.mission == S.HOLDING and m.action is not None:
+        # The failing action is this state's own hold.
+        m = replace(m, action=None)
+        return _enter(m, S.FAILSAFE, f"hold failed: {reason}")
+    return _begin(
+        m,
+        S.HOLDING,
+        reason,
+        ActionKind.HOLD,
+        on_failure=OnFailure.FAILSAFE,
+        fallback_reason=reason,
+    )
+
+
+def _reset_progress(m: MachineState, now_s: float) -> MachineState:
+    return replace(m, previous_law=None, progress=Progress.reset(now_s))
+
+
+def _resume_avoiding(m: MachineState, reason: str, now_s: float) -> Outcome:
+    return _begin(_reset_progress(m, now_s), S.AVOIDING, reason, ActionKind.GUIDED)
+
+
+def _stop_commanding(m: MachineState, new: MissionState, reason: str) -> Outcome:
+    """Cancel the action, stop streaming and enter ``new`` (FAILSAFE, STOOD_DOWN, LANDED)."""
+    return _begin(m, new, reason, None)
+
+
+def telemetry_fresh(config: MachineConfig, telemetry: Telemetry, now_s: float) -> bool:
+    """The link is up and the position is at most ``telemetry_max_age_s`` old."""
+    age_s = now_s - telemetry.position_stamp_s
+    return telemetry.link_alive and age_s <= config.telemetry_max_age_s
+
+
+# ------------------------------------------------------------------------------------ handlers
+
+
+def _on_connected(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, Connected)
+    m = replace(m, autopilot_configured=e.autopilot_configured)
+    if e.in_air:
+        # The adopted leg is a mission too: recorded from adoption on.
+        m, effects = _begin(
+            m, S.HOLDING, "adopted in the air after a restart: holding for the GCS", ActionKind.HOLD
+        )
+        return m, (OpenMission(m.goal, m.static_obstacles), *effects)
+    reason = (
+        "connected"
+        if e.autopilot_configured
+        else "connected, autopilot NOT configured (start refused)"
+    )
+    return _enter(m, S.READY, reason)
+
+
+def _on_connect_failed(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, ConnectFailed)
+    return replace(m, reason=f"connect failed: {e.error}"), ()
+
+
+def _on_link_lost(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, LinkLost | DownlinkSilent)
+    what = "fcu link lost" if isinstance(e, LinkLost) else "fcu link lost (downlink silent)"
+    m, effects = _stop_commanding(m, S.FAILSAFE, f"{what}: setpoint zeroed, not commanding")
+    return m, (ZeroSetpoint(e.heading_deg), *effects)
+
+
+def _on_link_back(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, LinkBack)
+    if e.in_air:
+        return _do(m, "hold", "fcu link restored: holding for the GCS (never resumes on its own)")
+    return _enter(m, S.READY, "fcu link restored on the ground: a new start is needed")
+
+
+def _on_stall(m: MachineState, e: Event, now_s: float) -> Outcome:
+    # The watchdog thread already commanded the hold; the state follows it, no action.
+    m, effects = _begin(m, S.HOLDING, "loop stall: the watchdog commanded hold", None)
+    return m, (Count("loop_stall"), *effects)
+
+
+def _on_mode_changed(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, ModeChanged)
+    reason = (
+        f"mode changed to {e.mode.value} by the pilot or an "
+        f"autopilot failsafe in {m.mission.value}: standing down"
+    )
+    m, effects = _stop_commanding(m, S.STOOD_DOWN, reason)
+    return m, (Count("stood_down"), *effects)
+
+
+def _on_takeoff_reached(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, TakeoffReached)
+    return _resume_avoiding(m, f"takeoff done at {e.alt_rel_m:.1f} m", now_s)
+
+
+def _on_takeoff_timeout(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, TakeoffTimedOut)
+    return _do(
+        m,
+        "hold",
+        f"takeoff timeout: {e.alt_rel_m:.1f} m after {m.config.takeoff_timeout_s:g} s",
+    )
+
+
+def _on_touchdown(m: MachineState, e: Event, now_s: float) -> Outcome:
+    m, effects = _stop_commanding(m, S.LANDED, "on the ground")
+    return m, (*effects, CloseMission())
+
+
+def _on_low_battery(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, LowBattery)
+    m = replace(m, battery_rtl_done=True)
+    m, effects = _do(
+        m, "rtl", f"low battery: {e.percent:.0f} % <= {m.config.low_battery_percent:g} %"
+    )
+    return m, (Count("low_battery"), *effects)
+
+
+def _on_gcs_lost(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, GcsLost)
+    action = m.config.gcs_lost_action
+    if action not in _ACTION_STATE:
+        return m, ()
+    m = replace(m, gcs_action_done=True)
+    m, effects = _do(m, action, f"gcs presence lost for {e.lost_for_s:.1f} s: {action}")
+    return m, (Count("gcs_lost_action"), *effects)
+
+
+def _on_peer_stale(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, PeerStale)
+    return m, (
+        _log("peer_stale", INFO, peer=e.peer_id, state=m.mission.value, action="avoid_grown"),
+    )
+
+
+def _on_geofence(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, Geofence)
+    action = m.config.geofence_action
+    if m.mission == S.HOLDING and action == "hold":
+        return m, ()
+    m, effects = _do(m, action, f"geofence: {e.breach}")
+    return m, (Count("geofence"), *effects)
+
+
+def _on_arrived(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, Arrived)
+    reason = f"arrived within {e.distance_m:.2f} m of the goal"
+    if m.config.arrived_action == "land":
+        return _begin(m, S.LANDING, reason, ActionKind.LAND)
+    return _begin(m, S.ARRIVED, reason, ActionKind.HOLD)
+
+
+def _on_stuck(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, Stuck)
+    cfg = m.config
+    m, effects = _do(
+        m,
+        "hold",
+        f"stuck: no progress of {cfg.stuck_min_progress_m:g} m toward the goal for "
+        f"{cfg.stuck_time_s:g} s ({e.distance_m:.1f} m to go)",
+    )
+    return m, (Count("stuck"), *effects)
+
+
+def _on_internal_error(m: MachineState, e: Event, now_s: float) -> Outcome:
+    return _fallback_hold(m, "internal error in the control loop")
+
+
+def _on_action_done(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, ActionDone)
+    if m.action is None or e.epoch != m.epoch:
+        return m, ()
+    # The ack can arrive before a HEARTBEAT shows the new mode (1 Hz on ArduPilot): the mode
+    # from before the action is not a pilot's switch for a short while.
+    return replace(
+        m,
+        action=None,
+        stale_mode=e.mode_before,
+        stale_mode_until_s=now_s + m.config.mode_confirm_grace_s,
+    ), ()
+
+
+def _on_action_failed(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, ActionFailed | ActionTimedOut)
+    pending = m.action
+    if pending is None or e.epoch != m.epoch:
+        return m, ()
+    error = e.error if isinstance(e, ActionFailed) else f"timed out after {e.timeout_s:g} s"
+    logged = _log("action_failed", ERROR, state=m.mission.value, error=error)
+    if pending.on_failure is OnFailure.TAKEOFF:
+        if e.in_air:
+            m, effects = _fallback_hold(m, f"takeoff failed in the air: {error}")
+        else:
+            m, effects = _enter(replace(m, action=None), S.READY, f"start failed: {error}")
+    elif pending.on_failure is OnFailure.FAILSAFE:
+        m = replace(m, action=None)
+        m, effects = _enter(m, S.FAILSAFE, f"{pending.fallback_reason}; hold failed too: {error}")
+    else:
+        m, effects = _fallback_hold(m, f"{m.mission.value} action failed: {error}")
+    return m, (logged, *effects)
+
+
+def _on_shutdown(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, Shutdown)
+    cfg = m.config
+    effects: list[Effect] = [CancelSetpoints(), CancelAction(), SetWatchdog(armed=False)]
+    if e.in_air and m.mission in COMMANDING_STATES | {S.FAILSAFE}:
+        action = cfg.shutdown_action
+        effects.append(_log("shutdown_action", INFO, action=action, state=m.mission.value))
+        kind = ActionKind.HOLD if action == "hold" else ActionKind.LAND
+        effects.append(FinalAction(kind, cfg.action_timeout_s))
+    m = replace(m, epoch=m.epoch + 1, action=None)
+    m, entered = _enter(m, S.STOPPED, f"service stopped (final action: {cfg.shutdown_action})")
+    return m, (*effects, *entered)
+
+
+# ------------------------------------------------------------------------------------- commands
+
+
+def _refuse(m: MachineState, reason: str) -> Outcome:
+    return m, (Ack(False, reason),)
+
+
+def _set_goal(m: MachineState, command: MissionCommand, now_s: float) -> MachineState:
+    assert command.goal_lat_deg is not None and command.goal_lon_deg is not None
+    goal = m.config.frame.to_local(command.goal_lat_deg, command.goal_lon_deg)
+    altitude = m.altitude_m
+    if command.goal_alt_rel_m is not None and command.goal_alt_rel_m > 0.5:
+        altitude = min(command.goal_alt_rel_m, m.config.geofence_max_altitude_m)
+    return _reset_progress(replace(m, goal=goal, altitude_m=altitude), now_s)
+
+
+def _on_set_goal(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, Command)
+    m = _set_goal(m, e.command, now_s)
+    assert m.goal is not None
+    return m, (Ack(True, f"goal set to ({m.goal.x:.1f}, {m.goal.y:.1f}) m"),)
+
+
+def _on_set_obstacles(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, Command) and e.command.obstacles is not None
+    frame = m.config.frame
+    obstacles = tuple(
+        Obstacle(*frame.to_local(o.lat_deg, o.lon_deg), o.radius_m) for o in e.command.obstacles
+    )
+    m = replace(m, static_obstacles=obstacles, previous_law=None)
+    return m, (Ack(True, f"{len(obstacles)} static obstacles"),)
+
+
+def _vehicle_command(
+    body: Callable[[MachineState, Command, float], Outcome],
+) -> Handler:
+    """A vehicle verb: refused without fresh telemetry, else ``body``."""
+
+    def handler(m: MachineState, e: Event, now_s: float) -> Outcome:
+        assert isinstance(e, Command)
+        if not telemetry_fresh(m.config, e.telemetry, now_s):
+            return _refuse(m, "link_lost: no fresh FCU telemetry")
+        return body(m, e, now_s)
+
+    return handler
+
+
+def _start(m: MachineState, e: Command, now_s: float) -> Outcome:
+    command, telemetry, cfg = e.command, e.telemetry, m.config
+    age_s = e.wall_s - command.issued_at_s
+    if age_s > cfg.start_timeout_s:
+        return _refuse(m, f"stale_start: issued {age_s:.1f} s ago (> {cfg.start_timeout_s:g} s)")
+    if not m.autopilot_configured:
+        return _refuse(m, "autopilot_not_configured: speed/timeout/RTL parameters not set")
+    if telemetry.in_air:
+        return _refuse(m, "in_air: start needs a landed vehicle")
+    if not is_valid_fix(telemetry.lat_deg, telemetry.lon_deg):
+        return _refuse(m, "no_position: no valid GPS fix")
+    if command.goal_lat_deg is not None:
+        m = _set_goal(m, command, now_s)
+    if m.goal is None:
+        return _refuse(m, "no_goal: neither the config nor the command gives a goal")
+    goal = m.goal
+    m = replace(m, takeoff_started_s=now_s, battery_rtl_done=False, gcs_action_done=False)
+    m, effects = _begin(
+        m,
+        S.TAKEOFF,
+        f"start by the GCS ({command.issuer})",
+        ActionKind.TAKEOFF,
+        on_failure=OnFailure.TAKEOFF,
+    )
+    return m, (OpenMission(goal, m.static_obstacles), *effects, Ack(True, "taking off"))
+
+
+def _resume(m: MachineState, e: Command, now_s: float) -> Outcome:
+    if not e.telemetry.in_air:
+        return _refuse(m, "not_in_air: resume needs an airborne vehicle")
+    if m.goal is None:
+        return _refuse(m, "no_goal: set a goal first")
+    m, effects = _resume_avoiding(m, "resumed by the GCS", now_s)
+    return m, (*effects, Ack(True, "resuming"))
+
+
+def _terminal_verb(action: str, answer: str) -> Callable[[MachineState, Command, float], Outcome]:
+    def body(m: MachineState, e: Command, now_s: float) -> Outcome:
+        verb = e.command.verb.value
+        m, effects = _do(m, action, f"{verb} by the GCS ({e.command.issuer})")
+        return m, (*effects, Ack(True, answer))
+
+    return body
+
+
+# --------------------------------------------------------------------------------------- TABLE
+
+TABLE: Final[tuple[Rule, ...]] = (
+    Rule("connected", frozenset({S.CONNECTING}), frozenset({S.READY, S.HOLDING}), _on_connected,
+         "start-up done: on the ground READY, in the air adopted in HOLDING (hold)"),
+    Rule("connect_failed", frozenset({S.CONNECTING}), frozenset(), _on_connect_failed,
+         "retried; the reason says why"),
+    Rule(V.START.value, frozenset({S.READY, S.LANDED}), frozenset({S.TAKEOFF}),
+         _vehicle_command(_start), "configured, landed, GPS fix, a goal: GUIDED, arm, takeoff"),
+    Rule(V.RESUME.value, frozenset({S.ARRIVED, S.HOLDING, S.STOOD_DOWN, S.FAILSAFE}),
+         frozenset({S.AVOIDING}), _vehicle_command(_resume), "airborne with a goal: GUIDED"),
+    Rule(V.HOLD.value, _AIRBORNE_VERBS_STATES | {S.LANDING, S.RETURNING}, frozenset({S.HOLDING}),
+         _vehicle_command(_terminal_verb("hold", "holding")), "BRAKE"),
+    Rule(V.ABORT.value, _AIRBORNE_VERBS_STATES | {S.RETURNING}, frozenset({S.HOLDING}),
+         _vehicle_command(_terminal_verb("hold", "holding")), "the mission ends: BRAKE"),
+    Rule(V.LAND.value, _AIRBORNE_VERBS_STATES | {S.RETURNING}, frozenset({S.LANDING}),
+         _vehicle_command(_terminal_verb("land", "landing")), "LAND"),
+    Rule(V.RTL.value, _AIRBORNE_VERBS_STATES | {S.LANDING}, frozenset({S.RETURNING}),
+         _vehicle_command(_terminal_verb("rtl", "returning")), "RTL"),
+    Rule(V.SET_GOAL.value, _ALL_BUT_STOPPED, frozenset(), _on_set_goal, "new goal, progress reset"),
+    Rule(V.SET_OBSTACLES.value, _ALL_BUT_STOPPED, frozenset(), _on_set_obstacles,
+         "static obstacles replaced"),
+    Rule("link_lost", _FLYING, frozenset({S.FAILSAFE}), _on_link_lost,
+         "zero setpoint, stop commanding (the autopilot's GUID_TIMEOUT stops the copter)"),
+    Rule("downlink_silent", _FLYING, frozenset({S.FAILSAFE}), _on_link_lost,
+         "as link_lost: no flying blind"),
+    Rule("link_back", frozenset({S.FAILSAFE}), frozenset({S.HOLDING, S.READY}), _on_link_back,
+         "in the air hold (never resumes by itself); on the ground READY"),
+    Rule("stall", _FLYING, frozenset({S.HOLDING}), _on_stall,
+         "the watchdog thread already commanded BRAKE"),
+    Rule("mode_changed", frozenset(EXPECTED_MODES), frozenset({S.STOOD_DOWN}), _on_mode_changed,
+         "a pilot or the autopilot took over: never takes GUIDED back itself"),
+    Rule("takeoff_reached", frozenset({S.TAKEOFF}), frozenset({S.AVOIDING}), _on_takeoff_reached,
+         "GUIDED, then setpoints"),
+    Rule("takeoff_timeout", frozenset({S.TAKEOFF}), frozenset({S.HOLDING}), _on_takeoff_timeout,
+         "hold"),
+    Rule("touchdown", frozenset({S.LANDING, S.RETURNING}), frozenset({S.LANDED}), _on_touchdown,
+         "mission over, recorder file closed"),
+    Rule("low_battery", COMMANDING_STATES, frozenset({S.RETURNING}), _on_low_battery,
+         "RTL once per mission"),
+    Rule("gcs_lost", COMMANDING_STATES, frozenset(_TERMINAL_ACTION_STATES), _on_gcs_lost,
+         "gcs_lost_action (continue: nothing)"),
+    Rule("peer_stale", _ALL_BUT_STOPPED, frozenset(), _on_peer_stale,
+         "avoided at its last position with a grown radius"),
+    Rule("geofence", frozenset({S.TAKEOFF, S.AVOIDING, S.ARRIVED, S.HOLDING}),
+         frozenset(_TERMINAL_ACTION_STATES), _on_geofence, "geofence_action"),
+    Rule("arrived", frozenset({S.AVOIDING}), frozenset({S.ARRIVED, S.LANDING}), _on_arrived,
+         "hold (arrived_action land: LAND)"),
+    Rule("stuck", frozenset({S.AVOIDING}), frozenset({S.HOLDING}), _on_stuck, "hold"),
+    Rule("internal_error", frozenset({S.AVOIDING}), frozenset({S.HOLDING, S.FAILSAFE}),
+         _on_internal_error, "a tick raised: hold"),
+    Rule("action_done", _WITH_ACTIONS, frozenset(), _on_action_done,
+         "the state's modes are checked from now on"),
+    Rule("action_failed", _WITH_ACTIONS, frozenset({S.HOLDING, S.READY, S.FAILSAFE}),
+         _on_action_failed, "hold; a failed takeoff on the ground READY; a failed hold FAILSAFE"),
+    Rule("action_timed_out", _WITH_ACTIONS, frozenset({S.HOLDING, S.READY, S.FAILSAFE}),
+         _on_action_failed, "as action_failed"),
+    Rule("shutdown", _ALL_BUT_STOPPED, frozenset({S.STOPPED}), _on_shutdown,
+         "airborne and ours: shutdown_action (hold/land)"),
+)
+
+_RULES: Final[dict[tuple[MissionState, str], Rule]] = {
+    (source, rule.key): rule for rule in TABLE for source in rule.sources
+}
+if len(_RULES) != sum(len(rule.sources) for rule in TABLE):  # pragma: no cover - table bug
+    raise RuntimeError("two rules of TABLE handle the same (state, event)")
+
+#: Every event key of the table, in table order.
+EVENT_KEYS: Final[tuple[str, ...]] = tuple(dict.fromkeys(rule.key for rule in TABLE))
+
+#: GCS verbs accepted in each state (from the table: everything else is refused).
+ACCEPTED_VERBS: Final[dict[MissionState, frozenset[CommandVerb]]] = {
+    state: frozenset(v for v in CommandVerb if (state, v.value) in _RULES) for state in S
+}
+
+
+def rule_for(state: MissionState, key: str) -> Rule | None:
+    """The rule handling event ``key`` in ``state`` (``None``: the event changes nothing)."""
+    return _RULES.get((state, key))
+
+
+def refusal_reason(state: MissionState, verb: CommandVerb) -> str | None:
+    """``None`` if ``verb`` is accepted in ``state``, else the reason to put in the ack."""
+    if verb in ACCEPTED_VERBS[state]:
+        return None
+    accepted = ", ".join(sorted(v.value for v in ACCEPTED_VERBS[state])) or "none"
+    return (
+        f"state_refused: '{verb.value}' not accepted in state '{state.value}' (accepts: {accepted})"
+    )
+
+
+def edges() -> dict[tuple[MissionState, MissionState], tuple[str, ...]]:
+    """Every state change the table allows, with the event keys that cause it."""
+    out: dict[tuple[MissionState, MissionState], list[str]] = {}
+    for rule in TABLE:
+        for source in sorted(rule.sources, key=list(S).index):
+            for target in sorted(rule.targets, key=list(S).index):
+                if source != target:
+                    out.setdefault((source, target), []).append(rule.key)
+    return {edge: tuple(keys) for edge, keys in out.items()}
+
+
+class TableViolation(RuntimeError):
+    """A handler entered a state its rule does not list (a bug in this module)."""
+
+
+# ---------------------------------------------------------------------------------------- step
+
+
+def event_key(event: Event) -> str:
+    """The table key of ``event``: its ``key``, or a command's verb."""
+    return event.command.verb.value if isinstance(event, Command) else event.key
+
+
+def dispatch(m: MachineState, event: Event, now_s: float) -> Outcome:
+    """One discrete event through its rule (no rule: nothing changes)."""
+    if isinstance(event, Command):
+        refused = refusal_reason(m.mission, event.command.verb)
+        if refused is not None:
+            return _refuse(m, refused)
+    rule = _RULES.get((m.mission, event_key(event)))
+    if rule is None:
+        return m, ()
+    new, effects = rule.handler(m, event, now_s)
+    if new.mission != m.mission and new.mission not in rule.targets:
+        raise TableViolation(
+            f"rule {rule.key!r} entered {new.mission.value} from {m.mission.value}; "
+            f"the table allows {sorted(t.value for t in rule.targets)}"
+        )
+    return new, effects
+
+
+def step(state: MachineState, event: Event, now_s: float) -> Outcome:
+    """Decide: the new state and the effects of ``event`` at monotonic time ``now_s``."""
+    if isinstance(event, Tick):
+        return _tick(state, event, now_s)
+    return dispatch(state, event, now_s)
+
+
+class _Run:
+    """Accumulates a tick's dispatches (local to one ``_tick`` call)."""
+
+    __slots__ = ("effects", "m", "now_s")
+
+    def __init__(self, m: MachineState, now_s: float) -> None:
+        self.m = m
+        self.now_s = now_s
+        self.effects: list[Effect] = []
+
+    def emit(self, *effects: Effect) -> None:
+        self.effects.extend(effects)
+
+    def dispatch(self, event: Event) -> bool:
+        """Run ``event``; whether the mission state changed."""
+        before = self.m.mission
+        self.m, effects = dispatch(self.m, event, self.now_s)
+        self.effects.extend(effects)
+        return self.m.mission != before
+
+
+def _tick(m: MachineState, tick: Tick, now_s: float) -> Outcome:
+    run = _Run(m, now_s)
+    telemetry = tick.telemetry
+    fresh = telemetry_fresh(m.config, telemetry, now_s)
+    _detect_link(run, fresh, telemetry)
+    if tick.stall_fired:
+        if run.m.mission in _FLYING:
+            run.dispatch(Stall())
+        else:
+            run.emit(Count("loop_stall"),
+                     _log("loop_stall_seen", WARNING, state=run.m.mission.value))
+    if fresh:
+        _detect_mode(run, telemetry)
+        _detect_progress(run, telemetry)
+        _detect_battery(run, telemetry)
+        _detect_gcs(run, tick.gcs_present)
+    _detect_peers(run, tick.stale_peers)
+    if tick.position is not None and fresh:
+        if run.m.mission == S.AVOIDING and run.m.goal is not None:
+            _control(run, tick, tick.position)
+        elif run.m.mission in COMMANDING_STATES:
+            _detect_geofence(run, telemetry, tick.position)
+    return run.m, tuple(run.effects)
+
+
+def _detect_link(run: _Run, fresh: bool, telemetry: Telemetry) -> None:
+    m = run.m
+    if fresh == m.link_ok:
+        return
+    run.m = replace(m, link_ok=fresh)
+    if fresh:
+        run.emit(_log("fcu_link_up", INFO, state=m.mission.value))
+        run.dispatch(LinkBack(in_air=telemetry.in_air))
+        return
+    age_s = run.now_s - telemetry.position_stamp_s
+    run.emit(
+        Count("link_lost"),
+        _log("fcu_link_lost", ERROR, state=m.mission.value, age_s=age_s,
+             heartbeats=telemetry.link_alive),
+    )
+    heading = telemetry.heading_deg if math.isfinite(telemetry.heading_deg) else 0.0
+    lost: Event = (
+        DownlinkSilent(age_s, heading) if telemetry.link_alive else LinkLost(age_s, heading)
+    )
+    run.dispatch(lost)
+
+
+def _detect_mode(run: _Run, telemetry: Telemetry) -> None:
+    m = run.m
+    expected = m.expected_modes
+    if expected is None:
+        return
+    mode = telemetry.mode
+    if mode in expected or mode == FlightMode.UNKNOWN:
+        if m.stale_mode is not None:
+            run.m = replace(m, stale_mode=None)
+        return
+    if mode == m.stale_mode and run.now_s < m.stale_mode_until_s:
+        return
+    run.dispatch(ModeChanged(mode))
+
+
+def _detect_progress(run: _Run, telemetry: Telemetry) -> None:
+    m, cfg = run.m, run.m.config
+    if m.mission == S.TAKEOFF and m.action is None:
+        if telemetry.alt_rel_m >= m.altitude_m - cfg.takeoff_altitude_tolerance_m:
+            run.dispatch(TakeoffReached(telemetry.alt_rel_m))
+        elif run.now_s - m.takeoff_started_s > cfg.takeoff_timeout_s:
+            run.dispatch(TakeoffTimedOut(telemetry.alt_rel_m))
+    elif m.mission in (S.LANDING, S.RETURNING) and not telemetry.in_air:
+        run.dispatch(Touchdown())
+
+
+def _detect_battery(run: _Run, telemetry: Telemetry) -> None:
+    battery = telemetry.battery_percent
+    m = run.m
+    if battery is None or m.battery_rtl_done or m.mission not in COMMANDING_STATES:
+        return
+    if battery <= m.config.low_battery_percent:
+        run.dispatch(LowBattery(battery))
+
+
+def _detect_gcs(run: _Run, present: bool | None) -> None:
+    m, cfg, now_s = run.m, run.m.config, run.now_s
+    if present is not False:
+        if m.gcs_lost_since_s is not None:
+            run.emit(_log("gcs_presence_restored"))
+        if m.gcs_lost_since_s is not None or m.gcs_action_done:
+            run.m = replace(m, gcs_lost_since_s=None, gcs_action_done=False)
+        return
+    if m.gcs_lost_since_s is None:
+        m = run.m = replace(m, gcs_lost_since_s=now_s)
+        run.emit(_log("gcs_presence_lost", WARNING, grace_s=cfg.gcs_lost_grace_s,
+                      action=cfg.gcs_lost_action))
+    assert m.gcs_lost_since_s is not None
+    lost_for_s = now_s - m.gcs_lost_since_s
+    if (
+        not m.gcs_action_done
+        and cfg.gcs_lost_action != "continue"
+        and lost_for_s >= cfg.gcs_lost_grace_s
+        and m.mission in COMMANDING_STATES
+    ):
+        run.dispatch(GcsLost(lost_for_s))
+
+
+def _detect_peers(run: _Run, stale: frozenset[str]) -> None:
+    m = run.m
+    if stale == m.stale_peers:
+        return
+    run.m = replace(m, stale_peers=stale)
+    for peer_id in sorted(stale - m.stale_peers):
+        run.dispatch(PeerStale(peer_id))
+
+
+def _detect_geofence(run: _Run, telemetry: Telemetry, position: Vec2) -> bool:
+    cfg = run.m.config
+    breach = geofence_breach(
+        x_m=position.x,
+        y_m=position.y,
+        alt_rel_m=telemetry.alt_rel_m,
+        max_distance_m=cfg.geofence_max_distance_m,
+        max_altitude_m=cfg.geofence_max_altitude_m,
+    )
+    if breach is None:
+        return False
+    return run.dispatch(Geofence(breach))
+
+
+def _control(run: _Run, tick: Tick, position: Vec2) -> None:
+    """AVOIDING with a goal: geofence, the law, arrival, stuck, then the setpoint."""
+    if _detect_geofence(run, tick.telemetry, position):
+        return
+    m, cfg, now_s = run.m, run.m.config, run.now_s
+    goal = m.goal
+    assert goal is not None
+    previous = m.previous_law
+    law = mapof_law(position, goal, tick.obstacles, cfg.mapof, previous)
+    run.emit(LawEvaluated(law))
+    if previous is not None and law.region != previous.region:
+        run.emit(
+            Count("region_switch"),
+            _log("region_switch", DEBUG, from_region=previous.region, to_region=law.region,
+                 obstacle=law.obstacle_index),
+        )
+    distance = math.hypot(goal.x - position.x, goal.y - position.y)
+    progress = m.progress.update(now_s, distance, cfg.stuck_min_progress_m)
+    run.m = m = replace(m, previous_law=law, progress=progress)
+    if distance <= cfg.arrival_tolerance_m:
+        run.dispatch(Arrived(distance))
+        return
+    if progress.stuck(now_s, cfg.stuck_time_s):
+        run.dispatch(Stuck(distance))
+        return
+    if m.action is not None:
+        return  # the GUIDED switch of a resume is still in flight
+    telemetry = tick.telemetry
+    shaped = shape_setpoint(
+        limits=cfg.limits,
+        position=position,
+        goal=goal,
+        force=law.force,
+        region=law.region,
+        heading_deg=telemetry.heading_deg,
+        altitude_rel_m=telemetry.alt_rel_m,
+        target_altitude_rel_m=m.altitude_m,
+        home_alt_amsl_m=telemetry.home_alt_amsl_m
+        if telemetry.home_alt_amsl_m is not None
+        else cfg.home_alt_amsl_m,
+        frame=cfg.frame,
+    )
+    run.emit(SendSetpoint(shaped.setpoint, now_s + cfg.setpoint_lifetime_s, m.epoch))
+
+
+__all__ = [
+    "ACCEPTED_VERBS",
+    "EVENT_KEYS",
+    "TABLE",
+    "ActionKind",
+    "MachineConfig",
+    "MachineState",
+    "Rule",
+    "edges",
+    "event_key",
+    "initial_state",
+    "refusal_reason",
+    "rule_for",
+    "step",
+]
