@@ -945,18 +945,27 @@ TABLE: Final[tuple[Rule, ...]] = (
     Rule("peer_stale", _ALL_BUT_STOPPED, frozenset(), _on_peer_stale,
          "avoided at its last position with a grown radius"),
     Rule("geofence", frozenset({S.TAKEOFF, S.AVOIDING, S.ARRIVED, S.HOLDING}),
-         frozenset(_TERMINAL_ACTION_STATES), _on_geofence, "geofence_action"),
+         frozenset(_TERMINAL_ACTION_STATES), _on_geofence, "geofence_action (holding: not hold)"),
     Rule("arrived", frozenset({S.AVOIDING}), frozenset({S.ARRIVED, S.LANDING}), _on_arrived,
          "hold (arrived_action land: LAND)"),
     Rule("stuck", frozenset({S.AVOIDING}), frozenset({S.HOLDING}), _on_stuck, "hold"),
-    Rule("internal_error", frozenset({S.AVOIDING}), frozenset({S.HOLDING, S.FAILSAFE}),
+    Rule("internal_error", frozenset({S.AVOIDING}), frozenset({S.HOLDING}),
          _on_internal_error, "a tick raised: hold"),
     Rule("action_done", _WITH_ACTIONS, frozenset(), _on_action_done,
          "the state's modes are checked from now on"),
-    Rule("action_failed", _WITH_ACTIONS, frozenset({S.HOLDING, S.READY, S.FAILSAFE}),
-         _on_action_failed, "hold; a failed takeoff on the ground READY; a failed hold FAILSAFE"),
-    Rule("action_timed_out", _WITH_ACTIONS, frozenset({S.HOLDING, S.READY, S.FAILSAFE}),
+    # A failed or timed-out action (of the current epoch; older ones are ignored):
+    Rule("action_failed", frozenset({S.TAKEOFF}), frozenset({S.READY, S.HOLDING}),
+         _on_action_failed, "on the ground READY (start failed), in the air hold"),
+    Rule("action_failed", _WITH_ACTIONS - {S.TAKEOFF, S.HOLDING}, frozenset({S.HOLDING}),
+         _on_action_failed, "hold"),
+    Rule("action_failed", frozenset({S.HOLDING}), frozenset({S.FAILSAFE}), _on_action_failed,
+         "the hold itself failed"),
+    Rule("action_timed_out", frozenset({S.TAKEOFF}), frozenset({S.READY, S.HOLDING}),
          _on_action_failed, "as action_failed"),
+    Rule("action_timed_out", _WITH_ACTIONS - {S.TAKEOFF, S.HOLDING}, frozenset({S.HOLDING}),
+         _on_action_failed, "as action_failed"),
+    Rule("action_timed_out", frozenset({S.HOLDING}), frozenset({S.FAILSAFE}), _on_action_failed,
+         "as action_failed"),
     Rule("shutdown", _ALL_BUT_STOPPED, frozenset({S.STOPPED}), _on_shutdown,
          "airborne and ours: shutdown_action (hold/land)"),
 )
@@ -1000,6 +1009,15 @@ def edges() -> dict[tuple[MissionState, MissionState], tuple[str, ...]]:
                 if source != target:
                     out.setdefault((source, target), []).append(rule.key)
     return {edge: tuple(keys) for edge, keys in out.items()}
+
+
+def mermaid_diagram() -> str:
+    """The state diagram of ``TABLE`` as a mermaid ``stateDiagram-v2`` (docs/service.md)."""
+    lines = ["stateDiagram-v2", f"    [*] --> {S.CONNECTING.value}"]
+    for (source, target), keys in edges().items():
+        lines.append(f"    {source.value} --> {target.value}: {', '.join(keys)}")
+    lines.append(f"    {S.STOPPED.value} --> [*]")
+    return "\n".join(lines) + "\n"
 
 
 class TableViolation(RuntimeError):
@@ -1244,6 +1262,7 @@ __all__ = [
     "edges",
     "event_key",
     "initial_state",
+    "mermaid_diagram",
     "refusal_reason",
     "rule_for",
     "step",
