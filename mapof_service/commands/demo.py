@@ -5,7 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-HELP = "Fly simulated copters on loopback through one mapof-service each, with a signing GCS."
+HELP = (
+    "Fly simulated copters (or ArduCopter SITL: --autopilot) on loopback through one "
+    "mapof-service each, with a signing GCS."
+)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -34,6 +37,47 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="simulated boot time without a position estimate, s (ArduCopter: ~40)",
     )
     parser.add_argument("--no-plot", action="store_true", help="do not write the PNG")
+    parser.add_argument(
+        "--output-mode",
+        choices=("velocity", "position", "goto"),
+        default="velocity",
+        help="the services' output mode (docs/service.md; default velocity)",
+    )
+    sitl = parser.add_argument_group("real ArduCopter SITL instead of the built-in simulator")
+    sitl.add_argument(
+        "--autopilot",
+        type=Path,
+        metavar="PATH",
+        help="the arducopter SITL binary (build/sitl/bin/arducopter): one instance per drone",
+    )
+    sitl.add_argument(
+        "--autopilot-defaults",
+        type=Path,
+        metavar="FILE",
+        help="SITL --defaults file (default: Tools/autotest/default_params/copter.parm of the "
+        "binary's tree, if there)",
+    )
+    sitl.add_argument(
+        "--autopilot-instance",
+        type=int,
+        default=0,
+        metavar="N",
+        help="SITL instance number of the first drone (-I; the k-th drone gets N+k; default 0)",
+    )
+    sitl.add_argument(
+        "--autopilot-preload",
+        type=Path,
+        metavar="SO",
+        help="LD_PRELOAD library for every SITL process (a loopback-only bind shim: SITL's "
+        "RC-input UDP socket binds 0.0.0.0 otherwise; docs/demo.md)",
+    )
+    sitl.add_argument(
+        "--autopilot-ready-timeout",
+        type=float,
+        default=180.0,
+        metavar="S",
+        help="how long every SITL drone may take to report ready, s (default 180)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -56,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
         load_fleet_scenario,
         opposing_lanes,
     )
+    from mapof_service.demo.sitl import SitlOptions, check_binary
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     warnings.simplefilter("ignore", PaperConditionWarning)
@@ -68,7 +113,30 @@ def run(args: argparse.Namespace) -> int:
     except FleetScenarioError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    options = FleetOptions(ready_after_s=args.ready_after)
+    autopilot = None
+    if args.autopilot is not None:
+        problem = check_binary(args.autopilot)
+        defaults = args.autopilot_defaults
+        if problem is None and defaults is not None and not defaults.is_file():
+            problem = f"--autopilot-defaults {str(defaults)!r}: no such file"
+        preload = args.autopilot_preload
+        if problem is None and preload is not None and not preload.is_file():
+            problem = f"--autopilot-preload {str(preload)!r}: no such file"
+        if problem is None and not 0 <= args.autopilot_instance <= 200:
+            problem = f"--autopilot-instance must be 0-200, got {args.autopilot_instance}"
+        if problem is not None:
+            print(f"error: {problem}", file=sys.stderr)
+            return 2
+        autopilot = SitlOptions(
+            binary=args.autopilot,
+            defaults=args.autopilot_defaults,
+            instance_base=args.autopilot_instance,
+            ready_timeout_s=args.autopilot_ready_timeout,
+            preload=preload,
+        )
+    options = FleetOptions(
+        ready_after_s=args.ready_after, output_mode=args.output_mode, autopilot=autopilot
+    )
     outcome = asyncio.run(
         run_demo(scenario, args.out, options=options, plot=not args.no_plot, handle_signals=True)
     )

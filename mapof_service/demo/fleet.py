@@ -5,7 +5,8 @@
 1. creates a fresh Ed25519 GCS key pair (drones get only the public key),
 2. opens a :class:`~peers.gcs.GcsClient` that *listens* on ``tcp/127.0.0.1:<free port>``,
 3. per drone: starts an in-process :class:`~mapof_service.vehicle.sim.CopterSimulator` (its own
-   UDP port and system id, ArduCopter's default 10 m/s speed parameter untouched), writes a
+   UDP port and system id, ArduCopter's default 10 m/s speed parameter untouched) -- or, with
+   ``FleetOptions.autopilot``, a real ArduCopter SITL process (:mod:`.sitl`) -- writes a
    service config into the run folder and starts ``python -m mapof_service run --config FILE``
    as its own OS process (its own MAVSDK connection and Zenoh session; started through
    :mod:`mapof_service.demo.guard` so it is told to stop even if the demo is killed), which
@@ -39,6 +40,7 @@ from pydantic import ValidationError
 from mapof_service.config import ServiceConfig
 from mapof_service.core.frames import LocalFrame
 from mapof_service.demo.scenario import DroneSpec, FleetScenario
+from mapof_service.demo.sitl import SitlOptions, SitlVehicle
 from mapof_service.vehicle.sim import CopterSimulator, SimulatorConfig
 from mapof_service.vehicle.sim.testing import free_udp_port
 from peers.gcs import CommandResult, GcsClient
@@ -83,26 +85,68 @@ class FleetOptions:
     """Time a service gets after SIGTERM before it is killed, s."""
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
     """The services' log level (their logs go to files in the run folder)."""
+    autopilot: SitlOptions | None = None
+    """Fly real ArduCopter SITL instances instead of the built-in simulator."""
+
+    @property
+    def ready_timeout_s(self) -> float:
+        """How long the fleet may take to report ``ready`` after start-up, s."""
+        if self.autopilot is not None:
+            return self.autopilot.ready_timeout_s
+        return self.ready_after_s + 60.0
 
 
 @dataclass(slots=True)
 class DroneHandle:
-    """One drone of the fleet: its simulator, its service process and their files."""
+    """One drone of the fleet: its vehicle (simulator or SITL), its service process, files."""
 
     spec: DroneSpec
     index: int
-    simulator: CopterSimulator
+    simulator: CopterSimulator | None
+    """The in-process simulator (``None`` when the drone is a SITL instance)."""
     config_path: Path
     log_path: Path
     listen_port: int
     connect_ports: list[int]
     process: subprocess.Popen[bytes] | None = None
     starts: int = 0
+    sitl: SitlVehicle | None = None
+    """The ArduCopter SITL instance (``None`` with the built-in simulator)."""
 
     @property
     def uav_id(self) -> str:
         """The drone's id."""
         return self.spec.uav_id
+
+    @property
+    def mavsdk_url(self) -> str:
+        """Where the drone's service connects to its vehicle."""
+        if self.sitl is not None:
+            return self.sitl.mavsdk_url
+        assert self.simulator is not None
+        return self.simulator.mavsdk_url
+
+    @property
+    def system_id(self) -> int:
+        """The vehicle's MAVLink system id."""
+        if self.sitl is not None:
+            return self.sitl.system_id
+        assert self.simulator is not None
+        return self.simulator.config.system_id
+
+    def start_vehicle(self) -> None:
+        """Start the simulator or the SITL process."""
+        if self.sitl is not None:
+            self.sitl.start()
+        elif self.simulator is not None:
+            self.simulator.start()
+
+    def stop_vehicle(self) -> None:
+        """Stop the simulator or the SITL process (idempotent)."""
+        if self.sitl is not None:
+            self.sitl.stop()
+        elif self.simulator is not None:
+            self.simulator.stop()
 
     def service_running(self) -> bool:
         """Whether the service process is alive."""
@@ -200,12 +244,26 @@ class DemoFleet:
         for index, spec in enumerate(self.scenario.drones):
             handle = self._prepare_drone(index, spec)
             self.drones[spec.uav_id] = handle
-            handle.simulator.start()
+            handle.start_vehicle()
         for handle in self.drones.values():
             await self.start_service(handle.uav_id)
 
-    def _prepare_drone(self, index: int, spec: DroneSpec) -> DroneHandle:
+    def _vehicle_for(
+        self, index: int, spec: DroneSpec
+    ) -> tuple[CopterSimulator | None, SitlVehicle | None]:
         origin = self.scenario.origin
+        autopilot = self.options.autopilot
+        if autopilot is not None:
+            # SITL's home is where it boots: the drone's start, on the scenario's ground.
+            lat_deg, lon_deg = self.frame.to_geodetic(spec.start[0], spec.start[1])
+            return None, SitlVehicle(
+                autopilot,
+                uav_id=spec.uav_id,
+                instance=autopilot.instance_base + index,
+                system_id=index + 1,
+                home=(lat_deg, lon_deg, origin.alt_amsl_m, 0.0),
+                log_path=self.run_dir / f"{spec.uav_id}.sitl.log",
+            )
         sim_config = SimulatorConfig.model_validate(
             {
                 "system_id": index + 1,
@@ -220,6 +278,10 @@ class DemoFleet:
                 **self.options.sim_overrides,
             }
         )
+        return CopterSimulator(sim_config), None
+
+    def _prepare_drone(self, index: int, spec: DroneSpec) -> DroneHandle:
+        simulator, sitl = self._vehicle_for(index, spec)
         listen_port = free_tcp_port()
         # Each drone connects to the GCS and to the drones started before it (one direction
         # per pair, as docs/security.md advises); gossip is off, so these are all its links.
@@ -227,7 +289,8 @@ class DemoFleet:
         handle = DroneHandle(
             spec=spec,
             index=index,
-            simulator=CopterSimulator(sim_config),
+            simulator=simulator,
+            sitl=sitl,
             config_path=self.run_dir / "configs" / f"{spec.uav_id}.yaml",
             log_path=self.run_dir / f"{spec.uav_id}.service.log",
             listen_port=listen_port,
@@ -261,10 +324,10 @@ class DemoFleet:
             "fleet": scenario.fleet,
             "fcu": {
                 "kind": "mavsdk",
-                "url": handle.simulator.mavsdk_url,
-                "system_id": handle.simulator.config.system_id,
+                "url": handle.mavsdk_url,
+                "system_id": handle.system_id,
                 "connect_timeout_s": 20.0,
-                "ready_timeout_s": 60.0,
+                "ready_timeout_s": max(60.0, self.options.ready_timeout_s - 10.0),
                 # Loopback telemetry arrives at 20 Hz: a tight age keeps the latency budget,
                 # and so the speed bound, compatible with the scenario's max speed.
                 "telemetry_max_age_s": 0.25,
@@ -411,7 +474,7 @@ class DemoFleet:
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     process.wait(5.0)
         for handle in self.drones.values():
-            handle.simulator.stop()
+            handle.stop_vehicle()
 
     # ------------------------------------------------------------------ observing
 
@@ -427,6 +490,11 @@ class DemoFleet:
     def check_services(self, allow_stopped: Sequence[str] = ()) -> None:
         """Raise :class:`FleetError` if a service process ended that should be running."""
         for handle in self.drones.values():
+            if handle.sitl is not None and handle.sitl.exit_code() is not None:
+                raise FleetError(
+                    f"{handle.uav_id}: SITL exited with code {handle.sitl.exit_code()}; last "
+                    f"lines of {handle.sitl.log_path}:\n{_tail(handle.sitl.log_path)}"
+                )
             if handle.uav_id in allow_stopped or handle.process is None:
                 continue
             code = handle.process.poll()

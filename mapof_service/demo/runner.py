@@ -176,14 +176,19 @@ async def run_demo(
     error: str | None = None
     bad_config = False
     landed = False
+    vehicles = (
+        f"ArduCopter SITL instances ({options.autopilot.binary})"
+        if options.autopilot is not None
+        else "simulated copters"
+    )
     display.message(
-        f"demo '{scenario.name}': {len(scenario.drones)} simulated copters, one mapof-service "
+        f"demo '{scenario.name}': {len(scenario.drones)} {vehicles}, one mapof-service "
         f"process each, GCS on loopback; output in {out_dir}"
     )
 
     async def flight() -> bool:
         async with DemoFleet(scenario, run_dir, log_dir, options) as fleet:
-            return await fly_fleet(fleet, display, ready_timeout_s=options.ready_after_s + 60.0)
+            return await fly_fleet(fleet, display, ready_timeout_s=options.ready_timeout_s)
 
     task = asyncio.create_task(flight(), name="demo-flight")
     signals = _cancel_on_signals(task) if handle_signals else []
@@ -217,8 +222,9 @@ async def run_demo(
             r_m=scenario.mapof.r_m,
             r_d=scenario.mapof.r_d,
             title=(
-                f"{scenario.name}: simulated ArduCopters flown by mapof-service "
-                "(MAVSDK + Zenoh)"
+                f"{scenario.name}: "
+                f"{'ArduCopter SITL' if options.autopilot else 'simulated ArduCopters'} flown by "
+                "mapof-service (MAVSDK + Zenoh)"
             ),
             summary=summary,
         )
