@@ -70,15 +70,28 @@ failsafe:
 peer_stale_after_s: 0.5
 peer_forget_after_s: 10
 
-zenoh:
+zenoh:                                  # mutual TLS + usrpwd + ACL (docs/security.md)
+  # Material: mapof-gcs make-certs /etc/mapof-service/fleet --fleet field1 --gcs gcs \
+  #   --drones uav1,uav2 --san 10.42.0.1 --san 10.42.0.11 --san 10.42.0.12
+  # then copy ca.pem, uav1.pem, uav1.key, uav1.password, users.txt, acl.json5 and
+  # gcs-command.pub.pem to this drone (never ca.key or gcs-command.key).
   mode: peer
-  listen_endpoints: ["tcp/0.0.0.0:7447"]
-  connect_endpoints: ["tcp/10.42.0.1:7447", "tcp/10.42.0.12:7447"]   # the GCS and uav2
+  listen_endpoints: ["tls/0.0.0.0:7447"]
+  connect_endpoints: ["tls/10.42.0.1:7447", "tls/10.42.0.12:7447"]   # the GCS and uav2 (uav2 does not connect back: zenoh #2577)
   multicast_scouting: false
   lease_ms: 2000
+  tls:
+    root_ca_certificate_path: /etc/mapof-service/fleet/ca.pem
+    certificate_path: /etc/mapof-service/fleet/uav1.pem
+    private_key_path: /etc/mapof-service/fleet/uav1.key
+  usrpwd:
+    user: uav1
+    password_file_path: /etc/mapof-service/fleet/uav1.password
+    dictionary_file_path: /etc/mapof-service/fleet/users.txt   # we listen: who may connect
+  acl_file_path: /etc/mapof-service/fleet/acl.json5
 
 signing:
-  gcs_public_key_path: /etc/mapof-service/gcs.pub
+  gcs_public_key_path: /etc/mapof-service/fleet/gcs-command.pub.pem
   counter_store_path: /var/lib/mapof-service/counters.json
 
 recorder:

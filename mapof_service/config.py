@@ -11,14 +11,17 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Literal, Self
+from typing import TYPE_CHECKING, Any, Literal, Self
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
 from mapof_service.core.law import MapofParams
 from mapof_service.validation import InputFileError, read_yaml_mapping
 from peers.config import SigningConfig, ZenohConfig
+
+if TYPE_CHECKING:
+    from peers.peer_table import PeerTable
 
 OutputMode = Literal["velocity", "position", "goto"]
 """How the force becomes an autopilot command (see docs/service.md)."""
@@ -293,7 +296,35 @@ class ServiceConfig(BaseSettings):
         description="A peer's state older than this is stale (PeerTable), seconds.",
     )
     peer_forget_after_s: float = Field(
-        default=10.0, gt=0, description="A stale peer is dropped after this, seconds."
+        default=10.0,
+        gt=0,
+        description="A stale peer is dropped after this, seconds (never an airborne orphan).",
+    )
+    fleet_max_speed_m_s: float | None = Field(
+        default=None,
+        gt=0,
+        le=100,
+        description="Largest max speed of any drone in the fleet, m/s: a stale peer's radius "
+        "grows at least this fast whatever it claims (default: control.max_speed_m_s).",
+    )
+    peer_post_loss_travel_m: float | None = Field(
+        default=None,
+        gt=0,
+        le=1000,
+        description="Farthest a peer hovering in GUIDED moves after its service dies, m (default: "
+        "fleet speed x (guided_timeout_s + position_lookahead_s) + v^2/(2 max_accel_m_s2)).",
+    )
+    orphan_hold_after_s: float = Field(
+        default=10.0,
+        gt=0,
+        description="An airborne orphan silent this long makes drones within "
+        "orphan_hold_distance_m hold, seconds.",
+    )
+    orphan_hold_distance_m: float = Field(
+        default=20.0,
+        ge=0,
+        description="Drones this close (horizontally) to an airborne orphan's last position hold "
+        "after orphan_hold_after_s, metres (0: never).",
     )
     health_file_path: Path | None = Field(
         default=None,
@@ -314,6 +345,33 @@ class ServiceConfig(BaseSettings):
     ) -> tuple[PydanticBaseSettingsSource, ...]:
         """Environment variables override the YAML file (passed as init values)."""
         return (env_settings, init_settings)
+
+    @field_validator("uav_id")
+    @classmethod
+    def _not_reserved(cls, uav_id: str) -> str:
+        from peers.keys import RESERVED_UAV_IDS
+
+        if uav_id in RESERVED_UAV_IDS:
+            raise ValueError(f"{uav_id!r} is reserved (the GCS's key space); pick another id")
+        return uav_id
+
+    @property
+    def fleet_speed_m_s(self) -> float:
+        """The fleet's maximum speed used to grow stale peers, m/s."""
+        return self.fleet_max_speed_m_s or self.control.max_speed_m_s
+
+    @property
+    def post_loss_travel_m(self) -> float:
+        """How far a hovering peer can move after its service dies, m (the orphan radius bound).
+
+        Velocity mode: the last velocity until GUID_TIMEOUT, then the stop; position/goto mode:
+        at most one look-ahead to its last target, then the stop. The sum bounds either.
+        """
+        if self.peer_post_loss_travel_m is not None:
+            return self.peer_post_loss_travel_m
+        speed = self.fleet_speed_m_s
+        run_s = self.failsafe.guided_timeout_s + self.control.position_lookahead_s
+        return speed * run_s + speed * speed / (2.0 * self.control.max_accel_m_s2)
 
     @model_validator(mode="after")
     def _check_speed_bound(self) -> Self:
@@ -366,6 +424,20 @@ def largest_safe_speed_m_s(config: ServiceConfig) -> float:
         max_accel_m_s2=config.control.max_accel_m_s2,
     )
     return min(peer, static)
+
+
+def make_peer_table(config: ServiceConfig) -> PeerTable:
+    """The drone's peer table, with the config's timings, fleet speed and orphan bound."""
+    from peers.peer_table import PeerTable
+
+    return PeerTable(
+        config.fleet,
+        config.uav_id,
+        stale_after_s=config.peer_stale_after_s,
+        forget_after_s=config.peer_forget_after_s,
+        fleet_max_speed_m_s=config.fleet_speed_m_s,
+        post_loss_travel_m=config.post_loss_travel_m,
+    )
 
 
 class ConfigFileError(ValueError):

@@ -12,6 +12,11 @@ batches are decoded by a plain loop callback straight from their inbox (no task 
 verified (signature, fleet, targets, clock, replay counter, which is persisted) *before* the
 handler runs; every rejection is answered with an ack carrying a counted reason, and every query
 is dropped (finalised) so the GCS never waits for a timeout.
+
+Size: a state larger than ``max_state_bytes`` is dropped *in the Zenoh callback*, before it is
+copied or decoded (``state_oversized``): validating a 10 MB JSON document takes ~0.7 s of the
+event loop, and Zenoh's ``rx/max_message_size`` did not stop a 10 MB put in 1.10. Display-only
+status (``publish_status``) is rate limited to 2 Hz.
 """
 
 from __future__ import annotations
@@ -47,9 +52,23 @@ from peers.signing import (
     RejectReason,
     load_public_key,
 )
-from peers.wire import CommandAck, MissionCommand, MissionState, UavState
+from peers.wire import (
+    MAX_STATUS_COUNTERS,
+    CommandAck,
+    LocalPoint,
+    MissionCommand,
+    MissionState,
+    UavState,
+    UavStatus,
+)
 
 _log = logging.getLogger(__name__)
+
+#: Largest state payload decoded, bytes: a UavState is ~450 bytes; 4 KiB leaves room for any
+#: valid one (ids and boot ids are <= 64 chars) and refuses the rest before decoding.
+MAX_STATE_BYTES = 4096
+#: Least time between two published statuses, s (<= 2 Hz).
+STATUS_MIN_INTERVAL_S = 0.5
 
 CommandHandler = Callable[[MissionCommand], Awaitable[CommandAck]]
 
@@ -106,7 +125,10 @@ class FleetBus:
         handler_timeout_s: float = 2.0,
         open_timeout_s: float = 30.0,
         close_timeout_s: float = 3.0,
+        max_state_bytes: int = MAX_STATE_BYTES,
     ) -> None:
+        if max_state_bytes < 512:
+            raise ValueError(f"max_state_bytes={max_state_bytes!r} must be >= 512")
         self.fleet = keys.validate_id("fleet", fleet)
         self.uav_id = keys.validate_uav_id(uav_id)
         if peer_table.fleet != fleet or peer_table.self_id != uav_id:
@@ -141,6 +163,12 @@ class FleetBus:
         self.gcs_presence_changed_at_s: float | None = None
         """Monotonic time GCS presence last changed (``None`` = never seen a GCS token)."""
         self._last_reject_log_s: dict[str, float] = {}
+        self.max_state_bytes = max_state_bytes
+        self._oversized = 0  # written only by the state subscriber's (single) callback thread
+        self._status_publisher: zn.Publisher | None = None
+        self._status_seq = 0
+        self._last_status_s: float | None = None
+        self._boot_id: str | None = None
 
     def _make_verifier(self) -> CommandVerifier:
         """Load the GCS key and the replay store now, so bad files fail at construction."""
@@ -181,6 +209,10 @@ class FleetBus:
                 out[f"{name}_queue_dropped"] = inbox.dropped
                 out[f"{name}_lost_at_shutdown"] = inbox.lost_at_shutdown
                 out[f"{name}_deliver_errors"] = inbox.deliver_errors
+        if self._telemetry is not None:
+            # Dropped in the callback, before the inbox: received counts them too.
+            out["state_received"] += self._oversized
+            out["state_oversized"] = self._oversized
         for name, value in self.peer_table.counters.items():
             out[f"table_{name}"] = value
         return out
@@ -222,8 +254,14 @@ class FleetBus:
         assert telemetry is not None and commands is not None
         monotonic = self._monotonic
 
+        max_bytes = self.max_state_bytes
+
         def on_state(sample: zn.Sample) -> None:  # Zenoh thread: copy out, hand over
-            telemetry.push((str(sample.key_expr), sample.payload.to_bytes(), monotonic()))
+            payload = sample.payload
+            if len(payload) > max_bytes:  # before any copy or decoding
+                self._oversized += 1
+                return
+            telemetry.push((str(sample.key_expr), payload.to_bytes(), monotonic()))
 
         def on_query(query: zn.Query) -> None:  # Zenoh thread
             payload = query.payload
@@ -242,8 +280,15 @@ class FleetBus:
             congestion_control=zn.CongestionControl.DROP,
             priority=zn.Priority.DATA_HIGH,
         )
+        self._status_publisher = session.declare_publisher(
+            keys.uav_status(self.fleet, self.uav_id),
+            encoding=zn.Encoding.APPLICATION_JSON,
+            congestion_control=zn.CongestionControl.DROP,
+            priority=zn.Priority.DATA_LOW,
+        )
         self._declared = [
             self._publisher,
+            self._status_publisher,
             session.declare_subscriber(
                 keys.all_uav_states(self.fleet), on_state, allowed_origin=zn.Locality.REMOTE
             ),
@@ -297,6 +342,7 @@ class FleetBus:
                 f"state is for {state.fleet}/{state.uav_id}, this bus is {self.fleet}/{self.uav_id}"
             )
         self._last_state = state.state
+        self._boot_id = state.boot_id
         if self._publisher is None:
             self._counters["state_publish_not_open"] += 1
             return
@@ -307,6 +353,70 @@ class FleetBus:
             self._log_rate_limited("publish", "state publish failed: %s", exc)
             return
         self._counters["state_published"] += 1
+
+    def alerts(self, now_s: float | None = None) -> list[str]:
+        """Current peer alerts: airborne orphans and peers whose states cannot be parsed."""
+        out = []
+        now = self._monotonic() if now_s is None else now_s
+        for entry in self.peer_table.entries(now):
+            if entry.orphan:
+                out.append(
+                    f"orphan {entry.uav_id}: last seen {entry.state.state.value} "
+                    f"{entry.age_s:.0f} s ago, kept as an obstacle"
+                )
+            if entry.unparsable:
+                out.append(f"unparsable states from {entry.uav_id}: kept at its last position")
+        return out
+
+    def publish_status(
+        self,
+        *,
+        region: int | None = None,
+        temporary_target: tuple[float, float] | None = None,
+        waypoint_index: int | None = None,
+        waypoint_count: int | None = None,
+        goal_distance_m: float | None = None,
+    ) -> bool:
+        """Publish the display-only :class:`UavStatus` (with the bus counters and alerts).
+
+        At most one every :data:`STATUS_MIN_INTERVAL_S` (calls in between return ``False``,
+        uncounted: the caller may call it every tick); also ``False`` before the first state.
+        """
+        now_s = self._monotonic()
+        if self._last_status_s is not None and now_s - self._last_status_s < STATUS_MIN_INTERVAL_S:
+            return False
+        if self._status_publisher is None or self._boot_id is None:
+            return False
+        self._last_status_s = now_s
+        counters = dict(sorted(self.counters.items())[:MAX_STATUS_COUNTERS])
+        entries = self.peer_table.entries(now_s)
+        try:
+            status = UavStatus(
+                fleet=self.fleet,
+                uav_id=self.uav_id,
+                boot_id=self._boot_id,
+                seq=self._status_seq,
+                state=self._last_state,
+                region=region,
+                temporary_target=(
+                    None if temporary_target is None
+                    else LocalPoint(x_m=temporary_target[0], y_m=temporary_target[1])
+                ),
+                waypoint_index=waypoint_index,
+                waypoint_count=waypoint_count,
+                goal_distance_m=goal_distance_m,
+                orphans=[entry.uav_id for entry in entries if entry.orphan][:64],
+                alerts=[alert[:200] for alert in self.alerts(now_s)][:16],
+                counters=counters,
+            )
+            self._status_publisher.put(status.model_dump_json().encode())
+        except (ValidationError, zn.ZError) as exc:
+            self._counters["status_publish_error"] += 1
+            self._log_rate_limited("status", "status publish failed: %s", _short(exc))
+            return False
+        self._status_seq += 1
+        self._counters["status_published"] += 1
+        return True
 
     # ------------------------------------------------------------------ telemetry
 
@@ -322,10 +432,12 @@ class FleetBus:
         except ValidationError as exc:
             self._counters["state_invalid"] += 1
             self._log_rate_limited("state_invalid", "invalid state on %s: %s", key, _short(exc))
+            self._unparsable(key, received_at_s)
             return
         except Exception as exc:  # e.g. RecursionError on pathological JSON
             self._counters["state_invalid"] += 1
             self._log_rate_limited("state_invalid", "undecodable state on %s: %s", key, exc)
+            self._unparsable(key, received_at_s)
             return
         if keys.parse_uav_key(self.fleet, key, "state") != state.uav_id:
             self._counters["state_key_mismatch"] += 1
@@ -335,6 +447,19 @@ class FleetBus:
             return
         if not self.peer_table.update(state, received_at_s):
             self._log_rate_limited("table_drop", "peer table dropped a state from %s", key)
+
+    def _unparsable(self, key: str, received_at_s: float) -> None:
+        """A state on a drone's key could not be parsed: keep its last position, alert."""
+        uav_id = keys.parse_uav_key(self.fleet, key, "state")
+        if uav_id is None or uav_id == self.uav_id:
+            return
+        if self.peer_table.mark_unparsable(uav_id, received_at_s):
+            self._log_rate_limited(
+                f"unparsable_{uav_id}",
+                "ALERT: states from %s cannot be parsed (a newer schema?): its last known "
+                "position stays an obstacle",
+                uav_id,
+            )
 
     def _on_alive(self, key: str, present: bool) -> None:
         parsed = keys.parse_alive(self.fleet, key)
@@ -429,6 +554,7 @@ class FleetBus:
             return self._reject(_command_id_of(payload), rejection)
         try:
             verifier.check_signature(command, raw)
+            verifier.check_issuer(command)
             if command.fleet is not None and command.fleet != self.fleet:
                 raise CommandRejected(
                     RejectReason.WRONG_FLEET, f"command is for fleet {command.fleet!r}"

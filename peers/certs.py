@@ -194,6 +194,7 @@ def acl_config(fleet: str, gcs_ids: Sequence[str], drone_ids: Sequence[str]) -> 
             "permission": "allow",
             "key_exprs": [
                 keys.uav_state(fleet, drone_id),
+                keys.uav_status(fleet, drone_id),
                 keys.uav_cmd(fleet, drone_id),
                 keys.uav_alive(fleet, drone_id),
             ],
@@ -227,7 +228,7 @@ def generate(
     extra_sans: Sequence[str] = (),
     overwrite: bool = False,
 ) -> dict[str, Path]:
-    """Write the fleet's material into ``out_dir``; return the important paths by name."""
+    """Write the fleet's material into ``out_dir``; return every path written, by name."""
     keys.validate_id("fleet", fleet)
     keys.validate_id("gcs", gcs_id)
     for drone_id in drone_ids:
@@ -237,28 +238,35 @@ def generate(
     out_dir.mkdir(parents=True, exist_ok=True)
     if (out_dir / "ca.key").exists() and not overwrite:
         raise ValueError(f"{str(out_dir)!r} already holds a CA (ca.key); pass --overwrite")
+    written: dict[str, Path] = {}
+
+    def record(name: str, path: Path) -> Path:
+        written[name] = path
+        return path
+
     ca_key, ca_cert = make_ca(f"mapof fleet {fleet} CA")
-    _write_private(out_dir / "ca.key", ca_key)
-    (out_dir / "ca.pem").write_bytes(ca_cert.public_bytes(serialization.Encoding.PEM))
+    _write_private(record("ca_key", out_dir / "ca.key"), ca_key)
+    record("ca", out_dir / "ca.pem").write_bytes(ca_cert.public_bytes(serialization.Encoding.PEM))
     users = []
     for node_id in [gcs_id, *drone_ids]:
         key, cert = make_node_cert(node_id, ca_key, ca_cert, extra_sans)
-        _write_private(out_dir / f"{node_id}.key", key)
-        (out_dir / f"{node_id}.pem").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
+        _write_private(record(f"{node_id}_key", out_dir / f"{node_id}.key"), key)
+        record(f"{node_id}_certificate", out_dir / f"{node_id}.pem").write_bytes(
+            cert.public_bytes(serialization.Encoding.PEM)
+        )
         password = secrets.token_urlsafe(18)
-        _write_secret_text(out_dir / f"{node_id}.password", password + "\n")
+        _write_secret_text(
+            record(f"{node_id}_password", out_dir / f"{node_id}.password"), password + "\n"
+        )
         users.append(f"{node_id}:{password}")
-    _write_secret_text(out_dir / "users.txt", "\n".join(users) + "\n")
-    write_keypair(out_dir / "gcs-command.key", out_dir / "gcs-command.pub.pem")
+    _write_secret_text(record("users", out_dir / "users.txt"), "\n".join(users) + "\n")
+    write_keypair(
+        record("command_key", out_dir / "gcs-command.key"),
+        record("command_public_key", out_dir / "gcs-command.pub.pem"),
+    )
     acl = acl_config(fleet, [gcs_id], list(drone_ids))
-    (out_dir / "acl.json5").write_text(json.dumps(acl, indent=2) + "\n")
-    return {
-        "ca": out_dir / "ca.pem",
-        "users": out_dir / "users.txt",
-        "acl": out_dir / "acl.json5",
-        "command_key": out_dir / "gcs-command.key",
-        "command_public_key": out_dir / "gcs-command.pub.pem",
-    }
+    record("acl", out_dir / "acl.json5").write_text(json.dumps(acl, indent=2) + "\n")
+    return written
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -281,9 +289,10 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"make-certs: error: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote fleet material for gcs={args.gcs} drones={','.join(drones)} into {args.out_dir}")
+    print(f"wrote {len(paths)} files for gcs={args.gcs} drones={','.join(drones)} into "
+          f"{args.out_dir}:")
     for name, path in paths.items():
-        print(f"  {name:<20}{path}")
+        print(f"  {name:<24}{path}")
     print("keep ca.key offline; copy gcs-command.pub.pem (never gcs-command.key) to the drones")
     return 0
 

@@ -5,16 +5,31 @@ base and only the fields *explicitly set* in this model are applied on top of it
 ``mode`` is not silently reset to the model default). Without a file, Zenoh's defaults are the base
 and every field here is applied. ``overrides`` (key path -> JSON value) are applied last, for any
 Zenoh key this model does not name (e.g. ``access_control``).
+
+Plain (unauthenticated, unencrypted) links -- ``tcp/``, ``udp/``, ``ws/`` -- to or on any
+non-loopback address are refused unless ``insecure: true``: in the field use ``tls/`` with mTLS
+(docs/security.md). The check covers the model's endpoints and, at build time, those a
+``config_file`` brings.
 """
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import logging
+import re
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, SecretStr, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SecretStr,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 if TYPE_CHECKING:
     import zenoh
@@ -24,6 +39,54 @@ _log = logging.getLogger(__name__)
 
 class ZenohConfigError(ValueError):
     """A Zenoh configuration value Zenoh refused; the message names the key and value."""
+
+
+#: ``<protocol>/<address>[?<metadata>][#<config>]`` (Zenoh's endpoint grammar).
+_ENDPOINT_RE = re.compile(r"^(?P<proto>[a-z][a-z0-9-]*)/(?P<address>[^?#]+)(?:\?[^#]*)?(?:#.*)?$")
+#: Link protocols without authentication or encryption of their own.
+PLAIN_PROTOCOLS = frozenset({"tcp", "udp", "ws"})
+
+
+def _host_of(address: str) -> str:
+    if address.startswith("["):
+        return address[1:].split("]", 1)[0]
+    return address.rsplit(":", 1)[0] if ":" in address else address
+
+
+def is_loopback_endpoint(endpoint: str) -> bool:
+    """Whether ``endpoint`` is on this host only (127.0.0.0/8, ::1, localhost, unix sockets)."""
+    match = _ENDPOINT_RE.match(endpoint)
+    if match is None:
+        return False
+    if match["proto"].startswith("unixsock"):
+        return True
+    host = _host_of(match["address"])
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def check_endpoint(field: str, endpoint: str, *, insecure: bool) -> None:
+    """Raise ``ValueError`` naming ``field`` and the value for a bad or plain remote endpoint.
+
+    Bad: not ``<protocol>/<address>``. Plain remote: tcp/udp/ws to a non-loopback address,
+    allowed only when ``insecure``.
+    """
+    match = _ENDPOINT_RE.match(endpoint) if isinstance(endpoint, str) else None
+    if match is None:
+        raise ValueError(
+            f"{field}: {endpoint!r} is not a Zenoh endpoint "
+            "(<protocol>/<address>:<port>, e.g. tls/10.0.0.1:7447)"
+        )
+    if match["proto"] in PLAIN_PROTOCOLS and not insecure and not is_loopback_endpoint(endpoint):
+        raise ValueError(
+            f"{field}: {endpoint!r} is plain {match['proto'].upper()} to a non-loopback address "
+            "(anyone on the network can read and inject): use tls/ with mTLS "
+            "(docs/security.md), or set zenoh.insecure: true for a bench network"
+        )
 
 
 class TlsConfig(BaseModel):
@@ -51,8 +114,35 @@ class UsrPwdConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
+    @model_validator(mode="after")
+    def _one_password(self) -> UsrPwdConfig:
+        if self.password is not None and self.password_file_path is not None:
+            raise ValueError("give password or password_file_path, not both")
+        return self
+
+    def read_password(self) -> str | None:
+        """The password (from the file when ``password_file_path`` is set); errors name it."""
+        if self.password_file_path is None:
+            return None if self.password is None else self.password.get_secret_value()
+        try:
+            text = self.password_file_path.read_text(encoding="utf-8").strip()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ZenohConfigError(
+                f"usrpwd.password_file_path={str(self.password_file_path)!r}: cannot read: {exc}"
+            ) from exc
+        if not text:
+            raise ZenohConfigError(
+                f"usrpwd.password_file_path={str(self.password_file_path)!r} is empty"
+            )
+        return text
+
     user: str | None = Field(default=None, description="User name this node presents.")
     password: SecretStr | None = Field(default=None, description="Password this node presents.")
+    password_file_path: Path | None = Field(
+        default=None,
+        description="File holding the password (make-certs writes <id>.password); instead of "
+        "password.",
+    )
     dictionary_file_path: Path | None = Field(
         default=None, description="File of `user:password` lines this node accepts (listeners)."
     )
@@ -65,6 +155,10 @@ class ZenohConfig(BaseModel):
 
     mode: Literal["peer", "client", "router"] = Field(
         default="peer", description="Zenoh mode: peer-to-peer (field default), client of a router."
+    )
+    insecure: bool = Field(
+        default=False,
+        description="Allow plain tcp/udp/ws links to non-loopback addresses (bench networks only).",
     )
     listen_endpoints: list[str] = Field(
         default_factory=list, description='Endpoints to listen on, e.g. "tcp/0.0.0.0:7447".'
@@ -102,10 +196,26 @@ class ZenohConfig(BaseModel):
     )
     tls: TlsConfig | None = Field(default=None, description="Mutual TLS settings.")
     usrpwd: UsrPwdConfig | None = Field(default=None, description="User/password authentication.")
+    acl_file_path: Path | None = Field(
+        default=None,
+        description="JSON5 access_control section (make-certs writes acl.json5), applied as "
+        "access_control.",
+    )
     overrides: dict[str, Any] = Field(
         default_factory=dict,
         description='Extra Zenoh keys, path -> JSON value, e.g. {"access_control/enabled": true}.',
     )
+
+    @field_validator("listen_endpoints", "connect_endpoints")
+    @classmethod
+    def _check_endpoints(cls, endpoints: list[str], info: ValidationInfo) -> list[str]:
+        insecure = bool(info.data.get("insecure", False))
+        for index, endpoint in enumerate(endpoints):
+            try:
+                check_endpoint(f"endpoint {index}", endpoint, insecure=insecure)
+            except ValueError as exc:
+                raise ValueError(str(exc).split(": ", 1)[1]) from None
+        return endpoints
 
     def _settings(self) -> list[tuple[str, str, Any]]:
         """(model field, Zenoh key path, JSON value) for every setting to apply."""
@@ -166,14 +276,36 @@ class ZenohConfig(BaseModel):
             auth = "transport/auth/usrpwd"
             if self.usrpwd.user is not None:
                 out.append(("usrpwd", f"{auth}/user", self.usrpwd.user))
-            if self.usrpwd.password is not None:
-                out.append(("usrpwd", f"{auth}/password", self.usrpwd.password.get_secret_value()))
+            password = self.usrpwd.read_password()
+            if password is not None:
+                out.append(("usrpwd", f"{auth}/password", password))
             if self.usrpwd.dictionary_file_path is not None:
                 out.append(
                     ("usrpwd", f"{auth}/dictionary_file", str(self.usrpwd.dictionary_file_path))
                 )
+        if self.acl_file_path is not None:
+            out.append(("acl_file_path", "access_control", self._read_acl()))
         out += [("overrides", path, value) for path, value in self.overrides.items()]
         return out
+
+    def _read_acl(self) -> Any:
+        assert self.acl_file_path is not None
+        path = self.acl_file_path
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ZenohConfigError(f"acl_file_path={str(path)!r}: cannot read: {exc}") from exc
+        body = "\n".join(line for line in text.splitlines() if not line.lstrip().startswith("//"))
+        try:
+            acl = json.loads(body)
+        except ValueError as exc:
+            raise ZenohConfigError(f"acl_file_path={str(path)!r}: not JSON: {exc}") from exc
+        if not isinstance(acl, dict) or acl.get("enabled") is not True:
+            raise ZenohConfigError(
+                f"acl_file_path={str(path)!r}: expected an access_control object with "
+                '"enabled": true'
+            )
+        return acl
 
     def to_zenoh_config(self) -> zenoh.Config:
         """Build the ``zenoh.Config``; raise :class:`ZenohConfigError` naming a refused key."""
@@ -196,7 +328,22 @@ class ZenohConfig(BaseModel):
                 raise ZenohConfigError(
                     f"{field}: Zenoh refused {path}={shown}: {exc}"
                 ) from exc
+        for path in ("listen/endpoints", "connect/endpoints"):
+            for endpoint in _endpoints_of(cfg, path):
+                try:
+                    check_endpoint(path, endpoint, insecure=self.insecure)
+                except ValueError as exc:
+                    raise ZenohConfigError(str(exc)) from exc
         return cfg
+
+
+def _endpoints_of(cfg: zenoh.Config, path: str) -> list[str]:
+    """The endpoints at ``path`` of a built config in effect for its mode (list or per mode)."""
+    value = json.loads(cfg.get_json(path))
+    if isinstance(value, dict):
+        mode = json.loads(cfg.get_json("mode")) or "peer"
+        value = value.get(mode)
+    return list(value or [])
 
 
 class SigningConfig(BaseModel):

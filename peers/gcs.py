@@ -1,14 +1,17 @@
 """The ground station side: :class:`GcsClient` and the ``mapof-gcs`` command line.
 
-``GcsClient`` opens its own Zenoh session, holds a GCS liveliness token (so drones know a GCS is
-present while e.g. ``mapof-gcs status`` runs), follows every drone's state and presence, and
-sends signed commands, waiting for each target's ack with a timeout.
+``GcsClient`` opens its own Zenoh session, follows every drone's state, status and presence, and
+sends signed commands, waiting for each target's ack with a timeout. A *supervising* client
+(``mapof-gcs status`` without ``--once``, the demo, a web view) holds the GCS liveliness token
+that arms the drones' GCS-loss failsafe; one-shot commands (``mapof-gcs start``, ``hold``, ...,
+``status --once``) hold none, so they neither arm nor trip it (docs/service.md).
 
 Command line (see ``mapof-gcs --help``)::
 
     mapof-gcs [--config gcs.yaml | --fleet F --connect tcp/10.0.0.1:7447 --key gcs.key ...] VERB
     VERB: status | start [--goal LAT LON ALT] | abort | hold | resume | land | rtl
-          | goal LAT LON ALT | obstacles FILE | make-certs DIR --gcs ID --drones ID,ID
+          | goal LAT LON ALT | obstacles FILE | forget-peer ID
+          | make-certs DIR --gcs ID --drones ID,ID
 
 Every command prints who accepted, who refused (with the reason) and who did not answer, and
 exits 0 only if every target accepted. A one-shot command first waits for the drones it
@@ -50,6 +53,7 @@ from peers.wire import (
     MissionState,
     ObstacleMap,
     UavState,
+    UavStatus,
 )
 
 _log = logging.getLogger(__name__)
@@ -89,10 +93,17 @@ class CommandResult:
         return self.outcome is CommandOutcome.ACCEPTED
 
 
+#: Largest state / status payload the GCS decodes, bytes (checked before any copy).
+MAX_STATE_BYTES = 4096
+MAX_STATUS_BYTES = 65536
+
+
 class GcsClient:
     """A GCS session: fleet states, presence, signed commands (async context manager).
 
     ``signer=None`` sends unsigned commands (only drones in insecure mode accept them).
+    ``supervising`` (default) holds the GCS liveliness token the drones' GCS-loss failsafe keys
+    on; one-shot tools pass ``False``.
     """
 
     def __init__(
@@ -107,9 +118,11 @@ class GcsClient:
         forget_after_s: float = 30.0,
         open_timeout_s: float = 30.0,
         close_timeout_s: float = 3.0,
+        supervising: bool = True,
     ) -> None:
         self.fleet = keys.validate_id("fleet", fleet)
         self.gcs_id = keys.validate_id("gcs_id", gcs_id)
+        self.supervising = supervising
         self.zenoh_config = zenoh
         self.signer = signer
         self._wall_clock = wall_clock
@@ -125,7 +138,13 @@ class GcsClient:
         self.alive_uavs: set[str] = set()
         """Drones whose liveliness token is currently present."""
         self._alive_changed: asyncio.Event | None = None
-        self.counters: dict[str, int] = {"state_invalid": 0, "ack_invalid": 0, "ack_valid": 0}
+        self.counters: dict[str, int] = {
+            "state_invalid": 0, "state_oversized": 0, "ack_invalid": 0, "ack_valid": 0,
+            "status_valid": 0, "status_invalid": 0, "status_oversized": 0,
+        }
+        self.statuses: dict[str, UavStatus] = {}
+        """The latest display-only status of each drone."""
+        self._alarmed: set[str] = set()
 
     @property
     def session(self) -> zn.Session:
@@ -146,7 +165,18 @@ class GcsClient:
         )
 
         def on_state(sample: zn.Sample) -> None:  # Zenoh thread
+            if len(sample.payload) > MAX_STATE_BYTES:  # before any copy or decoding
+                self.counters["state_oversized"] += 1
+                return
             inbox.push((str(sample.key_expr), sample.payload.to_bytes(), time.monotonic()))
+
+        def on_status(sample: zn.Sample) -> None:  # Zenoh thread; <= 2 Hz per drone
+            if len(sample.payload) > MAX_STATUS_BYTES:
+                self.counters["status_oversized"] += 1
+                return
+            item = (str(sample.key_expr), sample.payload.to_bytes())
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(self.handle_status, *item)
 
         def on_alive(sample: zn.Sample) -> None:  # Zenoh thread
             item = (str(sample.key_expr), sample.kind == zn.SampleKind.PUT)
@@ -156,11 +186,15 @@ class GcsClient:
         try:
             self._declared = [
                 session.declare_subscriber(keys.all_uav_states(self.fleet), on_state),
+                session.declare_subscriber(keys.all_uav_statuses(self.fleet), on_status),
                 session.liveliness().declare_subscriber(
                     keys.all_uavs_alive(self.fleet), on_alive, history=True
                 ),
-                session.liveliness().declare_token(keys.gcs_alive(self.fleet, self.gcs_id)),
             ]
+            if self.supervising:
+                self._declared.append(
+                    session.liveliness().declare_token(keys.gcs_alive(self.fleet, self.gcs_id))
+                )
         except BaseException:
             await close_session(session, timeout_s=self._close_timeout_s)
             raise
@@ -247,6 +281,44 @@ class GcsClient:
             return False
         return self.peer_table.update(state, received_at_s)
 
+    def handle_status(self, key: str, payload: bytes) -> bool:
+        """Decode one status sample (loop thread); ``False`` (counted) if dropped."""
+        try:
+            status = UavStatus.model_validate_json(payload)
+        except Exception as exc:  # ValidationError, or anything a hostile payload triggers
+            self.counters["status_invalid"] += 1
+            _log.debug("invalid status on %s: %s", key, exc)
+            return False
+        if keys.parse_uav_key(self.fleet, key, "status") != status.uav_id:
+            self.counters["status_invalid"] += 1
+            return False
+        self.counters["status_valid"] += 1
+        self.statuses[status.uav_id] = status
+        return True
+
+    def orphan_alarms(self) -> list[str]:
+        """One alarm line per airborne orphan (a drone whose service went silent in the air).
+
+        Each new orphan is also logged once as an error.
+        """
+        alarms = []
+        orphans = set()
+        for entry in self.entries():
+            if not entry.orphan:
+                continue
+            orphans.add(entry.uav_id)
+            alarm = (
+                f"ALARM: {entry.uav_id} is an airborne orphan: last state "
+                f"{entry.state.state.value} {entry.age_s:.0f} s ago "
+                f"({'token lost' if entry.lost else 'silent'}); the drones keep avoiding it "
+                f"(mapof-gcs forget-peer {entry.uav_id} once it is down)"
+            )
+            alarms.append(alarm)
+            if entry.uav_id not in self._alarmed:
+                _log.error("%s", alarm)
+        self._alarmed = orphans
+        return alarms
+
     # ------------------------------------------------------------------ reading
 
     async def states(self) -> list[UavState]:
@@ -284,6 +356,7 @@ class GcsClient:
         *,
         goal: GeoGoal | None = None,
         obstacles: Sequence[GeoObstacle] | None = None,
+        peer_id: str | None = None,
     ) -> MissionCommand:
         """A new command (unique id, next counter, signed when a signer is set)."""
         target_list: Literal["all"] | list[str] = (
@@ -296,7 +369,8 @@ class GcsClient:
             command_id=uuid.uuid4().hex,
             fleet=self.fleet,
             issued_at_s=self._wall_clock(),
-            issuer=self.gcs_id,
+            # The drones check it against the key's identity (its fingerprint).
+            issuer=self.signer.fingerprint if self.signer is not None else self.gcs_id,
             counter=counter,
             targets=target_list,
             verb=verb,
@@ -304,6 +378,7 @@ class GcsClient:
             goal_lon_deg=goal.lon_deg if goal else None,
             goal_alt_rel_m=goal.alt_rel_m if goal else None,
             obstacles=list(obstacles) if obstacles is not None else None,
+            peer_id=peer_id,
         )
         return self.signer.sign(command) if self.signer is not None else command
 
@@ -314,6 +389,7 @@ class GcsClient:
         *,
         goal: GeoGoal | None = None,
         obstacles: Sequence[GeoObstacle] | None = None,
+        peer_id: str | None = None,
         timeout_s: float = 3.0,
         expected: Iterable[str] = (),
     ) -> list[CommandResult]:
@@ -322,7 +398,9 @@ class GcsClient:
         ``expected``: drones that must answer a command to ``"all"`` (reported as no answer
         when they do not), besides those alive now.
         """
-        command = self.build_command(verb, targets, goal=goal, obstacles=obstacles)
+        command = self.build_command(
+            verb, targets, goal=goal, obstacles=obstacles, peer_id=peer_id
+        )
         results = await self.send_command(command, timeout_s=timeout_s, expected=expected)
         if verb is CommandVerb.SET_OBSTACLES and obstacles is not None and any(
             result.accepted for result in results
@@ -499,6 +577,7 @@ _VERBS: dict[str, CommandVerb] = {
     "rtl": CommandVerb.RTL,
     "goal": CommandVerb.SET_GOAL,
     "obstacles": CommandVerb.SET_OBSTACLES,
+    "forget-peer": CommandVerb.FORGET_PEER,
 }
 
 
@@ -519,6 +598,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--counter-file", type=Path, help="file persisting the command counter")
     parser.add_argument("--insecure", action="store_true",
                         help="send UNSIGNED commands (drones in insecure bench mode only)")
+    parser.add_argument("--insecure-transport", action="store_true",
+                        help="allow plain tcp/udp to other hosts (bench networks only)")
     parser.add_argument("--targets", default="all",
                         help='comma-separated drone ids, or "all" (default)')
     parser.add_argument("--timeout-s", type=float, default=3.0,
@@ -551,6 +632,11 @@ def build_parser() -> argparse.ArgumentParser:
     obstacles = sub.add_parser("obstacles", help="set the static obstacles from a YAML/JSON file")
     obstacles.add_argument("file", type=Path,
                            help="list of {lat_deg, lon_deg, radius_m} (or {obstacles: [...]})")
+    forget = sub.add_parser(
+        "forget-peer",
+        help="tell every drone to stop avoiding an orphan (a drone known to be on the ground)",
+    )
+    forget.add_argument("peer_id", help="the orphan drone's id")
     certs = sub.add_parser("make-certs", help="generate a fleet CA, certificates and keys")
     from peers import certs as certs_module
 
@@ -561,15 +647,9 @@ def build_parser() -> argparse.ArgumentParser:
 def _load_settings(args: argparse.Namespace) -> GcsSettings:
     data: dict[str, Any] = {}
     if args.config is not None:
-        import yaml
+        from mapof_service.validation import read_yaml_mapping
 
-        try:
-            loaded = yaml.safe_load(args.config.read_text())
-        except (OSError, yaml.YAMLError) as exc:
-            raise ValueError(f"--config {str(args.config)!r}: {exc}") from exc
-        if not isinstance(loaded, dict):
-            raise ValueError(f"--config {str(args.config)!r}: expected a mapping")
-        data = loaded
+        data = read_yaml_mapping(args.config)  # InputFileError (a ValueError) names the file
     if args.fleet:
         data["fleet"] = args.fleet
     if args.gcs_id:
@@ -584,6 +664,8 @@ def _load_settings(args: argparse.Namespace) -> GcsSettings:
         zenoh_data["listen_endpoints"] = args.listen
     if args.mode:
         zenoh_data["mode"] = args.mode
+    if args.insecure_transport:
+        zenoh_data["insecure"] = True
     data["zenoh"] = zenoh_data
     if args.key:
         data["signing_key_path"] = args.key
@@ -600,7 +682,9 @@ def _load_settings(args: argparse.Namespace) -> GcsSettings:
     return GcsSettings.model_validate(data)
 
 
-def _make_client(settings: GcsSettings, *, needs_signer: bool) -> GcsClient:
+def _make_client(
+    settings: GcsSettings, *, needs_signer: bool, supervising: bool = False
+) -> GcsClient:
     signer = None
     if not needs_signer:
         pass
@@ -612,16 +696,16 @@ def _make_client(settings: GcsSettings, *, needs_signer: bool) -> GcsClient:
         counter_path = settings.counter_path or settings.signing_key_path.with_suffix(".counter")
         signer = CommandSigner(load_private_key(settings.signing_key_path),
                                counter_path=counter_path)
-    return GcsClient(settings.zenoh, fleet=settings.fleet, gcs_id=settings.gcs_id, signer=signer)
+    return GcsClient(
+        settings.zenoh, fleet=settings.fleet, gcs_id=settings.gcs_id, signer=signer,
+        supervising=supervising,
+    )
 
 
 def _load_obstacles(path: Path) -> list[GeoObstacle]:
-    import yaml
+    from mapof_service.validation import read_yaml_document
 
-    try:
-        loaded = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f"obstacles file {str(path)!r}: {exc}") from exc
+    loaded = read_yaml_document(path)  # InputFileError (a ValueError) names the file
     if isinstance(loaded, dict) and "obstacles" in loaded:
         loaded = loaded["obstacles"]
     if not isinstance(loaded, list):
@@ -654,8 +738,41 @@ def nearest_neighbour_m(entries: Sequence[PeerEntry]) -> dict[str, float]:
     return out
 
 
-def format_status(entries: Sequence[PeerEntry], alive: set[str]) -> str:
-    """The status table as text."""
+#: Bus counters shown per drone by ``mapof-gcs status`` (the rest are in the health file).
+_SHOWN_COUNTERS = (
+    ("state_received", "rx"), ("table_accepted", "ok"), ("state_invalid", "invalid"),
+    ("state_oversized", "oversized"), ("state_key_mismatch", "key_mismatch"),
+    ("table_boot_unproven", "boot_unproven"), ("state_queue_dropped", "queue_dropped"),
+    ("cmd_received", "cmd_rx"), ("cmd_accepted", "cmd_ok"), ("cmd_rejected", "cmd_rejected"),
+)
+
+
+def format_counters(statuses: dict[str, UavStatus]) -> list[str]:
+    """One line of bus counters (received, accepted, each refusal) per drone with a status."""
+    lines = []
+    for uav_id in sorted(statuses):
+        status = statuses[uav_id]
+        shown = " ".join(
+            f"{label}={status.counters[name]}"
+            for name, label in _SHOWN_COUNTERS
+            if status.counters.get(name) or name in ("state_received", "table_accepted")
+        )
+        refusals = sum(
+            value for name, value in status.counters.items() if name.startswith("cmd_rejected_")
+        )
+        lines.append(f"{uav_id:<12}bus {shown}" + (f" (cmd refusals {refusals})" if refusals
+                                                     else ""))
+        lines += [f"{uav_id:<12}alert: {alert}" for alert in status.alerts]
+    return lines
+
+
+def format_status(
+    entries: Sequence[PeerEntry],
+    alive: set[str],
+    statuses: dict[str, UavStatus] | None = None,
+    alarms: Sequence[str] = (),
+) -> str:
+    """The status table as text (then the alarms and each drone's bus counters)."""
     nearest = nearest_neighbour_m(entries)
     header = (
         f"{'id':<12}{'state':<12}{'lat_deg':>12}{'lon_deg':>12}{'alt_rel_m':>10}"
@@ -669,6 +786,10 @@ def format_status(entries: Sequence[PeerEntry], alive: set[str]) -> str:
         link = "lost" if entry.lost else ("stale" if entry.stale else "ok")
         if entry.uav_id not in alive and not entry.lost:
             link += " (no token)"
+        if entry.orphan:
+            link += " ORPHAN"
+        if entry.unparsable:
+            link += " UNPARSABLE"
         lines.append(
             f"{entry.uav_id:<12}{state.state.value:<12}{state.lat_deg:>12.6f}"
             f"{state.lon_deg:>12.6f}{state.alt_rel_m:>10.1f}{entry.age_s:>8.2f}{battery:>8}"
@@ -679,6 +800,8 @@ def format_status(entries: Sequence[PeerEntry], alive: set[str]) -> str:
         lines.append(f"{uav_id:<12}{'(alive, no state yet)'}")
     if len(lines) == 1:
         lines.append("(no drones seen)")
+    lines += list(alarms)
+    lines += format_counters(statuses or {})
     return "\n".join(lines)
 
 
@@ -728,13 +851,15 @@ async def _run_status(
             client, settings, "all", with_state=True, discovery_s=args.wait_s
         )
         await client.alive_snapshot()
-        print(format_status(client.entries(), client.alive_uavs), flush=True)
+        print(format_status(client.entries(), client.alive_uavs, client.statuses,
+                            client.orphan_alarms()), flush=True)
         if missing:
             print(f"not seen: {', '.join(sorted(missing))}", flush=True)
             return 1
         return 0
     while True:
-        table = format_status(client.entries(), client.alive_uavs)
+        table = format_status(client.entries(), client.alive_uavs, client.statuses,
+                              client.orphan_alarms())
         stamp = time.strftime("%H:%M:%S")
         sys.stdout.write(f"\x1b[H\x1b[2J{client.fleet} @ {stamp} (Ctrl-C to quit)\n{table}\n")
         sys.stdout.flush()
@@ -758,7 +883,12 @@ async def _run_async(args: argparse.Namespace, settings: GcsSettings) -> int:
     targets: Literal["all"] | list[str] = (
         "all" if args.targets == "all" else [t for t in args.targets.split(",") if t]
     )
-    async with _make_client(settings, needs_signer=args.verb != "status") as client:
+    # Only a running `status` supervises: one-shot commands hold no GCS token, so they
+    # neither arm nor trip the drones' GCS-loss failsafe.
+    supervising = args.verb == "status" and not args.once
+    async with _make_client(
+        settings, needs_signer=args.verb != "status", supervising=supervising
+    ) as client:
         if args.verb == "status":
             return await _run_status(client, settings, args)
         await wait_for_fleet(client, settings, targets)
@@ -767,6 +897,7 @@ async def _run_async(args: argparse.Namespace, settings: GcsSettings) -> int:
             targets,
             goal=goal,
             obstacles=obstacles,
+            peer_id=getattr(args, "peer_id", None),
             timeout_s=args.timeout_s,
             expected=settings.expect,
         )

@@ -4,10 +4,11 @@ Layout (``<fleet>``, ``<id>`` and ``<gcs id>`` are single key chunks matching
 :data:`peers.wire.ID_PATTERN`)::
 
     mapof/<fleet>/uav/<id>/state        put       UavState JSON (drone -> everyone)
+    mapof/<fleet>/uav/<id>/status       put       UavStatus JSON, <= 2 Hz (display only)
     mapof/<fleet>/uav/<id>/cmd          queryable MissionCommand query -> CommandAck reply
     mapof/<fleet>/obstacles             put       ObstacleMap JSON (GCS -> everyone, informational)
     mapof/<fleet>/alive/<id>            liveliness token of a drone
-    mapof/<fleet>/alive/gcs/<gcs id>    liveliness token of a GCS process
+    mapof/<fleet>/alive/gcs/<gcs id>    liveliness token of a *supervising* GCS process
 
 ``gcs`` is reserved and cannot be a drone id, so ``alive/<id>`` and ``alive/gcs/<gcs id>`` never
 collide (they also differ in chunk count).
@@ -55,6 +56,16 @@ def validate_uav_id(value: str, field: str = "uav_id") -> str:
 def uav_state(fleet: str, uav_id: str) -> str:
     """Key a drone publishes its :class:`~peers.wire.UavState` on."""
     return f"{ROOT}/{validate_id('fleet', fleet)}/uav/{validate_uav_id(uav_id)}/state"
+
+
+def uav_status(fleet: str, uav_id: str) -> str:
+    """Key a drone publishes its display-only :class:`~peers.wire.UavStatus` on."""
+    return f"{ROOT}/{validate_id('fleet', fleet)}/uav/{validate_uav_id(uav_id)}/status"
+
+
+def all_uav_statuses(fleet: str) -> str:
+    """Key expression matching every drone's status in ``fleet``."""
+    return f"{ROOT}/{validate_id('fleet', fleet)}/uav/*/status"
 
 
 def all_uav_states(fleet: str) -> str:
@@ -118,7 +129,9 @@ def parse_alive(fleet: str, key: str) -> AliveKey | None:
     return None
 
 
-def parse_uav_key(fleet: str, key: str, leaf: Literal["state", "cmd"]) -> str | None:
+def parse_uav_key(
+    fleet: str, key: str, leaf: Literal["state", "cmd", "status"]
+) -> str | None:
     """Return the drone id of ``mapof/<fleet>/uav/<id>/<leaf>``, ``None`` if ``key`` is not one."""
     parts = key.split("/")
     if len(parts) != 5 or parts[:3] != [ROOT, fleet, "uav"] or parts[4] != leaf:

@@ -7,11 +7,30 @@ than the last accepted one (duplicates and out-of-order messages are dropped and
 ``boot_id`` is a sender restart: accepted, counted, and the old boot id is retired so a late
 message from the previous process cannot overwrite the new one.
 
+Restart evidence: a state with a *new* ``boot_id`` is accepted only when the peer's liveliness
+token went away since the current boot was adopted (:meth:`PeerTable.mark_lost`): a real restart
+closes the old Zenoh session, whose token Zenoh deletes (FIN: ~3 ms; power loss: the lease). A
+forged state with a made-up boot id while the real peer's token stays is dropped
+(``boot_unproven``), so it can neither retire the real boot nor move the obstacle.
+
 Staleness ("never fly blind toward a vanished peer"): ages are ``now_s - received_at_s`` on the
 *receiver's* monotonic clock (sender stamps are never compared across hosts). A peer older than
 ``stale_after_s`` (or lost: its liveliness token went away) stays an obstacle at its last position
-with its radius grown by ``max_speed_m_s * age_s`` -- the farthest it can have moved since -- until
-``forget_after_s``, when it is removed.
+with its radius grown by ``speed x age_s`` -- the farthest it can have moved since -- where speed
+is the larger of the fleet's configured ``fleet_max_speed_m_s`` and the speed the peer claimed
+(a forger or a bug claiming 0 cannot shrink it), until ``forget_after_s``, when it is removed.
+
+Orphans (a drone whose service died in the air): a stale peer whose last state was airborne
+(:data:`AIRBORNE_STATES`) is never forgotten. If that state was one in which its own service flew
+it in GUIDED (:data:`HOVER_ON_LOSS_STATES`), the FCU stops it within the documented post-loss
+travel (velocity targets expire after GUID_TIMEOUT, a position target is at most one look-ahead
+ahead), so its radius grows only up to ``radius_m + post_loss_travel_m``. Only a state saying it
+landed (or any state that is not airborne) or :meth:`PeerTable.forget` (the signed ``forget_peer``
+command) clears it.
+
+Unparsable states (e.g. a newer schema): :meth:`PeerTable.mark_unparsable` keeps the last known
+position an obstacle (stale, growing), and the peer is not forgotten while such states keep
+arriving; the entry says ``unparsable`` so the service and the GCS can alert.
 
 Lost is cleared by the peer's liveliness token coming back (:meth:`PeerTable.mark_alive`), by a
 sender restart (a new ``boot_id``), or by a state of the same boot received more than
@@ -26,9 +45,20 @@ import logging
 from collections import Counter, deque
 from dataclasses import dataclass, field
 
-from peers.wire import UavState
+from peers.wire import MissionState, UavState
 
 _log = logging.getLogger(__name__)
+
+#: Mission states in which a drone may be flying (a peer lost in one of them is an orphan).
+AIRBORNE_STATES = frozenset({
+    MissionState.TAKEOFF, MissionState.AVOIDING, MissionState.ARRIVED, MissionState.HOLDING,
+    MissionState.LANDING, MissionState.RETURNING, MissionState.STOOD_DOWN, MissionState.FAILSAFE,
+})
+#: Airborne states in which the peer's own service flies it in GUIDED (or holds it): when the
+#: service dies the FCU stops it within the post-loss travel (docs/service.md).
+HOVER_ON_LOSS_STATES = frozenset({
+    MissionState.TAKEOFF, MissionState.AVOIDING, MissionState.ARRIVED, MissionState.HOLDING,
+})
 
 #: Retired boot ids remembered per peer.
 _RETIRED_BOOTS_KEPT = 8
@@ -49,7 +79,14 @@ class PeerEntry:
     """Its liveliness token was deleted (cleared when the token returns, the sender restarts, or
     it keeps publishing past the trailing-state window)."""
     obstacle_radius_m: float
-    """Radius to avoid around the last position: own radius, + max speed x age if stale."""
+    """Radius to avoid around the last position: own radius, + max speed x age if stale (capped
+    at the post-loss travel for an orphan that hovers)."""
+    orphan: bool = False
+    """Stale (or lost) while its last state was airborne: kept until it reports landed or a
+    ``forget_peer`` command clears it."""
+    unparsable: bool = False
+    """States arrive for it that this drone cannot parse (newer schema?): position is the last
+    known one."""
 
     @property
     def uav_id(self) -> str:
@@ -63,6 +100,9 @@ class _Peer:
     received_at_s: float
     lost: bool = False
     lost_at_s: float = 0.0
+    token_gone: bool = False
+    """A liveliness DELETE was seen since the current boot was adopted (restart evidence)."""
+    unparsable_at_s: float | None = None
     retired_boots: deque[str] = field(default_factory=lambda: deque(maxlen=_RETIRED_BOOTS_KEPT))
 
 
@@ -84,6 +124,10 @@ class PeerTable:
         "found",
         "state_while_lost",
         "forgotten",
+        "forgotten_by_command",
+        "boot_unproven",
+        "unparsable",
+        "unparsable_unknown",
     )
 
     #: After a liveliness DELETE, states of the same boot received within this window are taken
@@ -97,6 +141,8 @@ class PeerTable:
         *,
         stale_after_s: float = 0.5,
         forget_after_s: float = 10.0,
+        fleet_max_speed_m_s: float = 0.0,
+        post_loss_travel_m: float = 10.0,
     ) -> None:
         if not stale_after_s > 0.0:
             raise ValueError(f"stale_after_s={stale_after_s!r} must be > 0")
@@ -104,8 +150,17 @@ class PeerTable:
             raise ValueError(
                 f"forget_after_s={forget_after_s!r} must be > stale_after_s={stale_after_s!r}"
             )
+        if not fleet_max_speed_m_s >= 0.0:
+            raise ValueError(f"fleet_max_speed_m_s={fleet_max_speed_m_s!r} must be >= 0")
+        if not post_loss_travel_m >= 0.0:
+            raise ValueError(f"post_loss_travel_m={post_loss_travel_m!r} must be >= 0")
         self.fleet = fleet
         self.self_id = self_id
+        self.fleet_max_speed_m_s = fleet_max_speed_m_s
+        """Largest speed any drone of the fleet is configured for, m/s (grows stale radii)."""
+        self.post_loss_travel_m = post_loss_travel_m
+        """Farthest a hovering orphan can have moved after its service died, m."""
+        self._last_unproven_log_s: dict[str, float] = {}
         self.stale_after_s = stale_after_s
         self.forget_after_s = forget_after_s
         self._peers: dict[str, _Peer] = {}
@@ -140,6 +195,10 @@ class PeerTable:
         if state.boot_id != peer.state.boot_id:
             if state.boot_id in peer.retired_boots:
                 return self._drop("retired_boot", state)
+            if not peer.token_gone:
+                self._warn_unproven(state, received_at_s)
+                return self._drop("boot_unproven", state)
+            peer.token_gone = False
             peer.retired_boots.append(peer.state.boot_id)
             self._counters["restart"] += 1
             _log.info(
@@ -162,6 +221,16 @@ class PeerTable:
         self._counters["accepted"] += 1
         return True
 
+    def _warn_unproven(self, state: UavState, now_s: float) -> None:
+        last = self._last_unproven_log_s.get(state.uav_id)
+        if last is None or now_s - last >= 5.0:
+            self._last_unproven_log_s[state.uav_id] = now_s
+            _log.warning(
+                "state for %s with a new boot %s while its liveliness token never went away: "
+                "dropped (forged or a restart without evidence; counted as boot_unproven)",
+                state.uav_id, state.boot_id,
+            )
+
     def _found(self, peer: _Peer, uav_id: str, why: str) -> None:
         peer.lost = False
         self._counters["found"] += 1
@@ -177,6 +246,7 @@ class PeerTable:
         if peer is None:
             self._counters["lost_unknown"] += 1
             return
+        peer.token_gone = True
         if not peer.lost:
             peer.lost = True
             peer.lost_at_s = now_s
@@ -189,13 +259,47 @@ class PeerTable:
         if peer is not None and peer.lost:
             self._found(peer, uav_id, "liveliness token present")
 
+    def mark_unparsable(self, uav_id: str, now_s: float) -> bool:
+        """A state for ``uav_id`` arrived that could not be parsed; ``False`` if it is unknown.
+
+        The last known position stays (stale, growing) and the peer is not forgotten while such
+        states keep arriving.
+        """
+        peer = self._peers.get(uav_id)
+        if peer is None:
+            self._counters["unparsable_unknown"] += 1
+            return False
+        self._counters["unparsable"] += 1
+        peer.unparsable_at_s = now_s
+        return True
+
+    def forget(self, uav_id: str) -> bool:
+        """Remove ``uav_id`` now (the signed ``forget_peer`` command); ``False`` if unknown."""
+        if self._peers.pop(uav_id, None) is None:
+            return False
+        self._counters["forgotten_by_command"] += 1
+        _log.warning("peer %s forgotten by command", uav_id)
+        return True
+
+    def _is_orphan(self, peer: _Peer, now_s: float) -> bool:
+        stale = peer.lost or now_s - peer.received_at_s > self.stale_after_s
+        return stale and peer.state.state in AIRBORNE_STATES
+
+    def _unparsable(self, peer: _Peer) -> bool:
+        return peer.unparsable_at_s is not None and peer.unparsable_at_s >= peer.received_at_s
+
+    def _expired(self, peer: _Peer, now_s: float) -> bool:
+        if now_s - peer.received_at_s <= self.forget_after_s or self._is_orphan(peer, now_s):
+            return False
+        return not (
+            self._unparsable(peer)
+            and peer.unparsable_at_s is not None
+            and now_s - peer.unparsable_at_s <= self.forget_after_s
+        )
+
     def forget_expired(self, now_s: float) -> list[str]:
-        """Remove peers older than ``forget_after_s``; return their ids."""
-        gone = [
-            uav_id
-            for uav_id, peer in self._peers.items()
-            if now_s - peer.received_at_s > self.forget_after_s
-        ]
+        """Remove peers older than ``forget_after_s`` (never an orphan); return their ids."""
+        gone = [uav_id for uav_id, peer in self._peers.items() if self._expired(peer, now_s)]
         for uav_id in gone:
             del self._peers[uav_id]
             self._counters["forgotten"] += 1
@@ -210,10 +314,19 @@ class PeerTable:
             peer = self._peers[uav_id]
             age_s = max(0.0, now_s - peer.received_at_s)
             stale = peer.lost or age_s > self.stale_after_s
+            orphan = self._is_orphan(peer, now_s)
             radius_m = peer.state.radius_m
             if stale:
-                radius_m += peer.state.max_speed_m_s * age_s
-            out.append(PeerEntry(peer.state, peer.received_at_s, age_s, stale, peer.lost, radius_m))
+                travel_m = max(peer.state.max_speed_m_s, self.fleet_max_speed_m_s) * age_s
+                if orphan and peer.state.state in HOVER_ON_LOSS_STATES:
+                    travel_m = min(travel_m, self.post_loss_travel_m)
+                radius_m += travel_m
+            out.append(
+                PeerEntry(
+                    peer.state, peer.received_at_s, age_s, stale, peer.lost, radius_m,
+                    orphan=orphan, unparsable=self._unparsable(peer),
+                )
+            )
         return out
 
     def get(self, uav_id: str, now_s: float) -> PeerEntry | None:

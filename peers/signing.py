@@ -51,6 +51,7 @@ class RejectReason(enum.StrEnum):
     EXPIRED = "expired"
     FUTURE = "future"
     REPLAY = "replay"
+    WRONG_ISSUER = "wrong_issuer"
     WRONG_FLEET = "wrong_fleet"
     NOT_TARGETED = "not_targeted"
     COUNTER_STORE_ERROR = "counter_store_error"
@@ -280,6 +281,20 @@ class CommandVerifier:
             raise CommandRejected(
                 RejectReason.BAD_SIGNATURE, "signature does not verify with the GCS key"
             ) from exc
+
+    def check_issuer(self, command: MissionCommand) -> None:
+        """Raise unless ``issuer`` names the signing identity (the GCS key's fingerprint).
+
+        The signature proves who holds the key, so that is the only identity a command can
+        claim; an ``issuer`` naming anything else would be a label nobody checked. No-op when
+        insecure.
+        """
+        if self._public_key is None or command.issuer == self.fingerprint:
+            return
+        raise CommandRejected(
+            RejectReason.WRONG_ISSUER,
+            f"issuer={command.issuer!r} is not the signing key's identity {self.fingerprint!r}",
+        )
 
     def check_time(self, command: MissionCommand) -> None:
         """Raise unless ``issued_at_s`` is within [now - age - skew, now + skew]."""

@@ -104,6 +104,7 @@ class CommandVerb(enum.StrEnum):
     RTL = "rtl"
     SET_GOAL = "set_goal"
     SET_OBSTACLES = "set_obstacles"
+    FORGET_PEER = "forget_peer"
 
 
 class GeoObstacle(_WireModel):
@@ -160,6 +161,10 @@ class MissionCommand(_WireModel):
         max_length=MAX_OBSTACLES,
         description="Static obstacles (set_obstacles only; replaces the previous set).",
     )
+    peer_id: Identifier | None = Field(
+        default=None,
+        description="The drone to stop avoiding (forget_peer only): an orphan known to be down.",
+    )
     signature: str | None = Field(
         default=None,
         max_length=128,
@@ -180,6 +185,10 @@ class MissionCommand(_WireModel):
             raise ValueError("verb set_obstacles needs obstacles (an empty list clears them)")
         if self.obstacles is not None and self.verb is not CommandVerb.SET_OBSTACLES:
             raise ValueError(f"verb {self.verb.value} takes no obstacles")
+        if self.verb is CommandVerb.FORGET_PEER and self.peer_id is None:
+            raise ValueError("verb forget_peer needs peer_id")
+        if self.peer_id is not None and self.verb is not CommandVerb.FORGET_PEER:
+            raise ValueError(f"verb {self.verb.value} takes no peer_id")
         if isinstance(self.targets, list) and not self.targets:
             raise ValueError('targets must be "all" or a non-empty list of drone ids')
         return self
@@ -217,4 +226,57 @@ class ObstacleMap(_WireModel):
     command_id: str = Field(max_length=64, description="The set_obstacles command that set it.")
     obstacles: list[GeoObstacle] = Field(
         max_length=MAX_OBSTACLES, description="The static obstacles."
+    )
+
+
+#: Most counters one status message may carry (bounds a receiver's work).
+MAX_STATUS_COUNTERS = 256
+
+
+class LocalPoint(_WireModel):
+    """A point in the sender's local mission frame (x east, y north of its origin), m."""
+
+    x_m: FiniteFloat = Field(description="East of the sender's origin, m.")
+    y_m: FiniteFloat = Field(description="North of the sender's origin, m.")
+
+
+class UavStatus(_WireModel):
+    """Display-only data of one drone, on ``mapof/<fleet>/uav/<id>/status`` at most 2 Hz.
+
+    Nothing here is used for avoidance (that is :class:`UavState`, unchanged); a receiver that
+    cannot parse a status only loses a display.
+    """
+
+    schema_version: Literal[1] = Field(default=1, description="Status schema version.")
+    fleet: Identifier = Field(description="Fleet namespace the sender belongs to.")
+    uav_id: Identifier = Field(description="Sender's drone id (must match its key expression).")
+    boot_id: str = Field(
+        min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$",
+        description="The sender's boot id (the same as in its UavState).",
+    )
+    seq: int = Field(ge=0, description="Per-boot status sequence number.")
+    state: MissionState = Field(description="The mission service's state.")
+    region: int | None = Field(
+        default=None, ge=0, le=16, description="The MAPOF region the law is in (null: none)."
+    )
+    temporary_target: LocalPoint | None = Field(
+        default=None, description="The temporary target the law steers to, if any."
+    )
+    waypoint_index: int | None = Field(
+        default=None, ge=0, description="Index of the route waypoint being flown to."
+    )
+    waypoint_count: int | None = Field(default=None, ge=0, description="Waypoints in the route.")
+    goal_distance_m: FiniteFloat | None = Field(
+        default=None, ge=0.0, description="Horizontal distance to the goal, m."
+    )
+    orphans: list[Identifier] = Field(
+        default_factory=list, max_length=64,
+        description="Peers this drone keeps as airborne orphans (their service went silent).",
+    )
+    alerts: list[Annotated[str, Field(max_length=200)]] = Field(
+        default_factory=list, max_length=16, description="Current alerts, human-readable."
+    )
+    counters: dict[Identifier, Annotated[int, Field(ge=0)]] = Field(
+        default_factory=dict, max_length=MAX_STATUS_COUNTERS,
+        description="Bus counters: received, accepted and each refusal (see wire-protocol.md).",
     )

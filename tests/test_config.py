@@ -151,13 +151,6 @@ def test_check_config_speed_error_names_the_field(
     assert "  control.max_speed_m_s: " in capsys.readouterr().err
 
 
-def test_check_config_summary(capsys: pytest.CaptureFixture[str]) -> None:
-    """check-config on a valid file exits 0 with a summary."""
-    assert main(["check-config", str(CONFIGS / "uav1.yaml")]) == 0
-    out = capsys.readouterr().out
-    assert out.startswith("ok: field1/uav1") and "largest safe" in out
-
-
 def test_schema_is_json_schema(capsys: pytest.CaptureFixture[str]) -> None:
     """schema prints a JSON Schema naming every section."""
     assert main(["schema"]) == 0

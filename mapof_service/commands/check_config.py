@@ -56,25 +56,16 @@ def summary(config: ServiceConfig) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Exit 0 with a summary, 2 with every error."""
+    """Exit 0 with a summary (and notes), 2 with every error (the checks ``run`` makes)."""
     import sys
-    import warnings
 
-    from pydantic import ValidationError
+    from mapof_service.preflight import load_checked_config
 
-    from mapof_service.config import ConfigFileError, load_config
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            config = load_config(args.file)
-        except ConfigFileError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-        except ValidationError as exc:
-            print(format_errors(args.file, exc), file=sys.stderr)
-            return 2
-    print(summary(config))
-    for warning in caught:
-        print(f"  warning: {warning.message}")
+    checked = load_checked_config(args.file)
+    if checked.config is None:
+        print(checked.errors, file=sys.stderr)
+        return 2
+    print(summary(checked.config))
+    for note in checked.notes:
+        print(f"  note: {note}")
     return 0

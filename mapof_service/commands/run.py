@@ -20,22 +20,28 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Load the config (exit 2 on errors, printed like check-config) and run the service."""
     import asyncio
+    import logging
     import sys
 
-    from pydantic import ValidationError
-
-    from mapof_service.commands.check_config import format_errors
-    from mapof_service.config import ConfigFileError, load_config
     from mapof_service.logs import configure_logging
     from mapof_service.mission.runner import run_from_config
+    from mapof_service.preflight import load_checked_config
+    from peers.config import ZenohConfigError
+    from peers.keys import InvalidIdError
+    from peers.session import SessionOpenError
 
+    checked = load_checked_config(args.config)
+    if checked.config is None:
+        print(checked.errors, file=sys.stderr)
+        return 2
+    config = checked.config
+    configure_logging(args.log_level or config.log_level, with_time=args.log_time)
+    for note in checked.notes:
+        logging.getLogger("mapof_service.config").info("config note: %s", note)
     try:
-        config = load_config(args.config)
-    except ConfigFileError as exc:
+        return asyncio.run(run_from_config(config))
+    except (SessionOpenError, ZenohConfigError, InvalidIdError) as exc:
+        # The session could not be opened with this config (refused TLS material or
+        # credentials, an endpoint that cannot be bound): one line, no traceback.
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except ValidationError as exc:
-        print(format_errors(args.config, exc), file=sys.stderr)
-        return 2
-    configure_logging(args.log_level or config.log_level, with_time=args.log_time)
-    return asyncio.run(run_from_config(config))

@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import math
+from typing import Self
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+#: Most integration steps one run may take (t_max_s / dt_s): 2 000 000 steps is ~1 min of CPU
+#: here; more is a typo (dt_s 1e-9, t_max_s 1e12), not a simulation.
+MAX_SIMULATION_STEPS = 2_000_000
 
 
 class SecondOrderParams(BaseModel):
@@ -24,6 +29,16 @@ class SecondOrderParams(BaseModel):
         gt=0,
         description="Optional speed limit, m/s (real copters fly at 1-2 m/s); None = unlimited.",
     )
+
+    @model_validator(mode="after")
+    def _bounded_steps(self) -> Self:
+        steps = math.ceil(self.t_max_s / self.dt_s)
+        if steps > MAX_SIMULATION_STEPS:
+            raise ValueError(
+                f"t_max_s / dt_s = {self.t_max_s:g} / {self.dt_s:g} = {steps:.3g} steps, more "
+                f"than the limit of {MAX_SIMULATION_STEPS} steps: raise dt_s or lower t_max_s"
+            )
+        return self
 
 
 def second_order_step(

@@ -18,6 +18,7 @@ import contextlib
 import logging
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Final
 
@@ -57,6 +58,10 @@ class HealthRecord(BaseModel):
     )
     state: str = Field(min_length=1, description="The service's state name at the write.")
     tick: int = Field(ge=0, description="Control-loop ticks completed at the write.")
+    counters: dict[str, int] = Field(
+        default_factory=dict,
+        description="The fleet bus counters at the write (received, accepted, each refusal).",
+    )
 
 
 class HealthFile:
@@ -84,10 +89,13 @@ class HealthFile:
         #: Writes that failed.
         self.write_failure_count = 0
 
-    def update(self, state: str, tick: int) -> bool:
+    def update(
+        self, state: str, tick: int, counters: Callable[[], dict[str, int]] | None = None
+    ) -> bool:
         """Record that the loop is alive in ``state`` after ``tick`` ticks; True if written.
 
         Writes when the state changed or ``min_interval_s`` has passed since the last write.
+        ``counters`` (called only when a record is written) adds e.g. the bus counters.
         """
         now_s = time.monotonic()
         if (
@@ -103,6 +111,7 @@ class HealthFile:
                 wall_time_unix_s=time.time(),
                 state=state,
                 tick=tick,
+                counters=counters() if counters is not None else {},
             )
         )
 

@@ -10,8 +10,9 @@ import asyncio
 import contextlib
 import logging
 import signal
+from collections.abc import Callable
 
-from mapof_service.config import ServiceConfig
+from mapof_service.config import ServiceConfig, make_peer_table
 from mapof_service.logs import log_event
 from mapof_service.mission.health import HealthFile, default_health_path
 from mapof_service.mission.service import MissionService
@@ -20,7 +21,6 @@ from mapof_service.vehicle.clock import FcuWallClock
 from mapof_service.vehicle.protocol import Vehicle
 from mapof_service.vehicle.simulated import SimulatedPhysics, SimulatedVehicle
 from peers.bus import FleetBus
-from peers.peer_table import PeerTable
 
 _log = logging.getLogger(__name__)
 
@@ -31,6 +31,8 @@ class DeploymentHooks:
     def __init__(self, notifier: SystemdNotifier, health: HealthFile | None) -> None:
         self.notifier = notifier
         self.health = health
+        self.counters: Callable[[], dict[str, int]] | None = None
+        """Source of the counters the health file shows (the bus's, once it is open)."""
 
     def on_ready(self) -> None:
         """Tell systemd the service is up."""
@@ -40,7 +42,7 @@ class DeploymentHooks:
         """Feed the systemd watchdog and refresh the health file (both rate-limited)."""
         self.notifier.watchdog_if_due()
         if self.health is not None:
-            self.health.update(state, tick)
+            self.health.update(state, tick, self.counters)
 
     def on_transition(self, state: str, reason: str) -> None:
         """Show the state in ``systemctl status``."""
@@ -95,12 +97,7 @@ async def run_service(
     The bus is opened first (a failed Zenoh open is an error before anything flies) and closed
     last, after the service has published its final state.
     """
-    peer_table = PeerTable(
-        config.fleet,
-        config.uav_id,
-        stale_after_s=config.peer_stale_after_s,
-        forget_after_s=config.peer_forget_after_s,
-    )
+    peer_table = make_peer_table(config)
     # Command ages (the bus's checks and the service's stale-start check) on the FCU's GPS time
     # when the autopilot reports it: a Pi without RTC or NTP can be hours off after boot.
     wall_clock = FcuWallClock(vehicle.telemetry)
@@ -117,6 +114,8 @@ async def run_service(
         wall_clock=wall_clock,
     )
     async with bus:
+        if hooks is not None:
+            hooks.counters = lambda: bus.counters
         service.attach_bus(bus)
         if service_ready is not None and not service_ready.done():
             service_ready.set_result(service)

@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from mapof_service.config import ServiceConfig
+from mapof_service.config import ServiceConfig, make_peer_table
 from mapof_service.core.frames import LocalFrame, is_valid_fix
 from mapof_service.core.geometry import Obstacle, Vec2
 from mapof_service.core.law import LawResult
@@ -175,12 +175,7 @@ class MissionService:
         self.peer_table = (
             peer_table
             if peer_table is not None
-            else PeerTable(
-                config.fleet,
-                config.uav_id,
-                stale_after_s=config.peer_stale_after_s,
-                forget_after_s=config.peer_forget_after_s,
-            )
+            else make_peer_table(config)
         )
         self._clock = clock
         self._wall_clock = wall_clock

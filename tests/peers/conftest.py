@@ -92,10 +92,15 @@ async def open_drone(
 
 @contextlib.asynccontextmanager
 async def open_gcs(
-    connect_port: int, signer: CommandSigner | None, gcs_id: str = "gcs1"
+    connect_port: int,
+    signer: CommandSigner | None,
+    gcs_id: str = "gcs1",
+    *,
+    supervising: bool = True,
 ) -> AsyncIterator[GcsClient]:
     async with GcsClient(
-        loopback_zenoh_config(None, [connect_port]), fleet=FLEET, gcs_id=gcs_id, signer=signer
+        loopback_zenoh_config(None, [connect_port]), fleet=FLEET, gcs_id=gcs_id, signer=signer,
+        supervising=supervising,
     ) as client:
         yield client
 

@@ -10,7 +10,7 @@ import pytest
 import zenoh
 
 from peers.certs import acl_config
-from peers.config import ZenohConfig
+from peers.config import ZenohConfig, ZenohConfigError
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "zenoh"
 SESSION_CONFIGS = sorted(p for p in CONFIGS.glob("*.json5") if not p.name.startswith("acl"))
@@ -18,9 +18,16 @@ SESSION_CONFIGS = sorted(p for p in CONFIGS.glob("*.json5") if not p.name.starts
 
 @pytest.mark.parametrize("path", SESSION_CONFIGS, ids=lambda p: p.name)
 def test_example_session_config_parses_and_accepts_overrides(path: Path) -> None:
-    """Each example is valid Zenoh JSON5 and can be the base of a ZenohConfig with overrides."""
+    """Each example is valid Zenoh JSON5 and can be the base of a ZenohConfig with overrides.
+
+    The plain (tcp) examples to other hosts need ``insecure`` and are refused without it.
+    """
     zenoh.Config.from_file(str(path))
-    cfg = ZenohConfig(config_file=path, lease_ms=1234).to_zenoh_config()
+    plain = "secure" not in path.name
+    if plain:
+        with pytest.raises(ZenohConfigError, match="plain TCP to a non-loopback address"):
+            ZenohConfig(config_file=path).to_zenoh_config()
+    cfg = ZenohConfig(config_file=path, lease_ms=1234, insecure=plain).to_zenoh_config()
     assert json.loads(cfg.get_json("transport/link/tx/lease")) == 1234
     assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False
 

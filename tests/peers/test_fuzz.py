@@ -124,8 +124,10 @@ def _command_seeds(gcs_keys: Keys) -> list[bytes]:
 
 def _state_accounting(counters: dict[str, int]) -> int:
     table = sum(counters[f"table_{name}"] for name in PeerTable.COUNTER_NAMES
-                if name not in ("new_peer", "restart", "lost", "lost_unknown", "forgotten"))
-    return counters.get("state_invalid", 0) + counters.get("state_key_mismatch", 0) + table
+                if name not in ("new_peer", "restart", "lost", "lost_unknown", "forgotten",
+                                "forgotten_by_command", "unparsable", "unparsable_unknown"))
+    return (counters.get("state_invalid", 0) + counters.get("state_key_mismatch", 0)
+            + counters.get("state_oversized", 0) + table)
 
 
 def _command_accounting(counters: dict[str, int]) -> int:
@@ -150,7 +152,7 @@ def test_state_decoders_survive_50k_payloads_and_count_every_one(gcs_keys: Keys)
     gcs_table = gcs.peer_table.counters
     gcs_handled = gcs.counters["state_invalid"] + sum(
         gcs_table[name] for name in ("accepted", "duplicate", "out_of_order", "retired_boot",
-                                     "other_fleet", "self"))
+                                     "boot_unproven", "other_fleet", "self"))
     assert gcs_handled == IN_PROCESS_STATES
     assert bus.counters["state_invalid"] > 0 and bus.counters["table_accepted"] > 0
 
@@ -245,13 +247,16 @@ async def test_fuzz_through_real_zenoh_every_payload_accounted(gcs_keys: Keys, p
                 == OVER_ZENOH_STATES)
         gcs_inbox = gcs._inbox
         assert gcs_inbox is not None
-        await wait_for(lambda: gcs_inbox.received == OVER_ZENOH_STATES, what="GCS samples")
+        await wait_for(
+            lambda: gcs_inbox.received + gcs.counters["state_oversized"] == OVER_ZENOH_STATES,
+            what="GCS samples")
         await wait_for(lambda: len(gcs_inbox) == 0, what="GCS inbox drained")
         await asyncio.sleep(0.2)
         gcs_table = gcs.peer_table.counters
-        gcs_handled = gcs.counters["state_invalid"] + gcs_inbox.dropped + sum(
+        gcs_handled = gcs.counters["state_invalid"] + gcs.counters["state_oversized"] + (
+            gcs_inbox.dropped) + sum(
             gcs_table[name] for name in ("accepted", "duplicate", "out_of_order", "retired_boot",
-                                         "other_fleet", "self"))
+                                         "boot_unproven", "other_fleet", "self"))
         assert gcs_handled == OVER_ZENOH_STATES
 
         # Liveliness subscriber: odd token keys inside the namespace are counted, not fatal.
@@ -275,7 +280,10 @@ async def test_fuzz_through_real_zenoh_every_payload_accounted(gcs_keys: Keys, p
         assert answered == OVER_ZENOH_COMMANDS
 
         bus_before = bus.counters["table_accepted"]
-        publishers["uav1"].put(make_state(FLEET, "uav1", seq=10**9, boot_id="b0")
+        # Of the boot the table holds (a new boot needs liveliness evidence the fuzz never gave).
+        known = bus.peer_table.get("uav1", time.monotonic())
+        boot_id = known.state.boot_id if known is not None else "b0"
+        publishers["uav1"].put(make_state(FLEET, "uav1", seq=10**9, boot_id=boot_id)
                                .model_dump_json().encode())
         await wait_for(lambda: bus.counters["table_accepted"] > bus_before, what="valid state")
         (result,) = await gcs.send(CommandVerb.HOLD, ["me"])

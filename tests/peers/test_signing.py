@@ -207,4 +207,17 @@ def test_worked_example_in_docs_matches_the_implementation() -> None:
         key.public_key(), CounterStore(None), clock_skew_tolerance_s=5.0,
         max_command_age_s=30.0, wall_clock=lambda: command["issued_at_s"],
     )
-    _verify(verifier, json.dumps(command).encode())
+    verifier.check_issuer(_verify(verifier, json.dumps(command).encode()))
+
+
+def test_issuer_other_than_the_signing_identity_is_refused() -> None:
+    """A validly signed command whose issuer is not the key's fingerprint is wrong_issuer."""
+    key = Ed25519PrivateKey.generate()
+    verifier = _verifier(key, CounterStore(None))
+    signer = CommandSigner(key)
+    good = signer.sign(_command().model_copy(update={"issuer": signer.fingerprint}))
+    verifier.check_issuer(_verify(verifier, good.model_dump_json().encode()))
+    forged = signer.sign(_command(counter=2))  # issuer "gcs": a label nobody can check
+    with pytest.raises(CommandRejected) as info:
+        verifier.check_issuer(_verify(verifier, forged.model_dump_json().encode()))
+    assert info.value.reason is RejectReason.WRONG_ISSUER
