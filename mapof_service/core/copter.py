@@ -7,19 +7,30 @@ state, so the same inputs always give the same outputs.
 Frame: local east/north/up in metres (x = east, y = north, z = up), velocities in m/s in the same
 frame, heading in degrees clockwise from north.
 
-The horizontal model follows ArduCopter's ``AC_PosControl``: a target position is turned into a
-desired velocity by a *square-root controller* (linear near the target, ``sqrt(2·a·d)`` further
-out, so the vehicle can always stop inside its acceleration limit), clipped to the speed limit
-(``WPNAV_SPEED`` / ``WP_SPD``); the flown velocity then moves towards the desired one no faster
-than the horizontal acceleration limit (``WPNAV_ACCEL``). That acceleration limit is what bends
-flown paths 1.5-1.8 m wide of a second-order point model (notes §7), and it is why a simulator
-that only integrated velocity commands would not predict real flights. Vertical motion uses the
-same scheme with climb/descent rate limits and its own acceleration limit.
+The horizontal model is ArduCopter's kinematic input shaping (``AP_Math/control.cpp``, used by
+``AC_PosControl::input_vel_accel_NE_m`` / ``input_pos_NEU_m`` in GUIDED and BRAKE): the vehicle's
+acceleration is a *jerk-limited* state. A velocity target is reached through ``shape_vel_accel_xy``
+(a square-root controller on the velocity error with gain ``jerk / accel``, the correction clipped
+to the acceleration limit ``WPNAV_ACCEL`` / ``WP_ACC``, the acceleration moving towards it no faster
+than the jerk limit ``PSC_JERK_XY`` / ``PSC_JERK_NE``); a position target through
+``shape_pos_vel_accel_xy`` (a square-root controller on the position error with gain
+``jerk / (2·accel)`` and acceleration ``accel / 2``, clipped to the speed limit ``WPNAV_SPEED`` /
+``WP_SPD``, then the velocity shaper). BRAKE shapes to zero velocity with the firmware's fixed
+7.5 m/s² (``BRAKE_MODE_DECEL_RATE``) and the same jerk limit.
+The flown state is the shaped one (the vehicle tracks it closely); how well that predicts real
+ArduCopter is checked against SITL traces (tests/data/ardupilot/, docs/simulator.md).
+Vertical motion uses the same shapers with the climb/descent rate limits, ``WPNAV_ACCEL_Z`` and
+``PSC_JERK_Z``.
+
+Pure helpers for the speed bound: :func:`response_lag_s` (how late the vehicle follows a
+velocity setpoint, the τ of ``2·v·(L + τ) + v²/a``), :func:`braking_deceleration_m_s2` (the a) and
+:func:`stopping_distance_m`, all consistent with :func:`step` by construction.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Literal
 
@@ -30,26 +41,55 @@ CEP_TO_SIGMA = 1.0 / math.sqrt(2.0 * math.log(2.0))
 """Per-axis standard deviation of a circular Gaussian whose CEP (50 % radius) is 1 m."""
 
 
+BRAKE_DECEL_M_S2 = 7.5
+"""BRAKE mode's horizontal deceleration limit, m/s² (``BRAKE_MODE_DECEL_RATE``, not a parameter)."""
+
+#: FCU parameter names per :class:`CopterLimits` field, newest generation first, with the factor
+#: that turns the FCU's value into the field's SI unit (ArduPilot 4.7 renamed the WPNAV_* cm
+#: parameters to WP_* SI ones and PSC_JERK_XY/Z to PSC_JERK_NE/D; this 4.7.0-dev build still has
+#: the old names).
+FCU_PARAM_NAMES: dict[str, tuple[tuple[str, float], ...]] = {
+    "speed_limit_m_s": (("WP_SPD", 1.0), ("WPNAV_SPEED", 0.01)),
+    "accel_limit_m_s2": (("WP_ACC", 1.0), ("WPNAV_ACCEL", 0.01)),
+    "jerk_limit_m_s3": (("PSC_JERK_NE", 1.0), ("PSC_NE_JERK", 1.0), ("PSC_JERK_XY", 1.0)),
+    "climb_rate_m_s": (("WP_SPD_UP", 1.0), ("WPNAV_SPEED_UP", 0.01)),
+    "descent_rate_m_s": (("WP_SPD_DN", 1.0), ("WPNAV_SPEED_DN", 0.01)),
+    "vertical_accel_limit_m_s2": (("WP_ACC_Z", 1.0), ("WPNAV_ACCEL_Z", 0.01)),
+    "vertical_jerk_limit_m_s3": (("PSC_JERK_D", 1.0), ("PSC_D_JERK", 1.0), ("PSC_JERK_Z", 1.0)),
+}
+
+
 @dataclass(frozen=True, slots=True)
 class CopterLimits:
     """Controller limits and gains; defaults are ArduCopter's parameter defaults."""
 
     speed_limit_m_s: float = 10.0
-    """Horizontal speed limit, m/s (``WPNAV_SPEED`` 1000 cm/s / ``WP_SPD`` 10 m/s)."""
+    """Horizontal speed limit of position targets, m/s (``WPNAV_SPEED`` 1000 cm/s / ``WP_SPD``)."""
     accel_limit_m_s2: float = 2.5
-    """Horizontal acceleration limit, m/s² (``WPNAV_ACCEL`` 250 cm/s²)."""
+    """Horizontal acceleration limit, m/s² (``WPNAV_ACCEL`` 250 cm/s² / ``WP_ACC``)."""
     climb_rate_m_s: float = 2.5
-    """Maximum climb rate, m/s (``WPNAV_SPEED_UP`` 250 cm/s)."""
+    """Maximum climb rate, m/s (``WPNAV_SPEED_UP`` 250 cm/s / ``WP_SPD_UP``)."""
     descent_rate_m_s: float = 1.5
-    """Maximum descent rate, m/s (``WPNAV_SPEED_DN`` 150 cm/s)."""
+    """Maximum descent rate, m/s (``WPNAV_SPEED_DN`` 150 cm/s / ``WP_SPD_DN``)."""
     vertical_accel_limit_m_s2: float = 2.5
-    """Vertical acceleration limit, m/s² (``WPNAV_ACCEL_Z`` 250 cm/s² in recent firmware)."""
+    """Vertical acceleration limit, m/s² (``WPNAV_ACCEL_Z`` 250 cm/s² / ``WP_ACC_Z``)."""
     position_gain_1_s: float = 1.0
-    """Position-to-velocity gain of the square-root controller, 1/s (``PSC_POSXY_P`` = 1)."""
+    """Gain of the simplified position hold (``PSC_POSXY_P`` = 1), 1/s: only used by
+    :func:`sqrt_controller` callers; the shapers derive their gains from accel and jerk."""
     vertical_position_gain_1_s: float = 1.0
     """Altitude-to-climb-rate gain, 1/s (``PSC_POSZ_P`` = 1)."""
     yaw_rate_deg_s: float = 90.0
     """Maximum yaw rate when turning to a commanded heading, deg/s."""
+    jerk_limit_m_s3: float | None = 5.0
+    """Horizontal jerk limit of the input shaping, m/s³ (``PSC_JERK_XY`` / ``PSC_JERK_NE``).
+
+    ``None`` selects the pre-calibration model (no jerk limit, no shaping: the velocity moves
+    towards a square-root-controller demand at the acceleration limit), kept for callers that
+    have not moved to the calibrated one yet."""
+    vertical_jerk_limit_m_s3: float = 5.0
+    """Vertical jerk limit of the input shaping, m/s³ (``PSC_JERK_Z`` / ``PSC_JERK_D``)."""
+    brake_accel_limit_m_s2: float = BRAKE_DECEL_M_S2
+    """BRAKE mode's deceleration limit, m/s² (firmware constant ``BRAKE_MODE_DECEL_RATE``)."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -61,10 +101,60 @@ class CopterLimits:
             "position_gain_1_s",
             "vertical_position_gain_1_s",
             "yaw_rate_deg_s",
+            "vertical_jerk_limit_m_s3",
+            "brake_accel_limit_m_s2",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"CopterLimits.{name} must be finite and > 0, got {value!r}")
+        jerk = self.jerk_limit_m_s3
+        if jerk is not None and not (math.isfinite(jerk) and jerk > 0.0):
+            raise ValueError(f"CopterLimits.jerk_limit_m_s3 must be finite and > 0, got {jerk!r}")
+
+    @classmethod
+    def from_fcu_params(
+        cls, params: Mapping[str, float], base: CopterLimits | None = None
+    ) -> CopterLimits:
+        """Limits from an ArduCopter parameter list (either naming generation, FCU units).
+
+        For each field the first name of :data:`FCU_PARAM_NAMES` present in ``params`` wins;
+        fields with no parameter keep ``base``'s value (default: ArduCopter's defaults). A zero
+        ``WPNAV_ACCEL`` means "default" in the firmware (``get_wp_acceleration_cmss``) and keeps
+        the base value too. The jerk limit is capped as ``AC_PosControl`` caps it for the
+        acceleration limit (never above what ``ATC_ACCEL_R/P_MAX`` allow when those are in
+        ``params``). Raises ``ValueError`` naming the parameter for a non-finite or negative
+        value.
+        """
+        limits = base or cls()
+        values: dict[str, float] = {}
+        for field, names in FCU_PARAM_NAMES.items():
+            for name, scale in names:
+                if name not in params:
+                    continue
+                raw = float(params[name])
+                if not math.isfinite(raw) or raw < 0.0:
+                    raise ValueError(f"FCU parameter {name} = {raw!r} must be finite and >= 0")
+                if raw > 0.0:
+                    values[field] = raw * scale
+                break
+        limits = replace(limits, **values)
+        snap_rad_s2 = _attitude_accel_limit_rad_s2(params)
+        if snap_rad_s2 is not None and limits.jerk_limit_m_s3 is not None:
+            # AC_PosControl::set_max_speed_accel_NE_m: jerk ≤ ½·√(accel · snap),
+            # snap = angular acceleration limit · g.
+            cap = 0.5 * math.sqrt(limits.accel_limit_m_s2 * snap_rad_s2 * GRAVITY_M_S2)
+            limits = replace(limits, jerk_limit_m_s3=min(limits.jerk_limit_m_s3, cap))
+        return limits
+
+
+def _attitude_accel_limit_rad_s2(params: Mapping[str, float]) -> float | None:
+    rates = [
+        float(params[name]) for name in ("ATC_ACCEL_R_MAX", "ATC_ACCEL_P_MAX") if name in params
+    ]
+    rates = [rate for rate in rates if math.isfinite(rate) and rate > 0.0]
+    if not rates:
+        return None
+    return math.radians(min(rates) / 100.0)  # centi-degrees/s² → rad/s²
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,6 +175,12 @@ class CopterState:
     """Velocity up, m/s."""
     heading_deg: float = 0.0
     """Heading, degrees clockwise from north, in [0, 360)."""
+    accel_east_m_s2: float = 0.0
+    """Shaped acceleration east, m/s² (the jerk-limited state of the input shaping)."""
+    accel_north_m_s2: float = 0.0
+    """Shaped acceleration north, m/s²."""
+    accel_up_m_s2: float = 0.0
+    """Shaped acceleration up, m/s²."""
 
     @property
     def horizontal_speed_m_s(self) -> float:
@@ -102,7 +198,7 @@ class MotionCommand:
     * ``"velocity"``: fly at (``velocity_east_m_s``, ``velocity_north_m_s``) (clipped to the speed
       limit);
     * ``"position_velocity"``: track the position with the velocity as feed-forward;
-    * ``"brake"``: decelerate to zero at the acceleration limit and stay where it stops.
+    * ``"brake"``: decelerate to zero at BRAKE's limits and stay where it stops.
 
     ``vertical`` selects: ``"altitude"`` (climb/descend to ``up_m``), ``"climb_rate"`` (fly at
     ``velocity_up_m_s``), ``"ground"`` (motors idle on the ground: no motion at all) or ``"fall"``
@@ -129,19 +225,24 @@ class MotionCommand:
     """Override of the horizontal speed limit for this command (e.g. RTL_SPEED), m/s."""
 
 
-def sqrt_controller(error: float, gain: float, accel_limit: float) -> float:
-    """ArduPilot's square-root controller: the velocity that closes ``error`` without overshoot.
+def sqrt_controller(error: float, gain: float, accel_limit: float, dt_s: float = 0.0) -> float:
+    """ArduPilot's square-root controller: the rate that closes ``error`` without overshoot.
 
     Linear (``gain · error``) close to the target and ``sqrt(2 · a · (|e| − a / (2 · gain²)))``
-    beyond ``a / gain²``, so that the demanded velocity can always be cancelled within the
-    acceleration limit ``accel_limit``. Sign follows ``error``; units follow the arguments.
+    beyond ``a / gain²``, so that the demanded rate can always be cancelled within the second
+    order limit ``accel_limit``. With ``dt_s > 0`` the rate is clamped to ``|error| / dt_s`` so one
+    step never overshoots (``AP_Math/control.cpp``). Sign follows ``error``; units follow the
+    arguments.
     """
     linear_limit = accel_limit / (gain * gain)
     magnitude = abs(error)
     if magnitude <= linear_limit:
-        return gain * error
-    speed = math.sqrt(2.0 * accel_limit * (magnitude - linear_limit / 2.0))
-    return math.copysign(speed, error)
+        rate = gain * magnitude
+    else:
+        rate = math.sqrt(2.0 * accel_limit * (magnitude - linear_limit / 2.0))
+    if dt_s > 0.0:
+        rate = min(rate, magnitude / dt_s)
+    return math.copysign(rate, error)
 
 
 def _clip_vector(x: float, y: float, limit: float) -> tuple[float, float]:
@@ -152,10 +253,127 @@ def _clip_vector(x: float, y: float, limit: float) -> tuple[float, float]:
     return x * scale, y * scale
 
 
-def _approach(current: float, desired: float, max_change: float) -> float:
-    if desired > current:
-        return min(desired, current + max_change)
-    return max(desired, current - max_change)
+def _sqrt_controller_xy(
+    x: float, y: float, gain: float, accel_limit: float, dt_s: float
+) -> tuple[float, float]:
+    length = math.hypot(x, y)
+    if length <= 0.0:
+        return 0.0, 0.0
+    scale = sqrt_controller(length, gain, accel_limit, dt_s) / length
+    return x * scale, y * scale
+
+
+_CORNER_ACCELERATION_RATIO = 1.0 / math.sqrt(2.0)
+
+
+def shape_vel_accel_xy(
+    velocity_input: tuple[float, float],
+    velocity: tuple[float, float],
+    accel: tuple[float, float],
+    accel_limit_m_s2: float,
+    jerk_limit_m_s3: float,
+    dt_s: float,
+) -> tuple[float, float]:
+    """ArduPilot's ``shape_vel_accel_xy`` (no feed-forward): the next jerk-limited acceleration.
+
+    The acceleration that corrects the velocity error comes from a square-root controller with
+    gain ``jerk / accel`` and second-order limit ``jerk``; it is clipped to ``accel_limit`` (with
+    at most 1/√2 of it lateral to a non-zero velocity input, as the firmware reserves it for
+    cross-track correction), and the acceleration moves towards it by at most ``jerk · dt``.
+    Vectors are (east, north).
+    """
+    gain = jerk_limit_m_s3 / accel_limit_m_s2
+    error_x = velocity_input[0] - velocity[0]
+    error_y = velocity_input[1] - velocity[1]
+    target_x, target_y = _sqrt_controller_xy(error_x, error_y, gain, jerk_limit_m_s3, dt_s)
+    input_norm = math.hypot(*velocity_input)
+    if input_norm == 0.0:
+        target_x, target_y = _clip_vector(target_x, target_y, accel_limit_m_s2)
+    else:
+        unit_x, unit_y = velocity_input[0] / input_norm, velocity_input[1] / input_norm
+        along = unit_x * target_x + unit_y * target_y
+        cross_x, cross_y = target_x - unit_x * along, target_y - unit_y * along
+        if along * along <= cross_x * cross_x + cross_y * cross_y:
+            target_x, target_y = _clip_vector(target_x, target_y, accel_limit_m_s2)
+        else:
+            cross_x, cross_y = _clip_vector(
+                cross_x, cross_y, _CORNER_ACCELERATION_RATIO * accel_limit_m_s2
+            )
+            along_limit = math.sqrt(
+                max(0.0, accel_limit_m_s2**2 - cross_x * cross_x - cross_y * cross_y)
+            )
+            along = min(along_limit, max(-along_limit, along))
+            target_x, target_y = cross_x + unit_x * along, cross_y + unit_y * along
+    change_x, change_y = _clip_vector(
+        target_x - accel[0], target_y - accel[1], jerk_limit_m_s3 * dt_s
+    )
+    return accel[0] + change_x, accel[1] + change_y
+
+
+def shape_pos_vel_accel_xy(
+    position_input: tuple[float, float],
+    velocity_input: tuple[float, float],
+    position: tuple[float, float],
+    velocity: tuple[float, float],
+    accel: tuple[float, float],
+    speed_limit_m_s: float,
+    accel_limit_m_s2: float,
+    jerk_limit_m_s3: float,
+    dt_s: float,
+) -> tuple[float, float]:
+    """ArduPilot's ``shape_pos_vel_accel_xy`` (no feed-forward accel): the next acceleration.
+
+    The velocity that closes the position error comes from a square-root controller with gain
+    ``jerk / (2·accel)`` and second-order limit ``accel / 2``, clipped to ``speed_limit``, plus
+    ``velocity_input``; :func:`shape_vel_accel_xy` then shapes the acceleration towards it.
+    """
+    gain = 0.5 * jerk_limit_m_s3 / accel_limit_m_s2
+    want_x, want_y = _sqrt_controller_xy(
+        position_input[0] - position[0],
+        position_input[1] - position[1],
+        gain,
+        0.5 * accel_limit_m_s2,
+        dt_s,
+    )
+    want_x, want_y = _clip_vector(want_x, want_y, speed_limit_m_s)
+    want = (want_x + velocity_input[0], want_y + velocity_input[1])
+    return shape_vel_accel_xy(want, velocity, accel, accel_limit_m_s2, jerk_limit_m_s3, dt_s)
+
+
+def _shape_vel_accel(
+    velocity_input: float,
+    velocity: float,
+    accel: float,
+    accel_min: float,
+    accel_max: float,
+    jerk_limit: float,
+    dt_s: float,
+) -> float:
+    """ArduPilot's one-axis ``shape_vel_accel`` (accel_min < 0 < accel_max)."""
+    error = velocity_input - velocity
+    gain = jerk_limit / (accel_max if error > 0.0 else -accel_min)
+    target = sqrt_controller(error, gain, jerk_limit, dt_s)
+    target = min(accel_max, max(accel_min, target))
+    change = min(jerk_limit * dt_s, max(-jerk_limit * dt_s, target - accel))
+    return accel + change
+
+
+def _shape_pos_vel_accel(
+    position_input: float,
+    position: float,
+    velocity: float,
+    accel: float,
+    velocity_min: float,
+    velocity_max: float,
+    accel_max: float,
+    jerk_limit: float,
+    dt_s: float,
+) -> float:
+    """ArduPilot's one-axis ``shape_pos_vel_accel`` with symmetric acceleration limits."""
+    gain = 0.5 * jerk_limit / accel_max
+    want = sqrt_controller(position_input - position, gain, 0.5 * accel_max, dt_s)
+    want = min(velocity_max, max(velocity_min, want))
+    return _shape_vel_accel(want, velocity, accel, -accel_max, accel_max, jerk_limit, dt_s)
 
 
 def _wrap_deg(angle_deg: float) -> float:
@@ -171,10 +389,205 @@ def _turn_heading(current_deg: float, target_deg: float, max_change_deg: float) 
     return _wrap_deg(current_deg + math.copysign(max_change_deg, delta))
 
 
+def _speed_limit(command: MotionCommand, limits: CopterLimits) -> float:
+    if command.speed_limit_m_s is not None and command.speed_limit_m_s > 0.0:
+        return command.speed_limit_m_s
+    return limits.speed_limit_m_s
+
+
 def desired_horizontal_velocity(
     state: CopterState, command: MotionCommand, limits: CopterLimits
 ) -> tuple[float, float]:
-    """The horizontal velocity (east, north) m/s the controller asks for, before accel limiting."""
+    """The horizontal velocity (east, north) m/s the shaper steers towards, before shaping."""
+    jerk = limits.jerk_limit_m_s3
+    if jerk is None:
+        return _legacy_desired_velocity(state, command, limits)
+    speed_limit = _speed_limit(command, limits)
+    if command.horizontal == "brake":
+        return 0.0, 0.0
+    if command.horizontal == "velocity":
+        return _clip_vector(command.velocity_east_m_s, command.velocity_north_m_s, speed_limit)
+    gain = 0.5 * jerk / limits.accel_limit_m_s2
+    want_east, want_north = _sqrt_controller_xy(
+        command.east_m - state.east_m,
+        command.north_m - state.north_m,
+        gain,
+        0.5 * limits.accel_limit_m_s2,
+        0.0,
+    )
+    want_east, want_north = _clip_vector(want_east, want_north, speed_limit)
+    if command.horizontal == "position_velocity":
+        want_east += command.velocity_east_m_s
+        want_north += command.velocity_north_m_s
+    return want_east, want_north
+
+
+def _horizontal_accel(
+    state: CopterState, command: MotionCommand, limits: CopterLimits, dt_s: float
+) -> tuple[float, float]:
+    jerk = limits.jerk_limit_m_s3
+    assert jerk is not None  # the pre-calibration model never gets here
+    velocity = (state.velocity_east_m_s, state.velocity_north_m_s)
+    accel = (state.accel_east_m_s2, state.accel_north_m_s2)
+    if command.horizontal == "brake":
+        return shape_vel_accel_xy(
+            (0.0, 0.0),
+            velocity,
+            accel,
+            limits.brake_accel_limit_m_s2,
+            jerk,
+            dt_s,
+        )
+    speed_limit = _speed_limit(command, limits)
+    if command.horizontal == "velocity":
+        want = _clip_vector(command.velocity_east_m_s, command.velocity_north_m_s, speed_limit)
+        return shape_vel_accel_xy(want, velocity, accel, limits.accel_limit_m_s2, jerk, dt_s)
+    feed_forward = (
+        (command.velocity_east_m_s, command.velocity_north_m_s)
+        if command.horizontal == "position_velocity"
+        else (0.0, 0.0)
+    )
+    return shape_pos_vel_accel_xy(
+        (command.east_m, command.north_m),
+        feed_forward,
+        (state.east_m, state.north_m),
+        velocity,
+        accel,
+        speed_limit,
+        limits.accel_limit_m_s2,
+        jerk,
+        dt_s,
+    )
+
+
+def _vertical_accel(
+    state: CopterState, command: MotionCommand, limits: CopterLimits, dt_s: float
+) -> float:
+    accel_max = limits.vertical_accel_limit_m_s2
+    jerk = limits.vertical_jerk_limit_m_s3
+    if command.vertical == "climb_rate":
+        rate = min(limits.climb_rate_m_s, max(-limits.descent_rate_m_s, command.velocity_up_m_s))
+        return _shape_vel_accel(
+            rate, state.velocity_up_m_s, state.accel_up_m_s2, -accel_max, accel_max, jerk, dt_s
+        )
+    return _shape_pos_vel_accel(
+        command.up_m,
+        state.up_m,
+        state.velocity_up_m_s,
+        state.accel_up_m_s2,
+        -limits.descent_rate_m_s,
+        limits.climb_rate_m_s,
+        accel_max,
+        jerk,
+        dt_s,
+    )
+
+
+def step(
+    state: CopterState,
+    command: MotionCommand,
+    dt_s: float,
+    limits: CopterLimits,
+    disturbance_east_m_s: float = 0.0,
+    disturbance_north_m_s: float = 0.0,
+) -> CopterState:
+    """Advance the copter by ``dt_s`` seconds under ``command``.
+
+    As ``AC_PosControl`` does each loop: the position and velocity move on with the current
+    shaped acceleration, then the shaper computes the next acceleration (bounded by the
+    acceleration limit, changing by at most ``jerk · dt``). ``disturbance_*`` (m/s, e.g. a wind
+    gust) moves the vehicle on top of the controlled velocity; the position shaper then sees the
+    displacement and corrects it, which is how a real copter rejects wind.
+    """
+    if not (math.isfinite(dt_s) and dt_s > 0.0):
+        raise ValueError(f"dt_s must be finite and > 0, got {dt_s!r}")
+    if limits.jerk_limit_m_s3 is None:
+        return _legacy_step(
+            state, command, dt_s, limits, disturbance_east_m_s, disturbance_north_m_s
+        )
+    if command.vertical == "ground":
+        return replace(
+            state,
+            up_m=0.0,
+            velocity_east_m_s=0.0,
+            velocity_north_m_s=0.0,
+            velocity_up_m_s=0.0,
+            accel_east_m_s2=0.0,
+            accel_north_m_s2=0.0,
+            accel_up_m_s2=0.0,
+        )
+
+    falling = command.vertical == "fall"
+    accel_east = 0.0 if falling else state.accel_east_m_s2
+    accel_north = 0.0 if falling else state.accel_north_m_s2
+    accel_up = -GRAVITY_M_S2 if falling else state.accel_up_m_s2
+    half_dt2 = 0.5 * dt_s * dt_s
+    east = (
+        state.east_m
+        + state.velocity_east_m_s * dt_s
+        + accel_east * half_dt2
+        + disturbance_east_m_s * dt_s
+    )
+    north = (
+        state.north_m
+        + state.velocity_north_m_s * dt_s
+        + accel_north * half_dt2
+        + disturbance_north_m_s * dt_s
+    )
+    up = state.up_m + state.velocity_up_m_s * dt_s + accel_up * half_dt2
+    moved = replace(
+        state,
+        east_m=east,
+        north_m=north,
+        up_m=up,
+        velocity_east_m_s=state.velocity_east_m_s + accel_east * dt_s,
+        velocity_north_m_s=state.velocity_north_m_s + accel_north * dt_s,
+        velocity_up_m_s=state.velocity_up_m_s + accel_up * dt_s,
+    )
+    if falling:
+        next_accel_east = next_accel_north = 0.0
+        next_accel_up = -GRAVITY_M_S2
+    else:
+        next_accel_east, next_accel_north = _horizontal_accel(moved, command, limits, dt_s)
+        next_accel_up = _vertical_accel(moved, command, limits, dt_s)
+    velocity_east = moved.velocity_east_m_s
+    velocity_north = moved.velocity_north_m_s
+    velocity_up = moved.velocity_up_m_s
+    if up <= 0.0:
+        up = 0.0
+        velocity_up = max(velocity_up, 0.0)
+        next_accel_up = max(next_accel_up, 0.0)
+        if falling:
+            velocity_east = velocity_north = 0.0
+
+    heading = state.heading_deg
+    if command.heading_deg is not None and math.isfinite(command.heading_deg):
+        heading = _turn_heading(heading, command.heading_deg, limits.yaw_rate_deg_s * dt_s)
+
+    return CopterState(
+        east_m=east,
+        north_m=north,
+        up_m=up,
+        velocity_east_m_s=velocity_east,
+        velocity_north_m_s=velocity_north,
+        velocity_up_m_s=velocity_up,
+        heading_deg=heading,
+        accel_east_m_s2=next_accel_east,
+        accel_north_m_s2=next_accel_north,
+        accel_up_m_s2=0.0 if falling else next_accel_up,
+    )
+
+
+# ----------------------------------------------------------------- the pre-calibration model
+def _approach(current: float, desired: float, max_change: float) -> float:
+    if desired > current:
+        return min(desired, current + max_change)
+    return max(desired, current - max_change)
+
+
+def _legacy_desired_velocity(
+    state: CopterState, command: MotionCommand, limits: CopterLimits
+) -> tuple[float, float]:
     speed_limit = limits.speed_limit_m_s
     if command.speed_limit_m_s is not None and command.speed_limit_m_s > 0.0:
         speed_limit = command.speed_limit_m_s
@@ -197,7 +610,7 @@ def desired_horizontal_velocity(
     return _clip_vector(want_east, want_north, speed_limit)
 
 
-def _desired_climb_rate(state: CopterState, command: MotionCommand, limits: CopterLimits) -> float:
+def _legacy_climb_rate(state: CopterState, command: MotionCommand, limits: CopterLimits) -> float:
     if command.vertical == "climb_rate":
         rate = command.velocity_up_m_s
     else:  # altitude
@@ -209,7 +622,7 @@ def _desired_climb_rate(state: CopterState, command: MotionCommand, limits: Copt
     return min(limits.climb_rate_m_s, max(-limits.descent_rate_m_s, rate))
 
 
-def step(
+def _legacy_step(
     state: CopterState,
     command: MotionCommand,
     dt_s: float,
@@ -217,15 +630,7 @@ def step(
     disturbance_east_m_s: float = 0.0,
     disturbance_north_m_s: float = 0.0,
 ) -> CopterState:
-    """Advance the copter by ``dt_s`` seconds under ``command``.
-
-    The controller's velocity changes by at most ``accel_limit · dt`` per step and never exceeds
-    the speed limit. ``disturbance_*`` (m/s, e.g. a wind gust) moves the vehicle on top of the
-    controlled velocity; the position controller then sees the displacement and corrects it,
-    which is how a real copter rejects wind.
-    """
-    if not (math.isfinite(dt_s) and dt_s > 0.0):
-        raise ValueError(f"dt_s must be finite and > 0, got {dt_s!r}")
+    """The pre-calibration model: velocity accel-limited, no jerk (``jerk_limit_m_s3=None``)."""
     if command.vertical == "ground":
         return replace(
             state,
@@ -239,7 +644,7 @@ def step(
     if command.vertical == "fall":
         want_east, want_north = state.velocity_east_m_s, state.velocity_north_m_s
     else:
-        want_east, want_north = desired_horizontal_velocity(state, command, limits)
+        want_east, want_north = _legacy_desired_velocity(state, command, limits)
     change_east = want_east - state.velocity_east_m_s
     change_north = want_north - state.velocity_north_m_s
     change_east, change_north = _clip_vector(
@@ -254,7 +659,7 @@ def step(
     else:
         velocity_up = _approach(
             state.velocity_up_m_s,
-            _desired_climb_rate(state, command, limits),
+            _legacy_climb_rate(state, command, limits),
             limits.vertical_accel_limit_m_s2 * dt_s,
         )
 
@@ -291,9 +696,95 @@ def step(
     )
 
 
-def stopping_distance_m(speed_m_s: float, limits: CopterLimits) -> float:
-    """Distance, m, the controller needs to stop from ``speed_m_s`` at the acceleration limit."""
-    return speed_m_s * speed_m_s / (2.0 * limits.accel_limit_m_s2)
+_ANALYSIS_DT_S = 0.0025
+"""Step of the helper simulations below, s (ArduCopter's 400 Hz loop)."""
+
+
+def _stop_from(
+    speed_m_s: float, limits: CopterLimits, horizontal: Literal["velocity", "brake"]
+) -> tuple[float, float]:
+    """(distance m, time s) to stop from steady ``speed_m_s`` north under a zero command."""
+    state = CopterState(up_m=10.0, velocity_north_m_s=speed_m_s)
+    command = MotionCommand(horizontal=horizontal, vertical="altitude", up_m=10.0)
+    elapsed = 0.0
+    limit_s = 60.0 + 10.0 * speed_m_s
+    while elapsed < limit_s:
+        state = step(state, command, _ANALYSIS_DT_S, limits)
+        elapsed += _ANALYSIS_DT_S
+        if abs(state.velocity_north_m_s) < 1e-3 and abs(state.accel_north_m_s2) < 1e-2:
+            break
+    return state.north_m, elapsed
+
+
+def stopping_distance_m(
+    speed_m_s: float, limits: CopterLimits, mode: Literal["guided", "brake"] = "guided"
+) -> float:
+    """Distance, m, the shaped controller flies from steady ``speed_m_s`` to a stop.
+
+    ``mode="guided"``: a zero velocity setpoint in GUIDED (what the law, the adapter's deadman and
+    ``GUID_TIMEOUT`` do): the acceleration limit with the jerk-limited ramp.
+    ``mode="brake"``: BRAKE (MAVSDK ``hold()``), 7.5 m/s² and the same jerk limit.
+    Equals ``speed · response_lag_s + speed² / (2 · braking_deceleration_m_s2)``.
+    """
+    if not (math.isfinite(speed_m_s) and speed_m_s >= 0.0):
+        raise ValueError(f"speed_m_s must be finite and >= 0, got {speed_m_s!r}")
+    if speed_m_s == 0.0:
+        return 0.0
+    distance, _ = _stop_from(speed_m_s, limits, "velocity" if mode == "guided" else "brake")
+    return distance
+
+
+def braking_deceleration_m_s2(
+    limits: CopterLimits, mode: Literal["guided", "brake"] = "guided"
+) -> float:
+    """The constant deceleration, m/s², of the speed bound's ``v²/(2a)`` term.
+
+    GUIDED: ``WPNAV_ACCEL`` / ``WP_ACC``; BRAKE: the firmware's 7.5 m/s². The jerk-limited
+    ramp on top of it is :func:`response_lag_s`.
+    """
+    return limits.accel_limit_m_s2 if mode == "guided" else limits.brake_accel_limit_m_s2
+
+
+def response_lag_s(
+    limits: CopterLimits,
+    speed_m_s: float = 2.0,
+    mode: Literal["guided", "brake"] = "guided",
+) -> float:
+    """How late, s, the vehicle follows a velocity setpoint: the τ of ``v·τ + v²/(2a)``.
+
+    Defined so that stopping from ``speed_m_s`` flies exactly
+    ``speed · τ + speed² / (2 · braking_deceleration_m_s2)``: τ is the distance the shaped
+    controller flies beyond a constant-deceleration stop, divided by the speed. It grows with
+    ``accel / jerk`` (the jerk-limited ramps at both ends) and with the square-root controller's
+    soft approach. Always ≥ 0.
+    """
+    if not (math.isfinite(speed_m_s) and speed_m_s > 0.0):
+        raise ValueError(f"speed_m_s must be finite and > 0, got {speed_m_s!r}")
+    decel = braking_deceleration_m_s2(limits, mode)
+    distance = stopping_distance_m(speed_m_s, limits, mode)
+    return max(0.0, (distance - speed_m_s * speed_m_s / (2.0 * decel)) / speed_m_s)
+
+
+def time_to_fraction_s(
+    speed_change_m_s: float, limits: CopterLimits, fraction: float = 0.9
+) -> float:
+    """Time, s, a GUIDED velocity step from hover takes to reach ``fraction`` of the new speed.
+
+    The model's 90 % rise time for a step of ``speed_change_m_s``.
+    """
+    if not (math.isfinite(speed_change_m_s) and speed_change_m_s > 0.0):
+        raise ValueError(f"speed_change_m_s must be finite and > 0, got {speed_change_m_s!r}")
+    if not 0.0 < fraction < 1.0:
+        raise ValueError(f"fraction must be in (0, 1), got {fraction!r}")
+    state = CopterState(up_m=10.0)
+    command = MotionCommand(
+        horizontal="velocity", vertical="altitude", up_m=10.0, velocity_north_m_s=speed_change_m_s
+    )
+    elapsed = 0.0
+    while state.velocity_north_m_s < fraction * speed_change_m_s and elapsed < 60.0:
+        state = step(state, command, _ANALYSIS_DT_S, limits)
+        elapsed += _ANALYSIS_DT_S
+    return elapsed
 
 
 @dataclass(frozen=True, slots=True)

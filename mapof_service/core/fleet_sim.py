@@ -122,7 +122,11 @@ def simulate_fleet(
     if plus is None:
         plus = MapofPlusParams(max_speed_m_s=speed_limit or 2.0)
     if copter_limits is None:
-        copter_limits = copter.CopterLimits(speed_limit_m_s=speed_limit or plus.max_speed_m_s)
+        # jerk None: the pre-calibration model until this caller moves to the SITL-calibrated
+        # one (pass copter_limits, e.g. CopterLimits.from_fcu_params(...)).
+        copter_limits = copter.CopterLimits(
+            speed_limit_m_s=speed_limit or plus.max_speed_m_s, jerk_limit_m_s3=None
+        )
     statics = list(static_obstacles)
     ids = [d.uav_id or f"uav{i + 1:02d}" for i, d in enumerate(drones)]
     laws: list[MapofPlusLaw] = []

@@ -201,6 +201,8 @@ class SimulatedAutopilot:
         self._glitch = (0.0, 0.0)
         self._glitch_until_s = -math.inf
         self._hold: tuple[float, float] | None = None
+        self._stop_in_guided = False
+        """The current stop is a GUIDED velocity timeout's (zero velocity), not BRAKE's."""
         self._hold_up_m = 0.0
         self._rtl_phase: Literal["climb", "return", "loiter", "land"] = "climb"
         self._rtl_alt_m = 0.0
@@ -254,6 +256,7 @@ class SimulatedAutopilot:
             accel_limit_m_s2=self.params.value("accel_m_s2"),
             climb_rate_m_s=self.params.value("climb_rate_m_s"),
             descent_rate_m_s=self.params.value("descent_rate_m_s"),
+            jerk_limit_m_s3=self.config.jerk_limit_m_s3,
         )
 
     @property
@@ -345,6 +348,7 @@ class SimulatedAutopilot:
         estimate = self.estimate
         self.mode = mode
         self._hold = None
+        self._stop_in_guided = False
         self._hold_up_m = estimate.up_m
         self.speed_override_m_s = None
         self.guided = None
@@ -541,9 +545,17 @@ class SimulatedAutopilot:
         return 13.2 + 3.6 * self.battery_percent / 100.0
 
     def _hold_command(self, estimate: CopterState, up_m: float) -> MotionCommand:
-        """Brake to a stop, then hold where it stopped, at ``up_m``."""
+        """Brake to a stop, then hold where it stopped, at ``up_m``.
+
+        After a GUIDED velocity timeout the stop is GUIDED's own (a zero velocity target shaped
+        with WPNAV_ACCEL, ``ModeGuided::velaccel_control_run``), elsewhere BRAKE's.
+        """
         if self._hold is None:
-            if estimate.horizontal_speed_m_s > 0.05:
+            if estimate.horizontal_speed_m_s > 0.05 or (
+                abs(estimate.accel_east_m_s2) + abs(estimate.accel_north_m_s2) > 0.05
+            ):
+                if self._stop_in_guided:
+                    return MotionCommand(horizontal="velocity", vertical="altitude", up_m=up_m)
                 return MotionCommand(horizontal="brake", vertical="altitude", up_m=up_m)
             self._hold = (estimate.east_m, estimate.north_m)
         return MotionCommand(
@@ -590,6 +602,7 @@ class SimulatedAutopilot:
                     self._hold = None
                     self._hold_up_m = estimate.up_m
                     self.guided = None
+                    self._stop_in_guided = True
                     return self._hold_command(estimate, self._hold_up_m)
                 target = replace(
                     target,
