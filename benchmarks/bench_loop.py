@@ -14,8 +14,14 @@ drone flies for ``--seconds`` (default 60); then:
 With ``--vehicle mavlink`` the service flies ``MavsdkVehicle`` (the real mavsdk library) against
 ``mapof-service sim-vehicle`` over MAVLink on loopback UDP instead.
 
+``--ack-delay S`` (with ``--vehicle mavlink``) makes the MAVLink simulator send every COMMAND_ACK
+S seconds late, and ``--restarts N`` holds and resumes the drone N times during the window, so
+the window contains the round trips a slow link makes slow (the GUIDED switch and
+``offboard.start`` of every resume, the hold's ``offboard.stop``): ticks are then measured in
+``avoiding`` and ``holding``. The loop never awaits one, so the period p99 must not move.
+
 Usage: ``python benchmarks/bench_loop.py [--seconds 60] [--vehicle simulated|mavlink]
-[--output-mode velocity]``.
+[--output-mode velocity] [--ack-delay 1 --restarts 4]``.
 Targets (issue 4): p99 period error ≤ 2 ms, CPU ≤ 3 % of one core, RSS ≤ 150 MB.
 """
 
@@ -168,6 +174,7 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
         simulator = await asyncio.create_subprocess_exec(
             sys.executable, "-m", "mapof_service", "sim-vehicle", "--port", str(mavlink_port),
             "--home", home, "--start", "0,0", "--ready-after", "1",
+            "--ack-delay", str(args.ack_delay),
             cwd=REPO, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL,
         )
     stop_peers = asyncio.Event()
@@ -211,7 +218,8 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
                 await asyncio.sleep(0.02)
             await asyncio.sleep(1.0)  # settle
             cpu0, t0 = cpu_seconds(process.pid), time.monotonic()
-            await asyncio.sleep(args.seconds)
+            restarts = await hold_resume_cycles(gcs, args.restarts, args.seconds)
+            await asyncio.sleep(max(0.0, t0 + args.seconds - time.monotonic()))
             cpu1, t1 = cpu_seconds(process.pid), time.monotonic()
             memory = memory_kib(process.pid)
             states = [e.state for e in gcs.entries() if e.uav_id == "uav1"]
@@ -232,8 +240,9 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
                     await simulator.wait()
             sent = [await task for task in publishers]
     logs = sorted((folder / "logs").glob("*.jsonl"))
+    measured = ("avoiding", "holding") if args.restarts else ("avoiding",)
     ticks = [r for r in read_records(logs[-1]) if r.get("type") == "tick"
-             and t0 <= r["t_s"] <= t1 and r["state"] == "avoiding"]
+             and t0 <= r["t_s"] <= t1 and r["state"] in measured]
     errors = [t["period_error_ms"] for t in ticks]
     computes = [t["compute_ms"] for t in ticks]
     sigma_switches = sum(1 for a, b in itertools.pairwise(ticks) if a["sigma"] != b["sigma"])
@@ -256,7 +265,28 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
         "peer_states_sent": sent,
         "published_p99_ms": states[-1].period_error_p99_ms if states else None,
         "exit_code_after_sigterm": exit_code,
+        "ack_delay_s": args.ack_delay,
+        "hold_resume_cycles": restarts,
+        "ticks_missed": max(0, round((t1 - t0) * 20) - len(ticks)),
     }
+
+
+async def hold_resume_cycles(gcs: GcsClient, count: int, seconds: float) -> int:
+    """Hold, then resume, ``count`` times spread over ``seconds``; the completed cycles."""
+    done = 0
+    if count <= 0:
+        return done
+    spacing_s = seconds / count
+    for _ in range(count):
+        cycle_start = time.monotonic()
+        await asyncio.sleep(spacing_s * 0.3)
+        held = await gcs.send(CommandVerb.HOLD, ["uav1"], timeout_s=5.0)
+        await asyncio.sleep(spacing_s * 0.3)
+        resumed = await gcs.send(CommandVerb.RESUME, ["uav1"], timeout_s=5.0)
+        if held[0].accepted and resumed[0].accepted:
+            done += 1
+        await asyncio.sleep(max(0.0, cycle_start + spacing_s - time.monotonic()))
+    return done
 
 
 def main() -> int:
@@ -267,9 +297,15 @@ def main() -> int:
     parser.add_argument("--vehicle", choices=["simulated", "mavlink"], default="simulated",
                         help="in-process simulated vehicle, or MavsdkVehicle (real mavsdk) "
                              "against `mapof-service sim-vehicle` over MAVLink UDP")
+    parser.add_argument("--ack-delay", type=float, default=0.0,
+                        help="MAVLink simulator: every COMMAND_ACK this many s late (mavlink)")
+    parser.add_argument("--restarts", type=int, default=0,
+                        help="hold + resume this many times in the window (offboard restarts)")
     parser.add_argument("--physics-hz", type=float, default=50.0,
                         help="simulated vehicle's physics rate (runs inside the service process)")
     args = parser.parse_args()
+    if args.ack_delay and args.vehicle != "mavlink":
+        parser.error("--ack-delay needs --vehicle mavlink (the MAVLink simulator delays acks)")
     with tempfile.TemporaryDirectory(prefix="bench_loop_") as tmp:
         result = asyncio.run(bench(args, Path(tmp)))
     physics = 0.0
@@ -282,6 +318,9 @@ def main() -> int:
           f"({result['tick_rate_hz']} Hz), vehicle {args.vehicle}, output "
           f"{result['output_mode']}, 2 peers at 20 Hz")
     print(f"period error ms: p50 {pe['p50']}  p99 {pe['p99']}  max {pe['max']}   (target p99 ≤ 2)")
+    if args.vehicle == "mavlink":
+        print(f"ack delay {args.ack_delay:g} s, {result['hold_resume_cycles']} hold/resume "
+              f"cycles, ticks missed {result['ticks_missed']}")
     print(f"compute ms/tick: p50 {cp['p50']}  p99 {cp['p99']}  max {cp['max']}")
     if args.vehicle == "simulated":
         print(f"CPU % of one core: {result['cpu_percent_one_core']} (of which simulated physics "

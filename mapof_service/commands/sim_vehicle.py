@@ -204,6 +204,7 @@ def _build(args: argparse.Namespace) -> list[CopterSimulator]:
             "battery_drain_percent_per_min": args.battery_drain,
             "rate_hz": args.rate_hz,
             "param_generation": args.param_generation,
+            "ack_delay_s": args.ack_delay,
         }
         if args.home is not None:
             fields.update(
@@ -325,7 +326,6 @@ def run(args: argparse.Namespace) -> int:
     try:
         simulators = _build(args)
         for simulator in simulators:
-            simulator.set_ack_delay(args.ack_delay)
             simulator.drop_acks(args.drop_acks)
             if args.refuse_modes:
                 _refuse(simulator, args.refuse_modes)

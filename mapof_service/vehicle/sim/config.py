@@ -138,6 +138,15 @@ class SimulatorConfig(BaseModel):
             "time_unix_usec is host time + this once ready (0 before, like no GPS lock)."
         ),
     )
+    ack_delay_s: float = Field(
+        0.0,
+        ge=0.0,
+        le=60.0,
+        description=(
+            "Every COMMAND_ACK leaves this many seconds late; the command acts at once "
+            "(a slow link; ``set_ack_delay`` changes it while running), s."
+        ),
+    )
     param_generation: Literal["both", "4.6", "4.7"] = Field(
         "both",
         description=(

@@ -212,7 +212,7 @@ class CopterSimulator:
         self._next_due_s: dict[int, float] = {}
         self._reset_intervals()
         self._silent_until_s = -math.inf
-        self._ack_delay_s = 0.0
+        self._ack_delay_s = config.ack_delay_s
         self._drop_acks = False
         self._refused_modes: frozenset[CopterMode] = frozenset()
         self._refuse_all_modes = False

@@ -1,0 +1,60 @@
+"""Slow acks leave the tick path: a setpoint send waiting on a round trip never delays a tick."""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Any
+
+import pytest
+
+from mapof_service.vehicle.protocol import Setpoint
+from mapof_service.vehicle.simulated import SimulatedVehicle
+from peers.wire import CommandVerb, MissionState
+from tests.mission.conftest import Fleet, wait_for, wait_state
+
+S = MissionState
+ACK_S = 1.0
+
+
+def _slow_sends(every: bool) -> Any:
+    """Make the vehicle's send_setpoint wait ACK_S for an ack: the first one (offboard.start),
+    or every one (goto's DO_REPOSITION); record the loop's tick count around each wait."""
+
+    def prepare(vehicle: SimulatedVehicle) -> None:
+        original = vehicle.send_setpoint
+        vehicle.slow_waits = []  # type: ignore[attr-defined]
+
+        async def send(setpoint: Setpoint, **kwargs: Any) -> None:
+            waits: list[tuple[int, int]] = vehicle.slow_waits  # type: ignore[attr-defined]
+            if every or not waits:
+                before = vehicle.ticks_seen()  # type: ignore[attr-defined]
+                await asyncio.sleep(ACK_S)
+                waits.append((before, vehicle.ticks_seen()))  # type: ignore[attr-defined]
+            await original(setpoint, **kwargs)
+
+        vehicle.send_setpoint = send  # type: ignore[method-assign]
+
+    return prepare
+
+
+@pytest.mark.parametrize(("output_mode", "every"), [("velocity", False), ("goto", True)])
+async def test_a_send_waiting_on_an_ack_never_delays_a_tick(
+    fleet: Fleet, output_mode: str, every: bool
+) -> None:
+    """While a send waits 1 s on its ack the loop ticks on (~20 ticks, no stall), commands act."""
+    config = fleet.config("uav1", goal=(12.0, 0.0), control={"output_mode": output_mode},
+                          failsafe={"stall_timeout_s": 0.3})
+    drone = await fleet.launch(config, prepare=_slow_sends(every))
+    drone.vehicle.ticks_seen = lambda: drone.service.stats.ticks  # type: ignore[attr-defined]
+    await wait_state(drone, S.READY)
+    assert (await fleet.send(CommandVerb.START, "uav1")).accepted
+    waits: list[tuple[int, int]] = drone.vehicle.slow_waits  # type: ignore[attr-defined]
+    await wait_for(lambda: len(waits) >= 2 if every else len(waits) >= 1, 10, "slow sends")
+    for before, after in waits:
+        assert after - before >= 5, waits  # ~20 at 20 Hz; a tick awaiting the ack: at most 1
+    assert drone.service.watchdog.fire_count == 0  # the loop never stalled
+    assert drone.state == S.AVOIDING
+    if every:  # the gotos thinned out to about one per ack: the newest target wins
+        assert drone.service.counters.get("setpoint_superseded", 0) >= 5
+    hold = await fleet.send(CommandVerb.HOLD, "uav1")  # commands still act at once
+    assert hold.accepted and hold.state == S.HOLDING
