@@ -66,6 +66,8 @@ class DroneRun:
     """Smallest distance to a static obstacle's edge (inf without static obstacles), metres."""
     min_separation_m: float = math.inf
     """Smallest centre distance to another drone (inf when alone), metres."""
+    min_separation_at_s: float = 0.0
+    """When that smallest distance occurred, seconds."""
     switches: int = 0
     """Number of changes of what shaped the command (region / obstacle, or mode)."""
     law_evaluations: int = 0
@@ -97,6 +99,28 @@ class FleetResult:
         return min((run.min_clearance_m for run in self.runs), default=math.inf)
 
 
+def plus_params_for(
+    vehicle: VehicleModel,
+    dynamics: SecondOrderParams,
+    copter_limits: copter.CopterLimits,
+    control_period_s: float,
+) -> MapofPlusParams:
+    """``MapofPlusParams`` whose response model matches the simulated vehicle.
+
+    The lag is the control period plus the vehicle's own: ``m / k_d`` for the paper model,
+    ``copter.response_lag_s`` for the copter model; the braking the filter counts on (a share of
+    it, ``braking_fraction``) is the vehicle's: ``copter.braking_deceleration_m_s2``.
+    """
+    speed = dynamics.max_speed_m_s or copter_limits.speed_limit_m_s
+    if vehicle == "paper":
+        lag = dynamics.mass_kg / dynamics.k_d + control_period_s
+        accel = dynamics.k_d * speed / dynamics.mass_kg
+    else:
+        lag = copter.response_lag_s(copter_limits, speed) + control_period_s
+        accel = copter.braking_deceleration_m_s2(copter_limits)
+    return MapofPlusParams(max_speed_m_s=speed, response_lag_s=lag, accel_limit_m_s2=accel)
+
+
 def simulate_fleet(
     drones: Sequence[FleetDrone],
     static_obstacles: Sequence[Obstacle],
@@ -113,19 +137,18 @@ def simulate_fleet(
 ) -> FleetResult:
     """Simulate every drone on ``law`` together; the time step and limits come from ``dynamics``.
 
-    ``dynamics.max_speed_m_s`` is the speed limit of both models (and ``mapof_plus``'s, unless
-    ``plus`` says otherwise); ``copter_limits`` defaults to ArduCopter's with that speed limit.
+    ``dynamics.max_speed_m_s`` is the speed limit of both models; ``copter_limits`` defaults to
+    ArduCopter's with that speed limit; ``plus`` defaults to ``plus_params_for`` the vehicle.
     """
     count = len(drones)
     dt = dynamics.dt_s
     speed_limit = dynamics.max_speed_m_s
-    if plus is None:
-        plus = MapofPlusParams(max_speed_m_s=speed_limit or 2.0)
     if copter_limits is None:
-        # jerk None: the pre-calibration model until this caller moves to the SITL-calibrated
-        # one (pass copter_limits, e.g. CopterLimits.from_fcu_params(...)).
-        copter_limits = copter.CopterLimits(
-            speed_limit_m_s=speed_limit or plus.max_speed_m_s, jerk_limit_m_s3=None
+        # The calibrated model (jerk-limited, ArduCopter's defaults) with the run's speed limit.
+        copter_limits = copter.CopterLimits(speed_limit_m_s=speed_limit or 2.0)
+    if plus is None:
+        plus = plus_params_for(
+            vehicle, dynamics, copter_limits, control_period_s or dynamics.dt_s
         )
     statics = list(static_obstacles)
     ids = [d.uav_id or f"uav{i + 1:02d}" for i, d in enumerate(drones)]
@@ -152,7 +175,6 @@ def simulate_fleet(
     tolerance = dynamics.arrival_tolerance_m
     static_xy = np.array([(o.x_m, o.y_m) for o in statics], dtype=float).reshape(-1, 2)
     static_r = np.array([o.radius_m for o in statics], dtype=float)
-    radii = np.array([d.radius_m for d in drones], dtype=float)
     time_s = 0.0
     for step_index in range(1, steps + 1):
         time_s = step_index * dt
@@ -171,6 +193,7 @@ def simulate_fleet(
                             Vec2(float(vel[j, 0]), float(vel[j, 1])),
                             0.0,
                             drones[j].radius_m,
+                            not done[j],
                         )
                         for j in range(count)
                         if j != i
@@ -245,7 +268,7 @@ def simulate_fleet(
                     run.trajectory.append(Vec2(x, y))
             if step_index % record_every == 0:
                 run.trajectory.append(Vec2(x, y))
-        _measure(pos, radii, static_xy, static_r, runs)
+        _measure(pos, static_xy, static_r, runs, time_s)
         if all(done):
             break
     for i, run in enumerate(runs):
@@ -257,10 +280,10 @@ def simulate_fleet(
 
 def _measure(
     pos: np.ndarray,
-    radii: np.ndarray,
     static_xy: np.ndarray,
     static_r: np.ndarray,
     runs: list[DroneRun],
+    time_s: float,
 ) -> None:
     count = len(runs)
     if count > 1:
@@ -271,7 +294,7 @@ def _measure(
         for i in range(count):
             if nearest[i] < runs[i].min_separation_m:
                 runs[i].min_separation_m = float(nearest[i])
-    del radii
+                runs[i].min_separation_at_s = time_s
     if len(static_r):
         diff = pos[:, None, :] - static_xy[None, :, :]
         clearance = (np.sqrt((diff * diff).sum(axis=2)) - static_r[None, :]).min(axis=1)

@@ -98,7 +98,9 @@ class MapofPlusParams(BaseModel):
 
     max_speed_m_s: float = Field(default=2.0, gt=0, le=15, description="Speed limit, m/s.")
     approach_gain_1_s: float = Field(
-        default=1.0, gt=0, description="Speed per metre to the goal when near it, 1/s."
+        default=1.0,
+        gt=0,
+        description="Speed per metre to the goal when near it, 1/s (at most 1/(4·lag)).",
     )
     accel_limit_m_s2: float = Field(
         default=2.5, gt=0, description="The vehicle's horizontal acceleration limit, m/s²."
@@ -110,7 +112,7 @@ class MapofPlusParams(BaseModel):
         description="Share of the acceleration limit the filter counts on for braking.",
     )
     response_lag_s: float = Field(
-        default=0.3,
+        default=0.45,
         ge=0,
         le=5,
         description="Command-to-motion lag the filter allows for (loop + telemetry + FCU), s.",
@@ -160,6 +162,9 @@ class PeerState(NamedTuple):
     """Age of the message, seconds."""
     radius_m: float = 0.0
     """The peer's own radius (its size, our size, a stale peer's grown uncertainty), metres."""
+    cooperative: bool = True
+    """The peer is flying ``mapof_plus`` right now (its state is avoiding), so it takes its half
+    of every change; False for hovering, holding or landing peers: this drone takes all of it."""
 
 
 class Route(NamedTuple):
@@ -191,8 +196,9 @@ class PlusCommand(NamedTuple):
     """The drone is far off its route: plan a new one from here (off the loop)."""
     peer_id: str | None = None
     """The peer that shaped the command (reciprocal rule or hold short), if any."""
-    cluster: int | None = None
-    """The static cluster being avoided, if any."""
+    cluster: str | None = None
+    """The cluster being avoided (key of its first member: ``s<index>`` static, ``p<id>`` a
+    hovering peer), if any."""
 
 
 def acting_distance_m(params: MapofParams, plus: MapofPlusParams, speed_m_s: float) -> float:
@@ -273,7 +279,8 @@ class MapofPlusLaw:
         self.uav_id = uav_id
         self.route: Route | None = None
         self._segment = 0
-        self._sides: dict[int, int] = {}
+        self._sides: dict[str, int] = {}
+        self._peer_sides: dict[str, int] = {}
         self.set_static_obstacles(())
 
     # ----------------------------------------------------------------- set-up (off the loop)
@@ -353,7 +360,7 @@ class MapofPlusLaw:
 
         # 2. Static obstacles: the cluster blocking the way to the target.
         region = REGION_ATTRACT
-        cluster: int | None = None
+        cluster: str | None = None
         aim = target
         inside = self._inside_static(position)
         if inside is not None:
@@ -362,22 +369,26 @@ class MapofPlusLaw:
             away = _unit(px - ox, py - oy, goal[1] - oy, ox - goal[0])
             aim = Vec2(px + away[0] * plus.lookahead_m, py + away[1] * plus.lookahead_m)
         else:
-            avoided = self._avoid_static(position, target)
+            hovering = [p for p in predicted if not p.cooperative]
+            avoided = self._avoid_static(position, target, hovering)
             if avoided is not None:
                 aim, region, cluster = avoided
                 mode = "avoid_static"
 
-        speed = min(plus.max_speed_m_s, plus.approach_gain_1_s * math.hypot(
-            target[0] - px, target[1] - py) if mode == "hold_short" else plus.max_speed_m_s)
-        if mode != "hold_short":
-            to_goal = math.hypot(goal[0] - px, goal[1] - py)
-            speed = min(plus.max_speed_m_s, plus.approach_gain_1_s * to_goal)
+        # Speed: proportional to the distance left (to the hold-short point or the goal), with a
+        # gain no larger than 1 / (4 τ) so that the lagging vehicle settles without overshoot
+        # (critical damping of d'' τ + d' + k d = 0).
+        gain = min(plus.approach_gain_1_s, 0.25 / max(plus.response_lag_s, 1e-3))
+        settle = target if mode == "hold_short" else goal
+        speed = min(plus.max_speed_m_s, gain * math.hypot(settle[0] - px, settle[1] - py))
         direction = _unit(aim[0] - px, aim[1] - py, 0.0, 0.0)
         nominal = Vec2(direction[0] * speed, direction[1] * speed)
 
         # 3. Peers: the reciprocal rule turns the nominal velocity to pass on the right.
         if predicted and region != REGION_REPEL:
-            turned, conflict = self._pass_peers(position, nominal, predicted, peer_id)
+            turned, conflict = self._pass_peers(
+                position, nominal, predicted, peer_id, math.hypot(goal[0] - px, goal[1] - py)
+            )
             if conflict is not None:
                 nominal = turned
                 peer_id = conflict
@@ -389,6 +400,18 @@ class MapofPlusLaw:
         filtered = False
         if plus.safety_filter:
             command, filtered, escaping = self._filter(position, velocity, nominal, predicted)
+            if (
+                filtered
+                and not escaping
+                and mode != "hold_short"
+                and math.hypot(*command) < _STUCK_FRACTION * speed
+            ):
+                # Wedged (the filter cancels the way chosen): try turning the straight course
+                # either way and keep what makes the most progress, remembering the side.
+                unstuck = self._unstick(position, velocity, direction, speed, predicted)
+                if unstuck is not None:
+                    command, nominal = unstuck
+                    mode = "avoid_peer"
             if escaping:
                 mode, region = "escape", REGION_REPEL
             elif filtered and mode in ("goal", "route"):
@@ -438,7 +461,34 @@ class MapofPlusLaw:
             if k > last:
                 carrot = goal
                 break
-        return carrot, distance > self.plus.replan_deviation_m
+        # String pulling: aim at the furthest route point ahead in plain sight (the segment to it
+        # clear of every circle inflated by half the route margin), if beyond the carrot.
+        ahead = points[self._segment + 1 : self._segment + 1 + _VISIBLE_AHEAD]
+        visible = self._furthest_visible(position, ahead)
+        if visible is not None and self._segment + 1 + visible > k:
+            carrot = ahead[visible]
+        off_route = distance > self.plus.replan_deviation_m and visible is None
+        return carrot, off_route
+
+    def _furthest_visible(self, position: Vec2, points: Sequence[Vec2]) -> int | None:
+        if not points:
+            return None
+        if not self.obstacles:
+            return len(points) - 1
+        px, py = position
+        targets = np.array(points, dtype=float)
+        dx = targets[:, 0:1] - px
+        dy = targets[:, 1:2] - py
+        wx = self._ox - px
+        wy = self._oy - py
+        length_sq = np.maximum(dx * dx + dy * dy, 1e-12)
+        t = np.clip((wx * dx + wy * dy) / length_sq, 0.0, 1.0)
+        qx = wx - t * dx
+        qy = wy - t * dy
+        radius = self._security + 0.5 * self.plus.route_margin_m
+        clear = ~((qx * qx + qy * qy) < radius * radius).any(axis=1)
+        indices = np.flatnonzero(clear)
+        return int(indices[-1]) if len(indices) else None
 
     def _hold_short(
         self, position: Vec2, goal: Vec2, peers: Sequence[_Predicted]
@@ -449,7 +499,8 @@ class MapofPlusLaw:
                 continue
             reach = peer.separation_m + self.plus.safety_margin_m
             if math.hypot(goal[0] - peer.x, goal[1] - peer.y) < reach:
-                ux, uy = _unit(px - peer.x, py - peer.y, 1.0, 0.0)
+                # The allowed point nearest the goal (towards this drone if the peer is on it).
+                ux, uy = _unit(goal[0] - peer.x, goal[1] - peer.y, px - peer.x, py - peer.y)
                 return Vec2(peer.x + ux * reach, peer.y + uy * reach), peer.uav_id
         return None
 
@@ -462,9 +513,22 @@ class MapofPlusLaw:
         index = int(depth.argmax())
         return index if depth[index] > 0.0 else None
 
-    def _avoid_static(self, position: Vec2, target: Vec2) -> tuple[Vec2, int, int] | None:
-        """The tangent aim point around the cluster blocking the way to ``target``, if any."""
-        if not self.obstacles:
+    def _avoid_static(
+        self, position: Vec2, target: Vec2, hovering: Sequence[_Predicted]
+    ) -> tuple[Vec2, int, str] | None:
+        """The tangent aim point around the cluster blocking the way to ``target``, if any.
+
+        Hovering (non-cooperative) peers count as static discs here, with their separation as
+        radius. Clusters are the connected overlaps of security circles; a cluster met on the
+        way to the tangent point joins the first (so the aim is never into another circle).
+        """
+        if hovering:
+            ox = np.concatenate((self._ox, [p.x for p in hovering]))
+            oy = np.concatenate((self._oy, [p.y for p in hovering]))
+            security = np.concatenate((self._security, [p.separation_m for p in hovering]))
+        elif self.obstacles:
+            ox, oy, security = self._ox, self._oy, self._security
+        else:
             return None
         px, py = position
         tx, ty = target
@@ -472,55 +536,71 @@ class MapofPlusLaw:
         length_sq = dx * dx + dy * dy
         if length_sq == 0.0:
             return None
-        wx = self._ox - px
-        wy = self._oy - py
-        t = np.clip((wx * dx + wy * dy) / length_sq, 0.0, 1.0)
-        qx = wx - t * dx
-        qy = wy - t * dy
-        detect = self.params.r_d + (self._security - self.params.r_m)
+        wx = ox - px
+        wy = oy - py
         centre_sq = wx * wx + wy * wy
-        blocking = (qx * qx + qy * qy < self._security * self._security) & (
-            centre_sq < detect * detect
-        )
-        if not blocking.any():
+        detect = self.params.r_d + (security - self.params.r_m)
+        in_range = centre_sq < detect * detect
+        first = _first_blocking(wx, wy, dx, dy, security, in_range)
+        if first < 0:
             return None
-        candidates = np.flatnonzero(blocking)
-        first = int(candidates[np.argmin(t[candidates])])
-        label = self._cluster[first]
-        members = self._members[label] if self.plus.clusters else [first]
         heading = math.atan2(dy, dx)
-        left = -math.inf
-        right = math.inf
+        members = self._cluster_members(first, ox, oy, security)
         margin = self.plus.route_margin_m
-        for index in members:
-            ox, oy = self._ox[index] - px, self._oy[index] - py
-            distance = math.hypot(ox, oy)
-            radius = self._security[index] + margin
-            if distance <= radius:
-                half = math.pi / 2.0
-            elif self.plus.tangent_cone:
-                half = math.asin(radius / distance)
-            else:
-                half = math.atan(radius / distance)
-            centre = _wrap(math.atan2(oy, ox) - heading)
-            left = max(left, centre + half)
-            right = min(right, centre - half)
-        # Side: the smaller turn, kept unless the other is better by the hysteresis.
+        static_count = len(self.obstacles)
+        for _ in range(3):
+            left, right = _angular_extent(
+                members, wx, wy, security + margin, heading, self.plus.tangent_cone
+            )
+            key = min(
+                f"s{i:04d}" if i < static_count else f"p{hovering[i - static_count].uav_id}"
+                for i in members
+            )
+            side = self._choose_side(key, left, right)
+            angle = heading + (left if side == REGION_AVOID_P1 else right)
+            reach = max(self.plus.lookahead_m, math.sqrt(length_sq))
+            ax_, ay_ = math.cos(angle) * reach, math.sin(angle) * reach
+            outside = np.ones(len(security), dtype=bool)
+            outside[members] = False
+            other = _first_blocking(wx, wy, ax_, ay_, security, in_range & outside)
+            if other < 0 or not self.plus.clusters:
+                break
+            members = sorted(set(members) | set(self._cluster_members(other, ox, oy, security)))
+        return Vec2(px + ax_, py + ay_), side, key
+
+    def _cluster_members(
+        self, first: int, ox: np.ndarray, oy: np.ndarray, security: np.ndarray
+    ) -> list[int]:
+        if not self.plus.clusters:
+            return [first]
+        static_count = len(self.obstacles)
+        if len(security) == static_count:
+            return self._members[self._cluster[first]]
+        members = {first}
+        frontier = [first]
+        while frontier:
+            index = frontier.pop()
+            gap = np.hypot(ox - ox[index], oy - oy[index]) - security - security[index]
+            for raw in np.flatnonzero(gap < 0.0):
+                other = int(raw)
+                if other not in members:
+                    members.add(other)
+                    frontier.append(other)
+        return sorted(members)
+
+    def _choose_side(self, key: str, left: float, right: float) -> int:
+        """The smaller turn, kept unless the other is better by the hysteresis."""
         left_turn, right_turn = abs(left), abs(right)
-        previous = self._sides.get(label)
+        previous = self._sides.get(key)
+        margin = self.plus.side_hysteresis_rad
         if previous == REGION_AVOID_P1:
-            side = REGION_AVOID_P1 if left_turn <= right_turn + self.plus.side_hysteresis_rad \
-                else REGION_AVOID_P2
+            side = REGION_AVOID_P1 if left_turn <= right_turn + margin else REGION_AVOID_P2
         elif previous == REGION_AVOID_P2:
-            side = REGION_AVOID_P2 if right_turn <= left_turn + self.plus.side_hysteresis_rad \
-                else REGION_AVOID_P1
+            side = REGION_AVOID_P2 if right_turn <= left_turn + margin else REGION_AVOID_P1
         else:
             side = REGION_AVOID_P1 if left_turn < right_turn else REGION_AVOID_P2
-        self._sides[label] = side
-        angle = heading + (left if side == REGION_AVOID_P1 else right)
-        reach = max(self.plus.lookahead_m, math.sqrt(length_sq))
-        aim = Vec2(px + math.cos(angle) * reach, py + math.sin(angle) * reach)
-        return aim, side, label
+        self._sides[key] = side
+        return side
 
     def _pass_peers(
         self,
@@ -528,6 +608,7 @@ class MapofPlusLaw:
         nominal: Vec2,
         peers: Sequence[_Predicted],
         skip: str | None,
+        to_goal_m: float,
     ) -> tuple[Vec2, str | None]:
         plus = self.plus
         px, py = position
@@ -536,7 +617,7 @@ class MapofPlusLaw:
         for _ in range(2):
             worst: tuple[float, float, float, str] | None = None
             for peer in peers:
-                if peer.uav_id == skip:
+                if peer.uav_id == skip or not peer.cooperative:
                     continue
                 rx, ry = peer.x - px, peer.y - py
                 distance = math.hypot(rx, ry)
@@ -555,6 +636,9 @@ class MapofPlusLaw:
                 if distance > reach:
                     if t > plus.horizon_s:
                         continue
+                    # A conflict after this drone has arrived is not its to solve.
+                    if math.hypot(vx, vy) * t > to_goal_m + reach:
+                        continue
                     if math.hypot(rx - wx * t, ry - wy * t) >= reach:
                         continue
                 if worst is None or t < worst[0]:
@@ -563,10 +647,23 @@ class MapofPlusLaw:
                     aim = reach + 0.5 * plus.peer_conflict_margin_m
                     cone = math.asin(min(1.0, aim / distance))
                     offset = _wrap(math.atan2(wy, wx) - math.atan2(ry, rx))
-                    if plus.reciprocal:
+                    if plus.reciprocal and peer.cooperative:
                         turn = -(offset + cone)  # onto the right edge (clockwise)
                     else:
-                        turn = (cone - offset) if offset >= 0.0 else -(offset + cone)
+                        # The nearer edge, kept (per peer) unless the other is much nearer.
+                        left, right = cone - offset, offset + cone
+                        kept = self._peer_sides.get(peer.uav_id)
+                        margin = plus.side_hysteresis_rad
+                        if kept == REGION_AVOID_P1:
+                            go_left = left <= right + margin
+                        elif kept == REGION_AVOID_P2:
+                            go_left = left + margin < right
+                        else:
+                            go_left = left < right
+                        self._peer_sides[peer.uav_id] = (
+                            REGION_AVOID_P1 if go_left else REGION_AVOID_P2
+                        )
+                        turn = left if go_left else -right
                     worst = (t, turn, math.sqrt(closing_sq), peer.uav_id)
             if worst is None:
                 break
@@ -577,13 +674,37 @@ class MapofPlusLaw:
             cos_t, sin_t = math.cos(turn), math.sin(turn)
             new_wx = wx * cos_t - wy * sin_t
             new_wy = wx * sin_t + wy * cos_t
-            share = 0.5 if plus.reciprocal else 1.0
+            share = 0.5 if plus.reciprocal and peer.cooperative else 1.0
             vx += share * (new_wx - wx)
             vy += share * (new_wy - wy)
             speed = math.hypot(vx, vy)
             if speed > plus.max_speed_m_s:
                 vx, vy = vx * plus.max_speed_m_s / speed, vy * plus.max_speed_m_s / speed
         return Vec2(vx, vy), conflict
+
+    def _unstick(
+        self,
+        position: Vec2,
+        velocity: Vec2,
+        direction: tuple[float, float],
+        speed: float,
+        peers: Sequence[_Predicted],
+    ) -> tuple[Vec2, Vec2] | None:
+        best: tuple[float, Vec2, Vec2, float] | None = None
+        dx, dy = direction
+        for angle in _UNSTICK_TURNS_RAD:
+            cos_a, sin_a = math.cos(angle), math.sin(angle)
+            candidate = Vec2(speed * (dx * cos_a - dy * sin_a), speed * (dx * sin_a + dy * cos_a))
+            result, _, _ = self._filter(position, velocity, candidate, peers)
+            score = result.x * dx + result.y * dy + 0.5 * math.hypot(*result)
+            if best is None or score > best[0] + 1e-9:
+                best = (score, result, candidate, angle)
+        if best is None or math.hypot(*best[1]) < 0.05 * speed:
+            return None
+        side = REGION_AVOID_P1 if best[3] > 0.0 else REGION_AVOID_P2
+        for peer in peers:
+            self._peer_sides[peer.uav_id] = side
+        return best[1], best[2]
 
     def _filter(
         self,
@@ -629,7 +750,7 @@ class MapofPlusLaw:
                 # Right on top: split deterministically by id (the escape never vanishes).
                 nx, ny = (1.0, 0.0) if self.uav_id > peer.uav_id else (-1.0, 0.0)
             peer_normal = nx * peer.vx + ny * peer.vy
-            if plus.reciprocal:
+            if plus.reciprocal and peer.cooperative:
                 allowed = _allowed_closing(h, lag, 2.0 * brake, 2.0 * vmax)
                 own_normal = nx * velocity[0] + ny * velocity[1]
                 bound = 0.5 * (own_normal + peer_normal) - 0.5 * allowed
@@ -656,6 +777,7 @@ class _Predicted(NamedTuple):
     speed_m_s: float
     separation_m: float
     """r_m + the peer's radius + uncertainty (the centre distance to keep), metres."""
+    cooperative: bool
 
 
 def _predict(peer: PeerState, params: MapofParams, plus: MapofPlusParams) -> _Predicted:
@@ -673,7 +795,68 @@ def _predict(peer: PeerState, params: MapofParams, plus: MapofPlusParams) -> _Pr
         separation += plus.position_uncertainty_m + 0.5 * plus.accel_limit_m_s2 * age * age
     else:
         vx = vy = 0.0
-    return _Predicted(peer.uav_id, x, y, vx, vy, math.hypot(vx, vy), separation)
+    return _Predicted(
+        peer.uav_id, x, y, vx, vy, math.hypot(vx, vy), separation, peer.cooperative
+    )
+
+
+def _first_blocking(
+    wx: np.ndarray,
+    wy: np.ndarray,
+    dx: float,
+    dy: float,
+    security: np.ndarray,
+    mask: np.ndarray,
+) -> int:
+    """Index of the first disc (offsets ``w`` from the drone) that the segment ``d`` cuts; -1."""
+    length_sq = dx * dx + dy * dy
+    t = np.clip((wx * dx + wy * dy) / length_sq, 0.0, 1.0)
+    qx = wx - t * dx
+    qy = wy - t * dy
+    blocking = (qx * qx + qy * qy < security * security) & mask
+    if not blocking.any():
+        return -1
+    candidates = np.flatnonzero(blocking)
+    return int(candidates[np.argmin(t[candidates])])
+
+
+def _angular_extent(
+    members: Sequence[int],
+    wx: np.ndarray,
+    wy: np.ndarray,
+    radius: np.ndarray,
+    heading: float,
+    tangent_cone: bool,
+) -> tuple[float, float]:
+    """Left and right edges (radians from ``heading``) of the discs' shadow seen from the drone.
+
+    The half-angle of each disc is the true tangent ``asin(R / D)`` (the paper's ``atan(R / D)``
+    with ``tangent_cone`` off; a right angle when the drone is inside the disc).
+    """
+    left = -math.inf
+    right = math.inf
+    for index in members:
+        ox, oy = float(wx[index]), float(wy[index])
+        distance = math.hypot(ox, oy)
+        r = float(radius[index])
+        if distance <= r:
+            half = math.pi / 2.0
+        elif tangent_cone:
+            half = math.asin(r / distance)
+        else:
+            half = math.atan(r / distance)
+        centre = _wrap(math.atan2(oy, ox) - heading)
+        left = max(left, centre + half)
+        right = min(right, centre - half)
+    return left, right
+
+
+_VISIBLE_AHEAD = 12
+"""Route points ahead checked for a straight, clear line of sight each tick."""
+_STUCK_FRACTION = 0.2
+"""A filtered command below this fraction of the nominal speed counts as wedged."""
+_UNSTICK_TURNS_RAD = (math.radians(60), math.radians(-60), math.radians(110), math.radians(-110))
+"""Turns of the straight course tried when wedged (left first: the right rule's mirror)."""
 
 
 def _allowed_closing(gap_m: float, lag_s: float, brake_m_s2: float, cap_m_s: float) -> float:
