@@ -368,6 +368,11 @@ class FleetBus:
                 out.append(f"unparsable states from {entry.uav_id}: kept at its last position")
         return out
 
+    def status_due(self) -> bool:
+        """Whether :meth:`publish_status` would publish now (compute display data only then)."""
+        last = self._last_status_s
+        return last is None or self._monotonic() - last >= STATUS_MIN_INTERVAL_S
+
     def publish_status(
         self,
         *,
@@ -383,7 +388,7 @@ class FleetBus:
         uncounted: the caller may call it every tick); also ``False`` before the first state.
         """
         now_s = self._monotonic()
-        if self._last_status_s is not None and now_s - self._last_status_s < STATUS_MIN_INTERVAL_S:
+        if not self.status_due():
             return False
         if self._status_publisher is None or self._boot_id is None:
             return False

@@ -267,3 +267,11 @@ def test_check_follows_a_live_then_stalled_then_killed_writer(tmp_path: Path) ->
         if writer.poll() is None:
             writer.kill()
             writer.wait(timeout=30)
+
+
+def test_health_record_carries_the_bus_counters(tmp_path: Path) -> None:
+    """The counters callable is read at each write and lands in the record."""
+    health = HealthFile(tmp_path / "health.json", min_interval_s=0.0)
+    assert health.update("avoiding", 3, lambda: {"state_received": 7, "state_oversized": 2})
+    record = HealthRecord.model_validate_json((tmp_path / "health.json").read_bytes())
+    assert record.counters == {"state_received": 7, "state_oversized": 2}

@@ -30,6 +30,7 @@ from mapof_service.mission.machine import (
     Effect,
     Event,
     FinalAction,
+    ForgetPeer,
     LawEvaluated,
     Log,
     OpenMission,
@@ -129,6 +130,7 @@ class EffectExecutor:
         publish: Callable[[], None],
         on_transition: Callable[[str, str], None] | None,
         mission_header: Callable[[OpenMission, str], dict[str, Any]],
+        forget_peer: Callable[[str], bool] | None = None,
     ) -> None:
         self.vehicle = vehicle
         self._feed = feed
@@ -138,6 +140,7 @@ class EffectExecutor:
         self._publish = publish
         self._on_transition = on_transition
         self._mission_header = mission_header
+        self._forget_peer = forget_peer
         self.counters: dict[str, int] = {}
         self.transitions: list[tuple[MissionState, MissionState, str]] = []
         self.setpoints = SetpointSender(vehicle, clock, self.count)
@@ -217,6 +220,9 @@ class EffectExecutor:
         elif isinstance(effect, CloseMission):
             if self.recorder is not None:
                 self.recorder.close()
+        elif isinstance(effect, ForgetPeer):
+            if self._forget_peer is not None and not self._forget_peer(effect.peer_id):
+                log_event(_log, "forget_peer_unknown", peer=effect.peer_id)
         else:  # pragma: no cover - a new effect without an executor branch
             raise TypeError(f"no executor for {type(effect).__name__}")
 

@@ -105,6 +105,11 @@ class MachineConfig:
     """Upper bound on any single vehicle action, s."""
     mode_confirm_grace_s: float = 3.0
     """After an action, the mode from before it may still show this long (1 Hz heartbeats), s."""
+    orphan_hold_after_s: float = 10.0
+    """An airborne orphan silent this long makes a drone within ``orphan_hold_distance_m``
+    hold, s."""
+    orphan_hold_distance_m: float = 20.0
+    """Horizontal distance to an orphan's last position within which to hold, m (0: never)."""
 
 
 # ----------------------------------------------------------------------------------------- state
@@ -147,6 +152,8 @@ class MachineState:
     gcs_action_done: bool = False
     battery_rtl_done: bool = False
     stale_peers: frozenset[str] = frozenset()
+    orphan_holds_done: frozenset[str] = frozenset()
+    """Orphans this drone already held for (once each while they stay orphans)."""
 
     @property
     def expected_modes(self) -> frozenset[FlightMode] | None:
@@ -180,6 +187,17 @@ class Event:
 
 
 @dataclass(frozen=True, slots=True)
+class Orphan:
+    """A peer whose service went silent while airborne (the peer table keeps it an obstacle)."""
+
+    peer_id: str
+    position: Vec2
+    """Its last known local position, m."""
+    silent_for_s: float
+    """Time since its last state, s."""
+
+
+@dataclass(frozen=True, slots=True)
 class Tick(Event):
     """One control tick: the cached telemetry and what the shell gathered for the law."""
 
@@ -194,6 +212,8 @@ class Tick(Event):
     stall_fired: bool = False
     """The stall watchdog fired since the last tick."""
     stale_peers: frozenset[str] = frozenset()
+    orphans: tuple[Orphan, ...] = ()
+    """Airborne orphans (peers lost in the air), from the peer table."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -361,6 +381,16 @@ class PeerStale(Event):
 
 
 @dataclass(frozen=True, slots=True)
+class OrphanNear(Event):
+    """An airborne orphan silent for ``orphan_hold_after_s`` is within the hold distance."""
+
+    key: ClassVar[str] = "orphan_near"
+    peer_id: str = ""
+    distance_m: float = 0.0
+    silent_for_s: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
 class Geofence(Event):
     """The position is outside the fence."""
 
@@ -430,6 +460,13 @@ class ZeroSetpoint(Effect):
     """Replace the setpoint the adapter re-sends with a stop (no liveness gate)."""
 
     heading_deg: float
+
+
+@dataclass(frozen=True, slots=True)
+class ForgetPeer(Effect):
+    """Remove ``peer_id`` from the peer table (a signed ``forget_peer``: it is down)."""
+
+    peer_id: str
 
 
 @dataclass(frozen=True, slots=True)
@@ -727,6 +764,18 @@ def _on_peer_stale(m: MachineState, e: Event, now_s: float) -> Outcome:
     )
 
 
+def _on_orphan_near(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, OrphanNear)
+    m = replace(m, orphan_holds_done=m.orphan_holds_done | {e.peer_id})
+    m, effects = _do(
+        m,
+        "hold",
+        f"airborne orphan {e.peer_id} silent for {e.silent_for_s:.0f} s, {e.distance_m:.1f} m "
+        f"away (<= {m.config.orphan_hold_distance_m:g} m): hold",
+    )
+    return m, (Count("orphan_hold"), *effects)
+
+
 def _on_geofence(m: MachineState, e: Event, now_s: float) -> Outcome:
     assert isinstance(e, Geofence)
     action = m.config.geofence_action
@@ -841,6 +890,17 @@ def _on_set_obstacles(m: MachineState, e: Event, now_s: float) -> Outcome:
     return m, (Ack(True, f"{len(obstacles)} static obstacles"),)
 
 
+def _on_forget_peer(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, Command) and e.command.peer_id is not None
+    peer_id = e.command.peer_id
+    return m, (
+        ForgetPeer(peer_id),
+        Count("forget_peer"),
+        _log("peer_forgotten_by_command", WARNING, peer=peer_id, issuer=e.command.issuer),
+        Ack(True, f"peer {peer_id} forgotten (no longer avoided until it publishes again)"),
+    )
+
+
 def _vehicle_command(
     body: Callable[[MachineState, Command, float], Outcome],
 ) -> Handler:
@@ -922,6 +982,10 @@ TABLE: Final[tuple[Rule, ...]] = (
     Rule(V.SET_GOAL.value, _ALL_BUT_STOPPED, frozenset(), _on_set_goal, "new goal, progress reset"),
     Rule(V.SET_OBSTACLES.value, _ALL_BUT_STOPPED, frozenset(), _on_set_obstacles,
          "static obstacles replaced"),
+    Rule(V.FORGET_PEER.value, _ALL_BUT_STOPPED, frozenset(), _on_forget_peer,
+         "the named peer leaves the peer table (an orphan known to be down)"),
+    Rule("orphan_near", frozenset({S.TAKEOFF, S.AVOIDING}), frozenset({S.HOLDING}),
+         _on_orphan_near, "an airborne orphan near, silent for orphan_hold_after_s: hold"),
     Rule("link_lost", _FLYING, frozenset({S.FAILSAFE}), _on_link_lost,
          "zero setpoint, stop commanding (the autopilot's GUID_TIMEOUT stops the copter)"),
     Rule("downlink_silent", _FLYING, frozenset({S.FAILSAFE}), _on_link_lost,
@@ -1096,6 +1160,8 @@ def _tick(m: MachineState, tick: Tick, now_s: float) -> Outcome:
         _detect_gcs(run, tick.gcs_present)
     _detect_peers(run, tick.stale_peers)
     if tick.position is not None and fresh:
+        _detect_orphans(run, tick.orphans, tick.position)
+    if tick.position is not None and fresh:
         if run.m.mission == S.AVOIDING and run.m.goal is not None:
             _control(run, tick, tick.position)
         elif run.m.mission in COMMANDING_STATES:
@@ -1190,6 +1256,23 @@ def _detect_peers(run: _Run, stale: frozenset[str]) -> None:
     run.m = replace(m, stale_peers=stale)
     for peer_id in sorted(stale - m.stale_peers):
         run.dispatch(PeerStale(peer_id))
+
+
+def _detect_orphans(run: _Run, orphans: tuple[Orphan, ...], position: Vec2) -> None:
+    m, cfg = run.m, run.m.config
+    current = frozenset(orphan.peer_id for orphan in orphans)
+    if not m.orphan_holds_done <= current:  # an orphan that landed or was forgotten: reset
+        m = run.m = replace(m, orphan_holds_done=m.orphan_holds_done & current)
+    if m.mission not in (S.TAKEOFF, S.AVOIDING) or cfg.orphan_hold_distance_m <= 0.0:
+        return
+    for orphan in sorted(orphans, key=lambda o: o.peer_id):
+        if orphan.peer_id in run.m.orphan_holds_done:
+            continue
+        distance = math.hypot(orphan.position.x - position.x, orphan.position.y - position.y)
+        near = distance <= cfg.orphan_hold_distance_m
+        if near and orphan.silent_for_s >= cfg.orphan_hold_after_s:
+            run.dispatch(OrphanNear(orphan.peer_id, distance, orphan.silent_for_s))
+            return
 
 
 def _detect_geofence(run: _Run, telemetry: Telemetry, position: Vec2) -> bool:

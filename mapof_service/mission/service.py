@@ -38,6 +38,7 @@ from mapof_service.mission.machine import (
     MachineConfig,
     MachineState,
     OpenMission,
+    Orphan,
     Shutdown,
     Tick,
     telemetry_fresh,
@@ -78,6 +79,22 @@ class StatePublisher(Protocol):
 
     def publish_state(self, state: UavState) -> None:
         """Publish this drone's state (non-blocking)."""
+        ...
+
+    def status_due(self) -> bool:
+        """Whether a display-only status would be published now (<= 2 Hz)."""
+        ...
+
+    def publish_status(
+        self,
+        *,
+        region: int | None = None,
+        temporary_target: tuple[float, float] | None = None,
+        waypoint_index: int | None = None,
+        waypoint_count: int | None = None,
+        goal_distance_m: float | None = None,
+    ) -> bool:
+        """Publish the display-only status (rate limited by the bus)."""
         ...
 
     @property
@@ -149,6 +166,8 @@ def machine_config(config: ServiceConfig, frame: LocalFrame) -> MachineConfig:
         shutdown_action=fs.shutdown_action,
         action_timeout_s=ACTION_TIMEOUT_S,
         mode_confirm_grace_s=MODE_CONFIRM_GRACE_S,
+        orphan_hold_after_s=config.orphan_hold_after_s,
+        orphan_hold_distance_m=config.orphan_hold_distance_m,
     )
 
 
@@ -211,6 +230,7 @@ class MissionService:
             watchdog=self.watchdog,
             recorder=self.recorder,
             publish=lambda: self._publish(self.vehicle.telemetry()),
+            forget_peer=self.peer_table.forget,
             on_transition=hooks.on_transition if hooks is not None else None,
             mission_header=self._mission_header,
         )
@@ -432,8 +452,9 @@ class MissionService:
         )
         obstacles: list[Obstacle] = []
         stale: frozenset[str] = frozenset()
+        orphans: tuple[Orphan, ...] = ()
         if position is not None and telemetry_fresh(self.machine.config, telemetry, now_s):
-            obstacles, stale = self._obstacles(now_s)
+            obstacles, stale, orphans = self._obstacles(now_s)
         stall_fired = self.watchdog.fired
         if stall_fired:
             self.watchdog.acknowledge()
@@ -445,20 +466,26 @@ class MissionService:
                 gcs_present=self._bus.gcs_present if self._bus is not None else None,
                 stall_fired=stall_fired,
                 stale_peers=stale,
+                orphans=orphans,
             )
         )
         law, setpoint = self.executor.last_law, self.executor.last_setpoint
         if position is not None:
             self.last_tick = TickRecord(position, law, setpoint)
         self._publish(telemetry)
+        if self._bus is not None and self._bus.status_due():
+            self._publish_status(law, position)
         if self.recorder is not None and position is not None and self.state in AIRBORNE_STATES:
             self._record_tick(now_s, telemetry, position, law, setpoint, obstacles)
         self._periodic(now_s)
 
-    def _obstacles(self, now_s: float) -> tuple[list[Obstacle], frozenset[str]]:
+    def _obstacles(
+        self, now_s: float
+    ) -> tuple[list[Obstacle], frozenset[str], tuple[Orphan, ...]]:
         own = self.config.control.vehicle_radius_m
         out = [Obstacle(o.x_m, o.y_m, o.radius_m + own) for o in self.machine.static_obstacles]
         stale: list[str] = []
+        orphans: list[Orphan] = []
         for entry in self.peer_table.entries(now_s):
             state = entry.state
             if entry.stale:
@@ -467,7 +494,9 @@ class MissionService:
                 continue
             x, y = self.frame.to_local(state.lat_deg, state.lon_deg)
             out.append(Obstacle(x, y, entry.obstacle_radius_m + own))
-        return out, frozenset(stale)
+            if entry.orphan:
+                orphans.append(Orphan(state.uav_id, Vec2(x, y), entry.age_s))
+        return out, frozenset(stale), tuple(orphans)
 
     # ------------------------------------------------------------------ output
 
@@ -522,6 +551,31 @@ class MissionService:
         except Exception as exc:
             self.executor.count("publish_error")
             log_event(_log, "publish_failed", logging.WARNING, error=str(exc))
+
+    def _publish_status(self, law: LawResult | None, position: Vec2 | None) -> None:
+        """The display-only status (<= 2 Hz, the bus adds its counters and alerts)."""
+        assert self._bus is not None
+        target = None
+        if law is not None and law.region in (2, 3):
+            partition = law.partition
+            if partition is not None:  # region 2 steers to g1*, region 3 to g2*
+                point = partition.g1 if law.region == 2 else partition.g2
+                target = (point.x, point.y)
+        goal = self.goal
+        distance = (
+            math.hypot(goal.x - position.x, goal.y - position.y)
+            if goal is not None and position is not None
+            else None
+        )
+        try:
+            self._bus.publish_status(
+                region=law.region if law is not None else None,
+                temporary_target=target,
+                goal_distance_m=distance,
+            )
+        except Exception as exc:  # display only: never let it disturb the loop
+            self.executor.count("status_error")
+            log_event(_log, "status_failed", logging.WARNING, error=str(exc))
 
     def _periodic(self, now_s: float) -> None:
         if self._hooks is not None:

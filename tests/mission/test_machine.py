@@ -44,6 +44,7 @@ from mapof_service.mission.machine import (
     MachineState,
     ModeChanged,
     OpenMission,
+    OrphanNear,
     PeerStale,
     RunAction,
     SendSetpoint,
@@ -144,6 +145,7 @@ COMMANDS = {
     V.SET_OBSTACLES: command(
         V.SET_OBSTACLES, obstacles=[GeoObstacle(lat_deg=GOAL_LAT, lon_deg=GOAL_LON, radius_m=1)]
     ),
+    V.FORGET_PEER: command(V.FORGET_PEER, peer_id="uav2"),
 }
 
 
@@ -217,6 +219,7 @@ def event_for(key: str, m: MachineState, now_s: float = T0) -> Event:
         "low_battery": lambda: LowBattery(20.0),
         "gcs_lost": lambda: GcsLost(5.0),
         "peer_stale": lambda: PeerStale("uav2"),
+        "orphan_near": lambda: OrphanNear("uav2", 5.0, 12.0),
         "geofence": lambda: Geofence("distance 26.0 m from origin > 25 m"),
         "arrived": lambda: Arrived(0.3),
         "stuck": lambda: Stuck(5.0),
@@ -298,6 +301,8 @@ EXPECTED: dict[str, dict[MissionState, Outcome]] = {
     "low_battery": _each(COMMANDING, (S.RETURNING, ("run:rtl",))),
     "gcs_lost": _each(COMMANDING, (S.LANDING, ("run:land",))),
     "peer_stale": _stays(ALL - {S.STOPPED}),
+    "forget_peer": _stays(ALL - {S.STOPPED}, "ack:yes"),
+    "orphan_near": _each({S.TAKEOFF, S.AVOIDING}, (S.HOLDING, HOLD)),
     "geofence": _each(COMMANDING, (S.RETURNING, ("run:rtl",))),
     "arrived": {S.AVOIDING: (S.ARRIVED, HOLD)},
     "stuck": {S.AVOIDING: (S.HOLDING, HOLD)},
@@ -603,7 +608,7 @@ def test_accepted_verbs_come_from_the_table() -> None:
            for s in (S.ARRIVED, S.HOLDING, S.STOOD_DOWN, S.FAILSAFE)},
     }
     for state, verbs in table.items():
-        extra = {V.SET_GOAL, V.SET_OBSTACLES} if state != S.STOPPED else set()
+        extra = {V.SET_GOAL, V.SET_OBSTACLES, V.FORGET_PEER} if state != S.STOPPED else set()
         assert machine.ACCEPTED_VERBS[state] == verbs | extra, state
 
 
