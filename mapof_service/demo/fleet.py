@@ -87,6 +87,8 @@ class FleetOptions:
     """The services' log level (their logs go to files in the run folder)."""
     autopilot: SitlOptions | None = None
     """Fly real ArduCopter SITL instances instead of the built-in simulator."""
+    log_time: bool = False
+    """Timestamp the services' log lines (``run --log-time``; benchmarks read phase times)."""
 
     @property
     def ready_timeout_s(self) -> float:
@@ -392,6 +394,7 @@ class DemoFleet:
                     "run",
                     "--config",
                     str(handle.config_path),
+                    *(["--log-time"] if self.options.log_time else []),
                 ],
                 stdin=subprocess.DEVNULL,
                 stdout=log,

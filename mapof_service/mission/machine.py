@@ -226,6 +226,17 @@ class Connected(Event):
 
 
 @dataclass(frozen=True, slots=True)
+class AutopilotConfigured(Event):
+    """The service-death cover was written after ``Connected`` (an adoption in the air).
+
+    In the air the service holds first and configures after, so the adoption does not wait on
+    the parameter round trips.
+    """
+
+    key: ClassVar[str] = "autopilot_configured"
+
+
+@dataclass(frozen=True, slots=True)
 class ConnectFailed(Event):
     """One connection attempt failed (start-up retries)."""
 
@@ -684,6 +695,11 @@ def _on_connected(m: MachineState, e: Event, now_s: float) -> Outcome:
     return _enter(m, S.READY, reason)
 
 
+def _on_autopilot_configured(m: MachineState, e: Event, now_s: float) -> Outcome:
+    assert isinstance(e, AutopilotConfigured)
+    return replace(m, autopilot_configured=True), ()
+
+
 def _on_connect_failed(m: MachineState, e: Event, now_s: float) -> Outcome:
     assert isinstance(e, ConnectFailed)
     return replace(m, reason=f"connect failed: {e.error}"), ()
@@ -967,6 +983,8 @@ TABLE: Final[tuple[Rule, ...]] = (
          "start-up done: on the ground READY, in the air adopted in HOLDING (hold)"),
     Rule("connect_failed", frozenset({S.CONNECTING}), frozenset(), _on_connect_failed,
          "retried; the reason says why"),
+    Rule("autopilot_configured", _ALL_BUT_STOPPED, frozenset(), _on_autopilot_configured,
+         "written after an adoption in the air: start accepted again once landed"),
     Rule(V.START.value, frozenset({S.READY, S.LANDED}), frozenset({S.TAKEOFF}),
          _vehicle_command(_start), "configured, landed, GPS fix, a goal: GUIDED, arm, takeoff"),
     Rule(V.RESUME.value, frozenset({S.ARRIVED, S.HOLDING, S.STOOD_DOWN, S.FAILSAFE}),

@@ -14,6 +14,7 @@ See docs/service.md for the states, transitions (generated from ``machine.TABLE`
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 import time
@@ -30,6 +31,7 @@ from mapof_service.logs import log_event
 from mapof_service.mission import machine
 from mapof_service.mission.executor import EffectExecutor
 from mapof_service.mission.machine import (
+    AutopilotConfigured,
     Command,
     Connected,
     ConnectFailed,
@@ -60,6 +62,9 @@ from peers.peer_table import PeerTable
 from peers.wire import CommandAck, MissionCommand, MissionState, UavState
 
 _log = logging.getLogger(__name__)
+
+#: How often start-up checks whether the vehicle reports being in the air, s.
+AIRBORNE_POLL_S = 0.05
 
 S = MissionState
 
@@ -335,7 +340,7 @@ class MissionService:
             try:
                 await self.vehicle.connect(cfg.fcu.connect_timeout_s)
                 try:
-                    await self.vehicle.wait_ready(cfg.fcu.ready_timeout_s)
+                    await self._wait_ready_or_airborne(cfg.fcu.ready_timeout_s)
                 except VehicleError as exc:
                     if not self.vehicle.telemetry().in_air:
                         raise
@@ -345,7 +350,38 @@ class MissionService:
                 log_event(_log, "connect_failed", logging.ERROR, error=str(exc), retry_s=2.0)
                 self._feed(ConnectFailed(str(exc)))
                 await asyncio.sleep(2.0)
-        configured = False
+        if self.vehicle.telemetry().in_air:
+            # Adopt first (hold), configure after: the parameter round trips must not delay it.
+            self._feed(Connected(True, False))
+            if await self._configure_autopilot():
+                self._feed(AutopilotConfigured())
+        else:
+            self._feed(Connected(False, await self._configure_autopilot()))
+        if self._hooks is not None:
+            self._hooks.on_ready()
+
+    async def _wait_ready_or_airborne(self, timeout_s: float) -> None:
+        """Wait for readiness; return at once if the vehicle reports being in the air.
+
+        A restart in flight adopts the copter with a hold, which needs no readiness: the health
+        flags come with ArduPilot's 1 Hz HEARTBEAT/SYS_STATUS and would delay it by up to 1 s.
+        """
+        ready = asyncio.create_task(self.vehicle.wait_ready(timeout_s), name="wait-ready")
+        try:
+            while not ready.done():
+                if self.vehicle.telemetry().in_air:
+                    return
+                await asyncio.wait({ready}, timeout=AIRBORNE_POLL_S)
+            ready.result()
+        finally:
+            if not ready.done():
+                ready.cancel()
+                with contextlib.suppress(asyncio.CancelledError, VehicleError):
+                    await ready
+
+    async def _configure_autopilot(self) -> bool:
+        """Write the service-death cover (speed, GUID_TIMEOUT, RTL altitude); whether it took."""
+        cfg = self.config
         try:
             await asyncio.wait_for(
                 self.vehicle.configure_autopilot(
@@ -355,19 +391,17 @@ class MissionService:
                 ),
                 ACTION_TIMEOUT_S,
             )
-            configured = True
-            log_event(
-                _log,
-                "autopilot_configured",
-                max_speed_m_s=cfg.control.max_speed_m_s,
-                guided_timeout_s=cfg.failsafe.guided_timeout_s,
-                rtl_altitude_m=cfg.failsafe.rtl_altitude_effective_m,
-            )
         except Exception as exc:  # start stays refused: the service-death cover is missing
             log_event(_log, "autopilot_configure_failed", logging.ERROR, error=str(exc))
-        self._feed(Connected(self.vehicle.telemetry().in_air, configured))
-        if self._hooks is not None:
-            self._hooks.on_ready()
+            return False
+        log_event(
+            _log,
+            "autopilot_configured",
+            max_speed_m_s=cfg.control.max_speed_m_s,
+            guided_timeout_s=cfg.failsafe.guided_timeout_s,
+            rtl_altitude_m=cfg.failsafe.rtl_altitude_effective_m,
+        )
+        return True
 
     async def _shutdown(self) -> None:
         self.watchdog.disarm()

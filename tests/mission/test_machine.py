@@ -27,6 +27,7 @@ from mapof_service.mission.machine import (
     ActionKind,
     ActionTimedOut,
     Arrived,
+    AutopilotConfigured,
     CloseMission,
     Command,
     Connected,
@@ -208,6 +209,7 @@ def event_for(key: str, m: MachineState, now_s: float = T0) -> Event:
     factories: dict[str, Callable[[], Event]] = {
         "connected": lambda: Connected(in_air=False, autopilot_configured=True),
         "connect_failed": lambda: ConnectFailed("no heartbeat"),
+        "autopilot_configured": AutopilotConfigured,
         "link_lost": lambda: LinkLost(0.5, 90.0),
         "downlink_silent": lambda: DownlinkSilent(0.5, 90.0),
         "link_back": lambda: LinkBack(in_air=True),
@@ -280,6 +282,7 @@ HOLD = ("run:hold",)
 EXPECTED: dict[str, dict[MissionState, Outcome]] = {
     "connected": {S.CONNECTING: (S.READY, ())},
     "connect_failed": _stays({S.CONNECTING}),
+    "autopilot_configured": _stays(ALL - {S.STOPPED}),
     "start": _each({S.READY, S.LANDED}, (S.TAKEOFF, ("ack:yes", "open", "run:takeoff"))),
     "resume": _each({S.ARRIVED, S.HOLDING, S.STOOD_DOWN, S.FAILSAFE},
                     (S.AVOIDING, ("ack:yes", "run:guided"))),
