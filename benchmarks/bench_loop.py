@@ -20,8 +20,13 @@ the window contains the round trips a slow link makes slow (the GUIDED switch an
 ``offboard.start`` of every resume, the hold's ``offboard.stop``): ticks are then measured in
 ``avoiding`` and ``holding``. The loop never awaits one, so the period p99 must not move.
 
+``--flood-rate N --flood-bytes B`` (issue 11) makes a hostile peer put N payloads of B bytes per
+second on another drone's state key (from the GCS session, congestion BLOCK so they arrive) for
+the whole window: the service drops them in the Zenoh callback before any decoding, so the
+period figures must not move; the health file's ``state_oversized`` counter is printed.
+
 Usage: ``python benchmarks/bench_loop.py [--seconds 60] [--vehicle simulated|mavlink]
-[--output-mode velocity] [--ack-delay 1 --restarts 4]``.
+[--output-mode velocity] [--ack-delay 1 --restarts 4] [--flood-rate 20 --flood-bytes 1000000]``.
 Targets (issue 4): p99 period error ≤ 2 ms, CPU ≤ 3 % of one core, RSS ≤ 150 MB.
 """
 
@@ -218,8 +223,14 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
                 await asyncio.sleep(0.02)
             await asyncio.sleep(1.0)  # settle
             cpu0, t0 = cpu_seconds(process.pid), time.monotonic()
+            flooding = asyncio.create_task(
+                flood(gcs, args.flood_rate, args.flood_bytes, args.seconds)
+            )
             restarts = await hold_resume_cycles(gcs, args.restarts, args.seconds)
             await asyncio.sleep(max(0.0, t0 + args.seconds - time.monotonic()))
+            flood_sent = await flooding
+            await asyncio.sleep(0.6)  # one more health-file write
+            health = json.loads((folder / "health.json").read_text())
             cpu1, t1 = cpu_seconds(process.pid), time.monotonic()
             memory = memory_kib(process.pid)
             states = [e.state for e in gcs.entries() if e.uav_id == "uav1"]
@@ -268,7 +279,34 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
         "ack_delay_s": args.ack_delay,
         "hold_resume_cycles": restarts,
         "ticks_missed": max(0, round((t1 - t0) * 20) - len(ticks)),
+        "flood": {"rate_hz": args.flood_rate, "bytes": args.flood_bytes, "sent": flood_sent,
+                  "state_oversized": health.get("counters", {}).get("state_oversized"),
+                  "state_received": health.get("counters", {}).get("state_received"),
+                  "state_invalid": health.get("counters", {}).get("state_invalid")},
     }
+
+
+async def flood(gcs: GcsClient, rate_hz: float, size_bytes: int, seconds: float) -> int:
+    """Put ``size_bytes`` junk states on uav9's key at ``rate_hz`` for ``seconds``; the count."""
+    if rate_hz <= 0:
+        return 0
+    import zenoh
+
+    from peers import keys
+
+    publisher = gcs.session.declare_publisher(
+        keys.uav_state(FLEET, "uav9"), congestion_control=zenoh.CongestionControl.BLOCK
+    )
+    payload = b'{"pad":"' + b"x" * max(0, size_bytes - 10) + b'"}'
+    sent = 0
+    next_s = start_s = time.monotonic()
+    while time.monotonic() - start_s < seconds and sent < int(rate_hz * seconds) + 1:
+        await asyncio.to_thread(publisher.put, payload)
+        sent += 1
+        next_s += 1.0 / rate_hz
+        await asyncio.sleep(max(0.0, next_s - time.monotonic()))
+    publisher.undeclare()
+    return sent
 
 
 async def hold_resume_cycles(gcs: GcsClient, count: int, seconds: float) -> int:
@@ -301,6 +339,10 @@ def main() -> int:
                         help="MAVLink simulator: every COMMAND_ACK this many s late (mavlink)")
     parser.add_argument("--restarts", type=int, default=0,
                         help="hold + resume this many times in the window (offboard restarts)")
+    parser.add_argument("--flood-rate", type=float, default=0.0,
+                        help="hostile states per second on another drone's key (issue 11)")
+    parser.add_argument("--flood-bytes", type=int, default=1_000_000,
+                        help="size of each hostile state, bytes")
     parser.add_argument("--physics-hz", type=float, default=50.0,
                         help="simulated vehicle's physics rate (runs inside the service process)")
     args = parser.parse_args()
@@ -322,6 +364,11 @@ def main() -> int:
         print(f"ack delay {args.ack_delay:g} s, {result['hold_resume_cycles']} hold/resume "
               f"cycles, ticks missed {result['ticks_missed']}")
     print(f"compute ms/tick: p50 {cp['p50']}  p99 {cp['p99']}  max {cp['max']}")
+    if args.flood_rate:
+        fl = result["flood"]
+        print(f"flood: {fl['sent']} states of {fl['bytes']} B at {fl['rate_hz']:g}/s sent; "
+              f"service counted state_oversized={fl['state_oversized']} "
+              f"(received {fl['state_received']}, invalid {fl['state_invalid']})")
     if args.vehicle == "simulated":
         print(f"CPU % of one core: {result['cpu_percent_one_core']} (of which simulated physics "
               f"at {args.physics_hz:g} Hz ≈ {result['simulated_physics_cpu_percent']}; service ≈ "
