@@ -227,3 +227,19 @@ def test_make_certs_lists_every_file_it_wrote(
     for path in written:
         assert str(path) in out, path
     assert f"wrote {len(written)} files" in out
+
+
+def test_run_with_a_session_that_cannot_open_is_one_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A connect endpoint nobody listens on (exit_on_failure) ends run with exit 2, no traceback."""
+    from peers.testing import free_tcp_port
+
+    data = _sim_config()
+    data["zenoh"] = {"connect_endpoints": [f"tcp/127.0.0.1:{free_tcp_port()}"],
+                     "listen_endpoints": [], "exit_on_failure": True, "connect_timeout_ms": 500}
+    data["health_file_path"] = str(tmp_path / "health.json")
+    data["recorder"] = {"enabled": False}
+    assert main(["run", "--config", str(_write(tmp_path, data))]) == 2
+    err = capsys.readouterr().err
+    assert "error: zenoh.open failed" in err and "Traceback" not in err

@@ -50,9 +50,24 @@ def summary(config: ServiceConfig) -> str:
         f"m → {f.geofence_action}, battery ≤{f.low_battery_percent} % → rtl, shutdown "
         f"{f.shutdown_action}, RTL altitude {f.rtl_altitude_effective_m} m",
         f"  zenoh {config.zenoh.mode}, listen {config.zenoh.listen_endpoints}, connect "
-        f"{config.zenoh.connect_endpoints}; signing "
+        f"{config.zenoh.connect_endpoints} ({_transport(config)}); signing "
         f"{'OFF (insecure)' if config.signing.insecure else 'on'}",
     ])
+
+
+def _transport(config: ServiceConfig) -> str:
+    """How the fleet bus is protected, in a few words."""
+    zenoh = config.zenoh
+    parts = []
+    if zenoh.tls is not None:
+        parts.append("mTLS" if zenoh.tls.enable_mtls else "TLS")
+    if zenoh.usrpwd is not None:
+        parts.append("usrpwd")
+    if zenoh.acl_file_path is not None or "access_control" in zenoh.overrides:
+        parts.append("ACL")
+    if zenoh.insecure:
+        parts.append("INSECURE plain links allowed")
+    return " + ".join(parts) or "loopback/plain"
 
 
 def run(args: argparse.Namespace) -> int:
