@@ -164,14 +164,15 @@ async def wait_state(drone: Drone, state: MissionState, timeout_s: float = 10.0)
                    f"{drone.service.reason})")
 
 
-@pytest.fixture
-async def fleet(tmp_path: Path) -> AsyncIterator[Fleet]:
-    """A GCS (listening, holding its liveliness token) ready for drones to connect to."""
+@contextlib.asynccontextmanager
+async def open_fleet(tmp_path: Path, *, supervising: bool = True) -> AsyncIterator[Fleet]:
+    """A listening GCS for drones to connect to; ``supervising``: it holds the GCS token."""
     private = write_keypair(tmp_path / "gcs.key", tmp_path / "gcs.pub")
     signer = CommandSigner(private, counter_path=tmp_path / "gcs-counter.json")
     gcs_port = free_tcp_port()
     fleet = Fleet(tmp_path, gcs_port, tmp_path / "gcs.pub", signer)
-    gcs = GcsClient(loopback_zenoh_config(gcs_port), fleet=FLEET, gcs_id="gcs", signer=signer)
+    gcs = GcsClient(loopback_zenoh_config(gcs_port), fleet=FLEET, gcs_id="gcs", signer=signer,
+                    supervising=supervising)
     async with gcs:
         fleet.gcs = gcs
         try:
@@ -180,3 +181,10 @@ async def fleet(tmp_path: Path) -> AsyncIterator[Fleet]:
             for uav_id in list(fleet.drones):
                 with contextlib.suppress(Exception):
                     await fleet.stop_drone(uav_id)
+
+
+@pytest.fixture
+async def fleet(tmp_path: Path) -> AsyncIterator[Fleet]:
+    """A GCS (listening, holding its liveliness token) ready for drones to connect to."""
+    async with open_fleet(tmp_path) as opened:
+        yield opened

@@ -14,10 +14,9 @@ from mapof_service.core.geometry import Vec2
 from mapof_service.mission import machine
 from mapof_service.mission.machine import ForgetPeer, GcsLost, Orphan, Tick
 from peers.gcs import GcsClient
-from peers.signing import CommandSigner, write_keypair
-from peers.testing import free_tcp_port, loopback_zenoh_config
+from peers.testing import loopback_zenoh_config
 from peers.wire import CommandVerb, MissionState
-from tests.mission.conftest import FLEET, Fleet, wait_for, wait_state
+from tests.mission.conftest import FLEET, Fleet, open_fleet, wait_for, wait_state
 from tests.mission.test_machine import CONFIG, T0, cmd, reach, telemetry
 
 S = MissionState
@@ -77,20 +76,8 @@ def test_gcs_failsafe_needs_a_supervising_gcs_seen_first() -> None:
 @pytest.fixture
 async def one_shot_fleet(tmp_path: Path) -> AsyncIterator[Fleet]:
     """Like ``fleet``, but the GCS the drones connect to holds no token (one-shot commands)."""
-    private = write_keypair(tmp_path / "gcs.key", tmp_path / "gcs.pub")
-    signer = CommandSigner(private, counter_path=tmp_path / "gcs-counter.json")
-    gcs_port = free_tcp_port()
-    fleet = Fleet(tmp_path, gcs_port, tmp_path / "gcs.pub", signer)
-    gcs = GcsClient(loopback_zenoh_config(gcs_port), fleet=FLEET, gcs_id="oneshot",
-                    signer=signer, supervising=False)
-    async with gcs:
-        fleet.gcs = gcs
-        try:
-            yield fleet
-        finally:
-            for uav_id in list(fleet.drones):
-                with contextlib.suppress(Exception):
-                    await fleet.stop_drone(uav_id)
+    async with open_fleet(tmp_path, supervising=False) as fleet:
+        yield fleet
 
 
 async def test_one_shot_commands_neither_arm_nor_trip_the_gcs_failsafe(
