@@ -44,6 +44,13 @@ CEP_TO_SIGMA = 1.0 / math.sqrt(2.0 * math.log(2.0))
 BRAKE_DECEL_M_S2 = 7.5
 """BRAKE mode's horizontal deceleration limit, m/s² (``BRAKE_MODE_DECEL_RATE``, not a parameter)."""
 
+TRACKING_TIME_CONSTANT_S = 0.04
+"""Default of :attr:`CopterLimits.tracking_time_constant_s`, s (fitted to the SITL fixtures)."""
+
+TAKEOFF_SPOOL_UP_S = 2.25
+"""Seconds from NAV_TAKEOFF to lift-off on ArduCopter SITL (motor spool-up, MOT_SPOOL_TIME 0.5 s,
+and the takeoff throttle ramp until the vehicle leaves the ground), measured on the fixtures."""
+
 #: FCU parameter names per :class:`CopterLimits` field, newest generation first, with the factor
 #: that turns the FCU's value into the field's SI unit (ArduPilot 4.7 renamed the WPNAV_* cm
 #: parameters to WP_* SI ones and PSC_JERK_XY/Z to PSC_JERK_NE/D; this 4.7.0-dev build still has
@@ -56,6 +63,8 @@ FCU_PARAM_NAMES: dict[str, tuple[tuple[str, float], ...]] = {
     "descent_rate_m_s": (("WP_SPD_DN", 1.0), ("WPNAV_SPEED_DN", 0.01)),
     "vertical_accel_limit_m_s2": (("WP_ACC_Z", 1.0), ("WPNAV_ACCEL_Z", 0.01)),
     "vertical_jerk_limit_m_s3": (("PSC_JERK_D", 1.0), ("PSC_D_JERK", 1.0), ("PSC_JERK_Z", 1.0)),
+    "position_gain_1_s": (("PSC_NE_POS_P", 1.0), ("PSC_POSXY_P", 1.0)),
+    "velocity_gain_1_s": (("PSC_NE_VEL_P", 1.0), ("PSC_VELXY_P", 1.0)),
 }
 
 
@@ -90,6 +99,13 @@ class CopterLimits:
     """Vertical jerk limit of the input shaping, m/s³ (``PSC_JERK_Z`` / ``PSC_JERK_D``)."""
     brake_accel_limit_m_s2: float = BRAKE_DECEL_M_S2
     """BRAKE mode's deceleration limit, m/s² (firmware constant ``BRAKE_MODE_DECEL_RATE``)."""
+    velocity_gain_1_s: float = 2.0
+    """Velocity-error gain of the tracking loop, 1/s (``PSC_VELXY_P`` / ``PSC_NE_VEL_P`` = 2)."""
+    tracking_time_constant_s: float = TRACKING_TIME_CONSTANT_S
+    """How late the airframe's acceleration follows the controller's demand, s (attitude and
+    thrust response; calibrated on SITL, no single FCU parameter)."""
+    lean_accel_limit_m_s2: float = GRAVITY_M_S2 * math.tan(math.radians(30.0))
+    """Largest horizontal acceleration the lean-angle limit allows, m/s² (``ANGLE_MAX`` 30°)."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -103,6 +119,9 @@ class CopterLimits:
             "yaw_rate_deg_s",
             "vertical_jerk_limit_m_s3",
             "brake_accel_limit_m_s2",
+            "velocity_gain_1_s",
+            "tracking_time_constant_s",
+            "lean_accel_limit_m_s2",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
@@ -181,6 +200,18 @@ class CopterState:
     """Shaped acceleration north, m/s²."""
     accel_up_m_s2: float = 0.0
     """Shaped acceleration up, m/s²."""
+    lead_east_m: float = 0.0
+    """Where the shaped (desired) path is, east of the vehicle, m: the tracking error."""
+    lead_north_m: float = 0.0
+    """Shaped path north of the vehicle, m."""
+    lead_velocity_east_m_s: float = 0.0
+    """Shaped velocity minus the vehicle's, east, m/s."""
+    lead_velocity_north_m_s: float = 0.0
+    """Shaped velocity minus the vehicle's, north, m/s."""
+    flown_accel_east_m_s2: float = 0.0
+    """The vehicle's own acceleration east, m/s² (it follows the controller's demand late)."""
+    flown_accel_north_m_s2: float = 0.0
+    """The vehicle's own acceleration north, m/s²."""
 
     @property
     def horizontal_speed_m_s(self) -> float:
@@ -493,11 +524,13 @@ def step(
 ) -> CopterState:
     """Advance the copter by ``dt_s`` seconds under ``command``.
 
-    As ``AC_PosControl`` does each loop: the position and velocity move on with the current
-    shaped acceleration, then the shaper computes the next acceleration (bounded by the
-    acceleration limit, changing by at most ``jerk · dt``). ``disturbance_*`` (m/s, e.g. a wind
-    gust) moves the vehicle on top of the controlled velocity; the position shaper then sees the
-    displacement and corrects it, which is how a real copter rejects wind.
+    As ``AC_PosControl`` does each loop: the shaped (desired) path moves on with its acceleration
+    and the shaper computes the next one from the command (bounded by the acceleration limit,
+    changing by at most ``jerk · dt``); the position and velocity loops turn the vehicle's
+    distance from that path into an extra acceleration demand, which the airframe follows with
+    ``tracking_time_constant_s``. ``disturbance_*`` (m/s, e.g. a wind gust) moves the vehicle
+    on top of its controlled velocity; the loops then see the displacement and correct it,
+    which is how a real copter rejects wind.
     """
     if not (math.isfinite(dt_s) and dt_s > 0.0):
         raise ValueError(f"dt_s must be finite and > 0, got {dt_s!r}")
@@ -506,59 +539,75 @@ def step(
             state, command, dt_s, limits, disturbance_east_m_s, disturbance_north_m_s
         )
     if command.vertical == "ground":
-        return replace(
-            state,
-            up_m=0.0,
-            velocity_east_m_s=0.0,
-            velocity_north_m_s=0.0,
-            velocity_up_m_s=0.0,
-            accel_east_m_s2=0.0,
-            accel_north_m_s2=0.0,
-            accel_up_m_s2=0.0,
+        return CopterState(
+            east_m=state.east_m, north_m=state.north_m, heading_deg=state.heading_deg
         )
 
     falling = command.vertical == "fall"
-    accel_east = 0.0 if falling else state.accel_east_m_s2
-    accel_north = 0.0 if falling else state.accel_north_m_s2
-    accel_up = -GRAVITY_M_S2 if falling else state.accel_up_m_s2
     half_dt2 = 0.5 * dt_s * dt_s
+    if falling:
+        return _fall(state, dt_s, disturbance_east_m_s, disturbance_north_m_s, command, limits)
+
+    # 1. The shaped (desired) path moves on with its own acceleration.
+    desired_east = state.east_m + state.lead_east_m
+    desired_north = state.north_m + state.lead_north_m
+    desired_ve = state.velocity_east_m_s + state.lead_velocity_east_m_s
+    desired_vn = state.velocity_north_m_s + state.lead_velocity_north_m_s
+    desired_east += desired_ve * dt_s + state.accel_east_m_s2 * half_dt2
+    desired_north += desired_vn * dt_s + state.accel_north_m_s2 * half_dt2
+    desired_ve += state.accel_east_m_s2 * dt_s
+    desired_vn += state.accel_north_m_s2 * dt_s
+    # 2. The vehicle moves on with its own acceleration (plus any disturbance).
     east = (
         state.east_m
         + state.velocity_east_m_s * dt_s
-        + accel_east * half_dt2
+        + state.flown_accel_east_m_s2 * half_dt2
         + disturbance_east_m_s * dt_s
     )
     north = (
         state.north_m
         + state.velocity_north_m_s * dt_s
-        + accel_north * half_dt2
+        + state.flown_accel_north_m_s2 * half_dt2
         + disturbance_north_m_s * dt_s
     )
-    up = state.up_m + state.velocity_up_m_s * dt_s + accel_up * half_dt2
-    moved = replace(
+    velocity_east = state.velocity_east_m_s + state.flown_accel_east_m_s2 * dt_s
+    velocity_north = state.velocity_north_m_s + state.flown_accel_north_m_s2 * dt_s
+    up = state.up_m + state.velocity_up_m_s * dt_s + state.accel_up_m_s2 * half_dt2
+    velocity_up = state.velocity_up_m_s + state.accel_up_m_s2 * dt_s
+    # 3. The input shaping acts on the desired path (AC_PosControl's pos/vel/accel_desired).
+    desired = replace(
         state,
-        east_m=east,
-        north_m=north,
+        east_m=desired_east,
+        north_m=desired_north,
         up_m=up,
-        velocity_east_m_s=state.velocity_east_m_s + accel_east * dt_s,
-        velocity_north_m_s=state.velocity_north_m_s + accel_north * dt_s,
-        velocity_up_m_s=state.velocity_up_m_s + accel_up * dt_s,
+        velocity_east_m_s=desired_ve,
+        velocity_north_m_s=desired_vn,
+        velocity_up_m_s=velocity_up,
     )
-    if falling:
-        next_accel_east = next_accel_north = 0.0
-        next_accel_up = -GRAVITY_M_S2
-    else:
-        next_accel_east, next_accel_north = _horizontal_accel(moved, command, limits, dt_s)
-        next_accel_up = _vertical_accel(moved, command, limits, dt_s)
-    velocity_east = moved.velocity_east_m_s
-    velocity_north = moved.velocity_north_m_s
-    velocity_up = moved.velocity_up_m_s
+    next_accel_east, next_accel_north = _horizontal_accel(desired, command, limits, dt_s)
+    next_accel_up = _vertical_accel(desired, command, limits, dt_s)
+    # 4. The position and velocity loops (PSC_POSXY_P, PSC_VELXY_P) turn the tracking error
+    #    into an acceleration demand on top of the shaped one; the airframe follows it late.
+    gain_v = limits.velocity_gain_1_s
+    gain_p = limits.position_gain_1_s
+    demand_east = next_accel_east + gain_v * (
+        desired_ve - velocity_east + gain_p * (desired_east - east)
+    )
+    demand_north = next_accel_north + gain_v * (
+        desired_vn - velocity_north + gain_p * (desired_north - north)
+    )
+    demand_east, demand_north = _clip_vector(
+        demand_east, demand_north, limits.lean_accel_limit_m_s2
+    )
+    follow = 1.0 - math.exp(-dt_s / limits.tracking_time_constant_s)
+    flown_east = state.flown_accel_east_m_s2 + (demand_east - state.flown_accel_east_m_s2) * follow
+    flown_north = (
+        state.flown_accel_north_m_s2 + (demand_north - state.flown_accel_north_m_s2) * follow
+    )
     if up <= 0.0:
         up = 0.0
         velocity_up = max(velocity_up, 0.0)
         next_accel_up = max(next_accel_up, 0.0)
-        if falling:
-            velocity_east = velocity_north = 0.0
 
     heading = state.heading_deg
     if command.heading_deg is not None and math.isfinite(command.heading_deg):
@@ -574,7 +623,63 @@ def step(
         heading_deg=heading,
         accel_east_m_s2=next_accel_east,
         accel_north_m_s2=next_accel_north,
-        accel_up_m_s2=0.0 if falling else next_accel_up,
+        accel_up_m_s2=next_accel_up,
+        lead_east_m=desired_east - east,
+        lead_north_m=desired_north - north,
+        lead_velocity_east_m_s=desired_ve - velocity_east,
+        lead_velocity_north_m_s=desired_vn - velocity_north,
+        flown_accel_east_m_s2=flown_east,
+        flown_accel_north_m_s2=flown_north,
+    )
+
+
+def reinitialise_controller(state: CopterState) -> CopterState:
+    """The state as a mode change leaves it (``AC_PosControl::init_NE_controller``).
+
+    The shaped path restarts where the vehicle is, at its velocity, with zero shaped
+    acceleration (the vehicle's own acceleration carries on). ArduCopter does this on entering
+    GUIDED, BRAKE, LOITER …
+    """
+    return replace(
+        state,
+        accel_east_m_s2=0.0,
+        accel_north_m_s2=0.0,
+        lead_east_m=0.0,
+        lead_north_m=0.0,
+        lead_velocity_east_m_s=0.0,
+        lead_velocity_north_m_s=0.0,
+    )
+
+
+def _fall(
+    state: CopterState,
+    dt_s: float,
+    disturbance_east_m_s: float,
+    disturbance_north_m_s: float,
+    command: MotionCommand,
+    limits: CopterLimits,
+) -> CopterState:
+    """Disarmed in the air: ballistic, horizontal velocity kept, until the ground."""
+    east = state.east_m + (state.velocity_east_m_s + disturbance_east_m_s) * dt_s
+    north = state.north_m + (state.velocity_north_m_s + disturbance_north_m_s) * dt_s
+    up = state.up_m + state.velocity_up_m_s * dt_s - 0.5 * GRAVITY_M_S2 * dt_s * dt_s
+    velocity_up = state.velocity_up_m_s - GRAVITY_M_S2 * dt_s
+    velocity_east, velocity_north = state.velocity_east_m_s, state.velocity_north_m_s
+    if up <= 0.0:
+        up = 0.0
+        velocity_up = 0.0
+        velocity_east = velocity_north = 0.0
+    heading = state.heading_deg
+    if command.heading_deg is not None and math.isfinite(command.heading_deg):
+        heading = _turn_heading(heading, command.heading_deg, limits.yaw_rate_deg_s * dt_s)
+    return CopterState(
+        east_m=east,
+        north_m=north,
+        up_m=up,
+        velocity_east_m_s=velocity_east,
+        velocity_north_m_s=velocity_north,
+        velocity_up_m_s=velocity_up,
+        heading_deg=heading,
     )
 
 

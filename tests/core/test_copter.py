@@ -68,7 +68,7 @@ def hovering(up_m: float = 5.0, **fields: float) -> CopterState:
 def test_speed_and_acceleration_limits_hold_for_any_command_sequence(
     sequence: list[MotionCommand], speed_limit: float, accel_limit: float
 ) -> None:
-    """Whatever is commanded: speed ≤ limit + the jerk-limited overshoot, Δv ≤ a·dt, Δa ≤ j·dt."""
+    """Whatever is commanded: speed ≤ limit + overshoot, Δv ≤ lean limit·dt, shaped Δa ≤ j·dt."""
     limits = CopterLimits(speed_limit_m_s=speed_limit, accel_limit_m_s2=accel_limit)
     brake = limits.brake_accel_limit_m_s2
     # Starting from hover the shaped speed can pass the limit by at most the velocity the
@@ -83,7 +83,7 @@ def test_speed_and_acceleration_limits_hold_for_any_command_sequence(
                 new.velocity_east_m_s - state.velocity_east_m_s,
                 new.velocity_north_m_s - state.velocity_north_m_s,
             )
-            assert change <= max(accel_limit, brake) * DT + 1e-9
+            assert change <= limits.lean_accel_limit_m_s2 * DT + 1e-9
             jerk = math.hypot(
                 new.accel_east_m_s2 - state.accel_east_m_s2,
                 new.accel_north_m_s2 - state.accel_north_m_s2,
@@ -154,7 +154,7 @@ def test_per_command_speed_override() -> None:
         horizontal="position", vertical="altitude", north_m=100.0, up_m=5.0, speed_limit_m_s=3.0
     )
     states = fly(hovering(), command, 6.0)
-    assert max(s.horizontal_speed_m_s for s in states) == pytest.approx(3.0, abs=0.01)
+    assert max(s.horizontal_speed_m_s for s in states) == pytest.approx(3.0, abs=0.05)
 
 
 def test_brake_stops_within_the_stopping_distance() -> None:
