@@ -13,12 +13,13 @@ a drone that has arrived (and holds) becomes such an octagon too, so that the ot
 whole avoidance instead of expecting it to do half. With ``route``, the preferred velocity points
 at the next waypoint of the drone's shortest collision-free route.
 
-CBF-QP (Wang, Ames, Egerstedt 2017): double integrators with acceleration bound α per axis; for a
-pair i, j ``h = sqrt(2·α_sum·(‖Δp‖ − D_s)) + Δpᵀ·Δv / ‖Δp‖`` (D_s = r_m) and the filter keeps
+CBF-QP (Wang, Ames, Egerstedt 2017): double integrators with acceleration bound α per axis; for
+a pair i, j ``h = sqrt(2·α_sum·(‖Δp‖ − D_s)) + Δpᵀ·Δv / ‖Δp‖`` (D_s = r_m) and the filter keeps
 ``ḣ ≥ −γ·h³`` by minimally changing the go-to-goal acceleration; each drone enforces half of a
 drone-drone constraint (reciprocal shares) and the whole of a constraint to a static or
-non-cooperating obstacle. Solved with osqp per drone and step; if osqp does not solve, the drone
-brakes at the bound.
+non-cooperating obstacle. Solved with osqp per drone and evaluation. On the copter the
+acceleration a is sent as the velocity set-point ``v + a·accel/jerk``, which the jerk-limited
+shaper turns back into about a.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ import osqp
 import pyrvo
 from scipy import sparse
 
-from benchmarks.fleet_runner import Command, FleetView
+from benchmarks.fleet_runner import CONTROL_PERIOD_S, Command, FleetView, copter_limits
 from benchmarks.scenarios import DT_S, BenchScenario
 from mapof_service.core.geometry import Vec2
 
@@ -60,7 +61,7 @@ class OrcaMethod:
         self.scenario = scenario
         self.radius_m = scenario.params.r_m / 2.0
         self.sim = pyrvo.RVOSimulator()
-        self.sim.set_time_step(DT_S)
+        self.sim.set_time_step(CONTROL_PERIOD_S[dynamics])  # one ORCA step per evaluation
         self.sim.set_agent_defaults(ORCA_NEIGHBOR_DIST_M, ORCA_MAX_NEIGHBORS, horizon_s,
                                     horizon_s, self.radius_m, scenario.max_speed_m_s)
         starts = list(scenario.starts) + [p.start for p in scenario.passive]
@@ -169,6 +170,11 @@ class CbfMethod:
     def __init__(self, scenario: BenchScenario, dynamics: str) -> None:
         self.scenario = scenario
         self.dynamics = dynamics
+        # On the copter the acceleration a becomes the velocity set-point v + a·lead: the
+        # shaper accelerates by (set-point − v)·jerk/accel, so lead = accel/jerk gives about a.
+        limits = copter_limits(scenario.max_speed_m_s)
+        jerk = limits.jerk_limit_m_s3
+        self.lead_s = limits.accel_limit_m_s2 / jerk if jerk else DT_S
         self.bodies = scenario.drones - 1 + len(scenario.passive) + len(scenario.obstacles)
         rows = 3 + self.bodies
         # Columns a_x, a_y: their bound row then every barrier row; column s: its row, barriers.
@@ -210,7 +216,7 @@ class CbfMethod:
             ax, ay = self._filtered(i, positions, velocities, view.arrived)
             if self.dynamics == "copter":
                 vx, vy = velocities[i]
-                out.append(("velocity", vx + ax * DT_S, vy + ay * DT_S))
+                out.append(("velocity", vx + ax * self.lead_s, vy + ay * self.lead_s))
             else:
                 out.append(("accel", ax, ay))
         return out

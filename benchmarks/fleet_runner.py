@@ -20,7 +20,9 @@ Dynamics (``--dynamics``):
   the setpoint ``v + a·dt``.
 - ``kinematic``: first order, ``ξ' = v`` (ORCA's own model; a force flies as ``v = F / k_d``).
 
-Arrived drones stay where they arrived (hovering), still obstacles for the others.
+Methods are evaluated every ``CONTROL_PERIOD_S[dynamics]`` (copter: the service's 20 Hz) and
+their commands held in between. Arrived drones stay where they arrived (hovering), still obstacles
+for the others.
 """
 
 from __future__ import annotations
@@ -220,8 +222,14 @@ def _paper_step(pos: np.ndarray, vel: np.ndarray, force: np.ndarray, vmax: float
     pos += vel * DT_S
 
 
+CONTROL_PERIOD_S = {"copter": 0.05, "paper": DT_S, "kinematic": DT_S}
+"""How often the methods are evaluated: on ``copter`` at the service's 20 Hz (``control.rate_hz``),
+the command held in between; on the paper's model every step, as the paper simulates."""
+
+
 def run(scenario: BenchScenario, method_name: str, factory: MethodFactory, dynamics: str,
-        *, record_tracks: bool = False, t_max_s: float = T_MAX_S) -> RunResult:
+        *, record_tracks: bool = False, t_max_s: float = T_MAX_S,
+        control_period_s: float | None = None) -> RunResult:
     """Fly ``scenario`` with every drone on the method; returns the run's metrics."""
     wall_start = time.perf_counter()
     n = scenario.drones
@@ -253,13 +261,19 @@ def run(scenario: BenchScenario, method_name: str, factory: MethodFactory, dynam
     pair_i, pair_j = pair_i[pair_keep], pair_j[pair_keep]
     k_eta = scenario.params.k_eta
     time_s = 0.0
+    period = control_period_s if control_period_s is not None else CONTROL_PERIOD_S[dynamics]
+    period_steps = max(1, round(period / DT_S))
+    commands: list[Command | None] = [None] * n
     for step in range(1, steps + 1):
         time_s = step * DT_S
-        view = FleetView(time_s - DT_S, pos.copy(), vel.copy(), list(arrived))
-        tick = time.perf_counter()
-        commands = method.commands(view)
-        eval_time += time.perf_counter() - tick
-        evaluations += n - sum(arrived)
+        if (step - 1) % period_steps == 0:
+            view = FleetView(time_s - DT_S, pos.copy(), vel.copy(), list(arrived))
+            tick = time.perf_counter()
+            commands = method.commands(view)
+            eval_time += time.perf_counter() - tick
+            evaluations += n - sum(arrived)
+        else:
+            commands = [None if arrived[i] else c for i, c in enumerate(commands)]
         # Passive drones fly F1 alone.
         full: list[Command | None] = list(commands)
         for k in range(len(passive)):
@@ -409,6 +423,10 @@ class MapofPlusMethod:
             self.laws.append(law)
         self.counter = SwitchCounter(scenario.drones)
         self.replans = 0
+        # Older law_plus had no ``cooperative`` flag (arrived and passive peers look alike).
+        from mapof_service.core.law_plus import PeerState
+
+        self.cooperative_field = "cooperative" in PeerState._fields
 
     def commands(self, view: FleetView) -> list[Command | None]:
         """One velocity command per drone."""
@@ -422,9 +440,13 @@ class MapofPlusMethod:
             if view.arrived[i]:
                 out.append(None)
                 continue
-            peers = [PeerState(self.ids[j], positions[j], velocities[j], 0.0, 0.0,
-                               j < n and not view.arrived[j])
-                     for j in range(len(positions)) if j != i]
+            if self.cooperative_field:
+                peers = [PeerState(self.ids[j], positions[j], velocities[j], 0.0, 0.0,
+                                   j < n and not view.arrived[j])
+                         for j in range(len(positions)) if j != i]
+            else:
+                peers = [PeerState(self.ids[j], positions[j], velocities[j], 0.0, 0.0)
+                         for j in range(len(positions)) if j != i]
             goal = self.scenario.goals[i]
             result = law.command(positions[i], velocities[i], goal, peers)
             if result.replan_needed:

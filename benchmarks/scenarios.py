@@ -210,21 +210,28 @@ def paper_scenarios() -> list[BenchScenario]:
     return out
 
 
+def _band(n: int) -> int:
+    return 0 if n <= 8 else 1 if n <= 12 else 2
+
+
 @dataclass(frozen=True, slots=True)
 class Sizes:
-    """How many seeds of each family a run uses."""
+    """How many seeds of each family a run uses (swaps: per N, by band N 2-8 / 9-12 / 13-16)."""
 
-    swap_sym_seeds: int
-    swap_jit_seeds: int
+    swap_sym_seeds: tuple[int, int, int]
+    swap_jit_seeds: tuple[int, int, int]
     fields: int
     mixed: int
     swap_sizes: tuple[int, ...] = tuple(range(2, 17))
 
 
-FULL = Sizes(swap_sym_seeds=4, swap_jit_seeds=10, fields=60, mixed=40)
-QUICK = Sizes(swap_sym_seeds=1, swap_jit_seeds=1, fields=8, mixed=6,
+FULL = Sizes(swap_sym_seeds=(4, 2, 1), swap_jit_seeds=(10, 5, 2), fields=110, mixed=50)
+"""303 scenarios: 138 swaps (N 2-8: 98, N 9-12: 28, N 13-16: 12), 110 fields, 50 mixed, 5 paper."""
+QUICK = Sizes(swap_sym_seeds=(1, 1, 1), swap_jit_seeds=(1, 1, 1), fields=8, mixed=6,
               swap_sizes=(2, 3, 4, 6, 8, 10, 12, 16))
-TINY = Sizes(swap_sym_seeds=1, swap_jit_seeds=1, fields=1, mixed=1, swap_sizes=(2,))
+"""35 scenarios, the first seeds of the full run's."""
+TINY = Sizes(swap_sym_seeds=(1, 1, 1), swap_jit_seeds=(1, 1, 1), fields=1, mixed=1,
+             swap_sizes=(2,))
 
 
 def build(sizes: Sizes, families: set[str] | None = None) -> list[BenchScenario]:
@@ -235,9 +242,9 @@ def build(sizes: Sizes, families: set[str] | None = None) -> list[BenchScenario]
     out: list[BenchScenario] = []
     for n in sizes.swap_sizes:
         if wanted("swap-sym"):
-            out += [swap_symmetric(n, s) for s in range(sizes.swap_sym_seeds)]
+            out += [swap_symmetric(n, s) for s in range(sizes.swap_sym_seeds[_band(n)])]
         if wanted("swap-jit"):
-            out += [swap_jittered(n, s) for s in range(sizes.swap_jit_seeds)]
+            out += [swap_jittered(n, s) for s in range(sizes.swap_jit_seeds[_band(n)])]
     if wanted("field"):
         out += [static_field(s) for s in range(sizes.fields)]
     if wanted("mixed"):
