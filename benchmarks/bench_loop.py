@@ -132,7 +132,7 @@ def write_config(folder: Path, *, listen: int, connect: list[int], output_mode: 
         "mapof": {"k_eta": 1.0, "k_g": 2.0, "k_zeta": 2.0, "r_m": 3.0, "r_d": 6.0,
                   "temp_target_distance_m": 9.5},
         "flight": {"altitude_m": 3.0},
-        "control": {"rate_hz": 20, "output_mode": output_mode, "max_speed_m_s": 1.4,
+        "control": {"rate_hz": 20, "output_mode": output_mode, "max_speed_m_s": 0.7,
                     "stats_interval_s": 10},
         "failsafe": {"stuck_time_s": 120, "geofence_max_distance_m": 500},
         "zenoh": loopback_zenoh_config(listen, connect).model_dump(mode="json"),
@@ -161,7 +161,7 @@ async def publish_peer(bus: FleetBus, uav_id: str, x_m: float, y_m: float,
         seq += 1
         bus.publish_state(make_state(FLEET, uav_id, seq=seq, boot_id=boot, lat_deg=lat,
                                      lon_deg=lon, state=MissionState.HOLDING, radius_m=0.5,
-                                     max_speed_m_s=1.4))
+                                     max_speed_m_s=0.7))
         next_s += 0.05
         await asyncio.sleep(max(0.0, next_s - time.monotonic()))
     return seq

@@ -2,6 +2,7 @@
 # model), no flight controller: `mapof-service run --config configs/sim.yaml`, then from another
 # shell `mapof-gcs --fleet sim --connect tcp/127.0.0.1:7451 --insecure --targets uav1 start`.
 # For the MAVLink simulator instead: MAPOF_FCU__KIND=mavsdk MAPOF_FCU__URL=udpin://127.0.0.1:14550
+# MAPOF_CONTROL__MAX_SPEED_M_S=0.7 (ArduCopter follows ~1 s late: a lower speed bound, docs/service.md)
 uav_id: uav1
 fleet: sim
 
@@ -26,7 +27,7 @@ obstacles:
 mapof: {k_eta: 1.0, k_g: 2.0, k_zeta: 2.0, r_m: 3.0, r_d: 6.0, temp_target_distance_m: 8.0}
 
 flight: {altitude_m: 5.0}
-control: {rate_hz: 20, output_mode: velocity, max_speed_m_s: 1.4}
+control: {rate_hz: 20, output_mode: velocity, max_speed_m_s: 1.1}   # in-process model: τ = m/k_d
 # One-shot `mapof-gcs start` leaves at once; with `hold` here, run `mapof-gcs ... status` alongside.
 failsafe: {gcs_lost_action: continue, gcs_lost_grace_s: 5}
 

@@ -42,8 +42,10 @@ flight:
 control:
   rate_hz: 20
   output_mode: velocity                 # velocity | position | goto (docs/service.md)
-  max_speed_m_s: 1.4                    # must fit the ring: check-config prints the largest safe
-  max_accel_m_s2: 2.5                   # ArduCopter's default horizontal acceleration
+  max_speed_m_s: 0.7                    # must fit the speed bound (0.75 here): check-config prints it
+  max_accel_m_s2: 2.5                   # a: ArduCopter's default WPNAV_ACCEL (the FCU's value is checked)
+  max_jerk_m_s3: 5.0                    # ArduCopter's default PSC_JERK_XY (with a, gives the lag τ)
+  set_autopilot_limits: false           # true = write the two above to the FCU (restored at exit)
   k_d: 3.0
   min_approach_speed_m_s: 0.3
   handover_distance_m: 1.0

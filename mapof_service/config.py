@@ -4,12 +4,12 @@
 file field by field: ``MAPOF_<SECTION>__<FIELD>`` (for example ``MAPOF_FCU__URL=tcpout://...`` or
 ``MAPOF_CONTROL__MAX_SPEED_M_S=1.2``); values are parsed as JSON when they look like it.
 
-The config refuses a maximum speed the MAPOF ring cannot absorb: see ``largest_safe_speed_m_s``.
+The config refuses a maximum speed the law cannot stop from in time: see ``speed_bound_terms`` and
+``mapof_service.core.speed_bound``.
 """
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, Self
 
@@ -17,6 +17,12 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
 from mapof_service.core.law import MapofParams
+from mapof_service.core.speed_bound import (
+    ARDUCOPTER_ACCEL_M_S2,
+    ARDUCOPTER_JERK_M_S3,
+    SpeedBoundTerms,
+    velocity_response_lag_s,
+)
 from mapof_service.validation import InputFileError, read_yaml_mapping
 from peers.config import SigningConfig, ZenohConfig
 
@@ -66,6 +72,14 @@ class FcuConfig(_Section):
         gt=0,
         le=5,
         description="Position older than this counts as FCU link lost, seconds.",
+    )
+    original_params_path: Path | None = Field(
+        default=None,
+        description=(
+            "JSON file keeping the FCU parameters' values from before the service changed them "
+            "(restored at a clean shutdown). Default: fcu-params-<system_id>.json beside "
+            "signing.counter_store_path; none there = kept in memory only."
+        ),
     )
 
 
@@ -139,13 +153,38 @@ class ControlConfig(_Section):
         description="velocity (set_velocity_ned), position (set_position_global) or goto.",
     )
     max_speed_m_s: float = Field(
-        default=1.5, gt=0, le=15, description="Horizontal speed bound of our setpoints, m/s."
+        default=0.7,
+        gt=0,
+        le=15,
+        description=(
+            "Horizontal speed bound of our setpoints, m/s; must fit the speed bound "
+            "(0.75 m/s at the defaults, docs/service.md)."
+        ),
     )
     max_accel_m_s2: float = Field(
-        default=2.5,
+        default=ARDUCOPTER_ACCEL_M_S2,
         gt=0,
         le=20,
-        description="Vehicle horizontal acceleration limit (for the stopping distance), m/s².",
+        description=(
+            "Vehicle horizontal acceleration limit a of the speed bound, m/s² (ArduCopter's "
+            "WPNAV_ACCEL default 2.5; at run time the FCU's own value is read and checked)."
+        ),
+    )
+    max_jerk_m_s3: float = Field(
+        default=ARDUCOPTER_JERK_M_S3,
+        gt=0,
+        le=50,
+        description=(
+            "Vehicle horizontal jerk limit, m/s³ (ArduCopter's PSC_JERK_XY default 5): with the "
+            "acceleration it gives the response lag τ of the speed bound."
+        ),
+    )
+    set_autopilot_limits: bool = Field(
+        default=False,
+        description=(
+            "Write max_accel_m_s2 and max_jerk_m_s3 to the FCU at start-up (restored at a clean "
+            "shutdown); false = only read the FCU's values and refuse to fly if they are slower."
+        ),
     )
     k_d: float = Field(
         default=3.0, gt=0, description="The paper's damping gain: velocity output v = F / k_d."
@@ -375,55 +414,103 @@ class ServiceConfig(BaseSettings):
 
     @model_validator(mode="after")
     def _check_speed_bound(self) -> Self:
-        limit = largest_safe_speed_m_s(self)
-        if self.control.max_speed_m_s > limit + 1e-9:
-            raise ValueError(
-                f"control.max_speed_m_s = {self.control.max_speed_m_s} m/s is too fast for the "
-                f"MAPOF ring r_d - r_m = {self.mapof.r_d - self.mapof.r_m:g} m: with a latency "
-                f"budget of {latency_budget_s(self):.3g} s and max_accel_m_s2 = "
-                f"{self.control.max_accel_m_s2} m/s² the largest safe value is {limit:.2f} m/s "
-                "(see docs/service.md, speed bound)"
-            )
+        problem = speed_bound_problem(self)
+        if problem is not None:
+            raise ValueError(problem)
         return self
 
 
 def latency_budget_s(config: ServiceConfig) -> float:
-    """Worst-case age of what the law acts on: one tick + telemetry age + peer staleness, s."""
+    """L: worst-case age of what the law acts on: one tick + telemetry age + peer staleness, s."""
     return 1.0 / config.control.rate_hz + config.fcu.telemetry_max_age_s + config.peer_stale_after_s
 
 
-def _max_speed_for(closing_factor: float, latency_s: float, ring_m: float, accel: float) -> float:
-    # Solve closing_factor·v·L + v²/(2a) = ring for v > 0.
-    b = closing_factor * latency_s
-    return accel * (-b + math.sqrt(b * b + 2.0 * ring_m / accel))
+def acting_distance_m(config: ServiceConfig) -> float:
+    """D_act: the distance at which the configured law starts to act, m (r_d for ``mapof``)."""
+    return config.mapof.r_d
 
 
-def safe_speed_limits_m_s(
-    *, ring_m: float, latency_s: float, max_accel_m_s2: float
-) -> tuple[float, float]:
-    """Largest speed (vs a peer at 2·v closing, vs a static obstacle at v) for the ring, m/s.
+def response_lag_s(
+    config: ServiceConfig, *, accel_m_s2: float | None = None, jerk_m_s3: float | None = None
+) -> float:
+    """τ: how late the configured vehicle follows a new setpoint, s.
 
-    A speed v is safe when the distance closed during the latency budget plus the stopping
-    distance fits inside the ring between detection and security radii:
-    ``c·v·L + v²/(2·a_max) ≤ r_d − r_m``, with ``c = 2`` against a peer flying the same service and
-    ``c = 1`` against a static obstacle.
+    ``fcu.kind = mavsdk``: ArduCopter's lag for its acceleration and jerk limits (the config's
+    values, or the FCU's when given). ``simulated``: the paper's second-order model, whose velocity
+    follows a setpoint with the time constant ``mass_kg / k_d``.
     """
-    if ring_m <= 0:
-        return (0.0, 0.0)
-    return (
-        _max_speed_for(2.0, latency_s, ring_m, max_accel_m_s2),
-        _max_speed_for(1.0, latency_s, ring_m, max_accel_m_s2),
+    if config.fcu.kind == "simulated":
+        return config.simulated.mass_kg / config.simulated.k_d
+    return velocity_response_lag_s(
+        config.control.max_accel_m_s2 if accel_m_s2 is None else accel_m_s2,
+        config.control.max_jerk_m_s3 if jerk_m_s3 is None else jerk_m_s3,
+    )
+
+
+def speed_bound_terms(
+    config: ServiceConfig, *, accel_m_s2: float | None = None, jerk_m_s3: float | None = None
+) -> SpeedBoundTerms:
+    """The speed bound's terms for ``config``; ``accel_m_s2``/``jerk_m_s3`` = the FCU's values."""
+    accel = config.control.max_accel_m_s2 if accel_m_s2 is None else accel_m_s2
+    return SpeedBoundTerms(
+        latency_s=latency_budget_s(config),
+        response_lag_s=response_lag_s(config, accel_m_s2=accel, jerk_m_s3=jerk_m_s3),
+        accel_m_s2=accel,
+        acting_distance_m=acting_distance_m(config),
+        security_radius_m=config.mapof.r_m,
     )
 
 
 def largest_safe_speed_m_s(config: ServiceConfig) -> float:
     """The largest ``control.max_speed_m_s`` this config accepts, m/s."""
-    peer, static = safe_speed_limits_m_s(
-        ring_m=config.mapof.r_d - config.mapof.r_m,
-        latency_s=latency_budget_s(config),
-        max_accel_m_s2=config.control.max_accel_m_s2,
+    return speed_bound_terms(config).largest_safe_speed_m_s
+
+
+def describe_speed_bound(terms: SpeedBoundTerms) -> str:
+    """The bound with its terms, one line: ``2·v·(L+τ) + v²/a ≤ D_act − r_m with L … ``."""
+    return (
+        f"2·v·(L + τ) + v²/a ≤ D_act − r_m with L = {terms.latency_s:.2f} s, "
+        f"τ = {terms.response_lag_s:.2f} s, a = {terms.accel_m_s2:.2f} m/s², "
+        f"D_act = {terms.acting_distance_m:.2f} m, r_m = {terms.security_radius_m:.2f} m"
     )
-    return min(peer, static)
+
+
+def speed_bound_problem(
+    config: ServiceConfig,
+    *,
+    accel_m_s2: float | None = None,
+    jerk_m_s3: float | None = None,
+    source: str = "the config",
+) -> str | None:
+    """Why ``control.max_speed_m_s`` is too fast for the bound (``None`` when it fits).
+
+    ``accel_m_s2``/``jerk_m_s3``: the limits read from the FCU (``source`` names where they
+    came from in the message); default the config's own.
+    """
+    terms = speed_bound_terms(config, accel_m_s2=accel_m_s2, jerk_m_s3=jerk_m_s3)
+    limit = terms.largest_safe_speed_m_s
+    speed = config.control.max_speed_m_s
+    if speed <= limit + 1e-9:
+        return None
+    return (
+        f"control.max_speed_m_s = {speed} m/s is above the speed bound's limit of "
+        f"{limit:.2f} m/s for {source}: {describe_speed_bound(terms)} "
+        "(see docs/service.md, speed bound)"
+    )
+
+
+def original_params_path(config: ServiceConfig) -> Path | None:
+    """Where the FCU's original parameter values are persisted (``None`` = memory only).
+
+    ``fcu.original_params_path`` when set, else ``fcu-params-<system_id>.json`` in the state
+    directory that holds ``signing.counter_store_path``.
+    """
+    if config.fcu.original_params_path is not None:
+        return config.fcu.original_params_path
+    counters = config.signing.counter_store_path
+    if counters is None:
+        return None
+    return counters.parent / f"fcu-params-{config.fcu.system_id}.json"
 
 
 def make_peer_table(config: ServiceConfig) -> PeerTable:

@@ -9,18 +9,20 @@ from typing import Any
 
 import pytest
 import yaml
-from hypothesis import given, settings
-from hypothesis import strategies as st
 from pydantic import ValidationError
 
 from mapof_service.cli import main
 from mapof_service.config import (
     ConfigFileError,
     ServiceConfig,
+    acting_distance_m,
     largest_safe_speed_m_s,
     latency_budget_s,
     load_config,
-    safe_speed_limits_m_s,
+    original_params_path,
+    response_lag_s,
+    speed_bound_problem,
+    speed_bound_terms,
 )
 
 pytestmark = pytest.mark.filterwarnings("ignore::mapof_service.core.law.PaperConditionWarning")
@@ -63,35 +65,51 @@ def test_defaults_are_velocity_mode_at_20_hz() -> None:
 
 
 def test_speed_bound_refuses_and_names_largest_safe_value() -> None:
-    """A max speed the ring cannot absorb is refused with the largest safe value in the message."""
+    """A max speed the law cannot stop from is refused naming the field, the value and the limit."""
     with pytest.raises(ValidationError) as info:
-        ServiceConfig(**_minimal(control={"max_speed_m_s": 4.0}))
+        ServiceConfig(**_minimal(control={"max_speed_m_s": 1.0}))
     message = str(info.value)
-    assert "control.max_speed_m_s = 4.0" in message and "largest safe value is 1.50 m/s" in message
+    assert "control.max_speed_m_s = 1.0 m/s" in message and "limit of 0.75 m/s" in message
+    assert "τ = 1.00 s" in message and "D_act = 6.00 m" in message
 
 
-def test_speed_bound_formula() -> None:
-    """At the limit, closing distance over the latency plus stopping distance equals the ring."""
-    config = ServiceConfig(**_minimal())
-    latency = latency_budget_s(config)
-    assert latency == pytest.approx(0.05 + 0.3 + 0.5)
-    peer, static = safe_speed_limits_m_s(ring_m=3.0, latency_s=latency, max_accel_m_s2=2.5)
-    assert 2 * peer * latency + peer**2 / 5.0 == pytest.approx(3.0)
-    assert static * latency + static**2 / 5.0 == pytest.approx(3.0)
-    assert peer < static
-    assert largest_safe_speed_m_s(config) == pytest.approx(peer)
+def test_speed_bound_terms_of_the_default_config() -> None:
+    """Defaults: L = tick + telemetry + staleness, τ = 1 s from ArduCopter's limits, D_act = r_d."""
+    config = ServiceConfig(**_minimal(control={"max_speed_m_s": 0.7}))
+    terms = speed_bound_terms(config)
+    assert terms.latency_s == pytest.approx(0.05 + 0.3 + 0.5) == latency_budget_s(config)
+    assert terms.response_lag_s == pytest.approx(1.0) == response_lag_s(config)
+    assert terms.accel_m_s2 == 2.5 and terms.security_radius_m == 3.0
+    assert terms.acting_distance_m == acting_distance_m(config) == 6.0
+    peer = terms.peer_limit_m_s
+    assert 2 * peer * (0.85 + 1.0) + peer**2 / 2.5 == pytest.approx(3.0)
+    assert largest_safe_speed_m_s(config) == pytest.approx(peer) == pytest.approx(0.75, abs=0.01)
 
 
-@settings(max_examples=200, deadline=None)
-@given(
-    ring=st.floats(0.1, 50), latency=st.floats(0.0, 5), accel=st.floats(0.1, 20),
-)
-def test_speed_bound_always_fits_the_ring(ring: float, latency: float, accel: float) -> None:
-    """For any ring, latency and acceleration, the bound's own speed fits inside the ring."""
-    peer, static = safe_speed_limits_m_s(ring_m=ring, latency_s=latency, max_accel_m_s2=accel)
-    assert peer > 0 and static >= peer
-    assert 2 * peer * latency + peer**2 / (2 * accel) <= ring * (1 + 1e-9)
-    assert static * latency + static**2 / (2 * accel) <= ring * (1 + 1e-9)
+def test_fcu_limits_can_lower_the_bound() -> None:
+    """A lower FCU acceleration or jerk than the config assumed is a problem naming its source."""
+    config = ServiceConfig(**_minimal(control={"max_speed_m_s": 0.7}))
+    assert speed_bound_problem(config, accel_m_s2=2.5, jerk_m_s3=5.0) is None
+    problem = speed_bound_problem(config, accel_m_s2=1.0, jerk_m_s3=1.0, source="the FCU")
+    assert problem is not None and "for the FCU" in problem and "a = 1.00 m/s²" in problem
+    # a softer jerk alone lengthens τ: 0.75 + 2.5 / (2·1) = 2.0 s
+    assert speed_bound_terms(config, jerk_m_s3=1.0).response_lag_s == pytest.approx(2.0)
+
+
+def test_in_process_vehicle_lag_is_its_time_constant() -> None:
+    """fcu.kind simulated: τ is the second-order model's mass / k_d."""
+    config = ServiceConfig(**_minimal(fcu={"kind": "simulated"}, control={"max_speed_m_s": 1.0},
+                                      simulated={"mass_kg": 0.6, "k_d": 3.0}))
+    assert response_lag_s(config) == pytest.approx(0.2)
+
+
+def test_original_params_live_beside_the_counter_store(tmp_path: Path) -> None:
+    """The FCU originals file defaults to the signing counter's state directory."""
+    config = ServiceConfig(**_minimal(control={"max_speed_m_s": 0.7}, fcu={"system_id": 3},
+                                      signing={"insecure": True,
+                                               "counter_store_path": str(tmp_path / "c.json")}))
+    assert original_params_path(config) == tmp_path / "fcu-params-3.json"
+    assert original_params_path(ServiceConfig(**_minimal(control={"max_speed_m_s": 0.7}))) is None
 
 
 def test_point_must_be_local_or_geodetic() -> None:
@@ -106,11 +124,11 @@ def test_env_overrides_file_values(monkeypatch: pytest.MonkeyPatch, tmp_path: Pa
     path = tmp_path / "c.yaml"
     path.write_text(yaml.safe_dump(_minimal(fcu={"url": "serial:///dev/ttyAMA0:921600"})))
     monkeypatch.setenv("MAPOF_FCU__URL", "udpin://127.0.0.1:14550")
-    monkeypatch.setenv("MAPOF_CONTROL__MAX_SPEED_M_S", "0.8")
+    monkeypatch.setenv("MAPOF_CONTROL__MAX_SPEED_M_S", "0.6")
     monkeypatch.setenv("MAPOF_HEALTH_FILE", "/tmp/x")  # the health file's own variable: ignored
     config = load_config(path)
     assert config.fcu.url == "udpin://127.0.0.1:14550"
-    assert config.control.max_speed_m_s == 0.8
+    assert config.control.max_speed_m_s == 0.6
     assert config.fcu.kind == "mavsdk"  # untouched fields of the section keep the file's value
 
 
@@ -149,6 +167,14 @@ def test_check_config_speed_error_names_the_field(
     path.write_text(yaml.safe_dump(_minimal(control={"max_speed_m_s": 4.0})))
     assert main(["check-config", str(path)]) == 2
     assert "  control.max_speed_m_s: " in capsys.readouterr().err
+
+
+def test_check_config_summary(capsys: pytest.CaptureFixture[str]) -> None:
+    """check-config on a valid file exits 0 with a summary."""
+    assert main(["check-config", str(CONFIGS / "uav1.yaml")]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("ok: field1/uav1") and "largest safe speed 0.75 m/s" in out
+    assert "speed bound: 2·v·(L + τ) + v²/a ≤ D_act − r_m with L = 0.85 s, τ = 1.00 s" in out
 
 
 def test_schema_is_json_schema(capsys: pytest.CaptureFixture[str]) -> None:

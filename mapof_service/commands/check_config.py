@@ -28,7 +28,7 @@ def format_errors(path: Path, error: ValidationError) -> str:
 
 def summary(config: ServiceConfig) -> str:
     """A short human summary of a valid config."""
-    from mapof_service.config import largest_safe_speed_m_s, latency_budget_s
+    from mapof_service.config import describe_speed_bound, speed_bound_terms
 
     goal = config.goal
     goal_text = "none (from the start command)"
@@ -36,15 +36,19 @@ def summary(config: ServiceConfig) -> str:
         goal_text = (f"({goal.x_m}, {goal.y_m}) m" if goal.is_local
                      else f"({goal.lat_deg}, {goal.lon_deg}) deg")
     c, f = config.control, config.failsafe
+    bound = speed_bound_terms(config)
     return "\n".join([
         f"ok: {config.fleet}/{config.uav_id}, fcu {config.fcu.kind} {config.fcu.url}",
         f"  origin ({config.origin.lat_deg}, {config.origin.lon_deg}), "
         f"altitude {config.flight.altitude_m} m, goal {goal_text}, "
         f"{len(config.obstacles)} static obstacle(s)",
         f"  mapof r_m {config.mapof.r_m} m, r_d {config.mapof.r_d} m; control {c.rate_hz:g} Hz, "
-        f"output {c.output_mode}, max speed {c.max_speed_m_s} m/s "
-        f"(largest safe {largest_safe_speed_m_s(config):.2f} m/s, latency budget "
-        f"{latency_budget_s(config):.2f} s)",
+        f"output {c.output_mode}, max speed {c.max_speed_m_s} m/s",
+        f"  speed bound: {describe_speed_bound(bound)}",
+        f"    largest safe speed {bound.largest_safe_speed_m_s:.2f} m/s (peer "
+        f"{bound.peer_limit_m_s:.2f}, static obstacle {bound.static_limit_m_s:.2f}); at "
+        f"{c.max_speed_m_s} m/s two drones close {bound.peer_closing_m(c.max_speed_m_s):.2f} m "
+        f"of the {bound.margin_m:.2f} m; {_bound_source(config)}",
         f"  failsafes: gcs lost {f.gcs_lost_action} after {f.gcs_lost_grace_s} s, stuck "
         f"{f.stuck_time_s} s, geofence {f.geofence_max_distance_m} m/{f.geofence_max_altitude_m} "
         f"m → {f.geofence_action}, battery ≤{f.low_battery_percent} % → rtl, shutdown "
@@ -68,6 +72,17 @@ def _transport(config: ServiceConfig) -> str:
     if zenoh.insecure:
         parts.append("INSECURE plain links allowed")
     return " + ".join(parts) or "loopback/plain"
+
+
+def _bound_source(config: ServiceConfig) -> str:
+    if config.fcu.kind == "simulated":
+        return "τ = mass_kg / k_d of the in-process model"
+    c = config.control
+    verb = "set, then read back" if c.set_autopilot_limits else "read"
+    return (
+        f"τ from ArduCopter's accel {c.max_accel_m_s2:g} m/s² and jerk {c.max_jerk_m_s3:g} m/s³; "
+        f"at run the FCU's limits are {verb} and a slower FCU is refused"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

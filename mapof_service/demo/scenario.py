@@ -6,7 +6,7 @@ A fleet scenario is a YAML file (``configs/fleet/demo.yaml`` is the default)::
     fleet: demo                                   # Zenoh fleet name
     origin: {lat_deg: 47.397742, lon_deg: 8.545594, alt_amsl_m: 488.0}
     altitude_m: 5.0                               # default flight altitude, m above home
-    max_speed_m_s: 2.0                            # the service's own speed bound
+    max_speed_m_s: 0.85                           # the service's own speed bound
     mapof: {k_eta, k_g, k_zeta, r_m, r_d, temp_target_distance_m}
     obstacles: [{x_m: -8.0, y_m: -0.5, radius_m: 0.0}, ...]
     drones: [{uav_id: uav1, start: [-20, 0], goal: [20, -1], altitude_m: 5.0}, ...]
@@ -82,7 +82,7 @@ class FleetScenario(_Model):
         default=5.0, gt=0.5, le=50.0, description="Default flight altitude above home, m."
     )
     max_speed_m_s: float = Field(
-        default=2.0, gt=0.0, le=5.0, description="The services' horizontal speed bound, m/s."
+        default=0.85, gt=0.0, le=5.0, description="The services' horizontal speed bound, m/s."
     )
     mapof: MapofParams = Field(description="MAPOF law parameters shared by every drone.")
     obstacles: list[ObstacleSpec] = Field(default_factory=list, description="Static obstacles.")
@@ -149,7 +149,7 @@ DEFAULT_SCENARIO_PATH = Path(__file__).resolve().parents[2] / "configs" / "fleet
 
 
 def default_scenario() -> FleetScenario:
-    """Issue 5's demo fleet: two drones swap sides between two obstacles (5 m, 2 m/s)."""
+    """Issue 5's demo fleet: two drones swap sides between two obstacles (5 m, 0.85 m/s)."""
     return FleetScenario.model_validate(
         {
             "name": "demo-crossing",
@@ -158,7 +158,7 @@ def default_scenario() -> FleetScenario:
             "fleet": "demo",
             "origin": {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_amsl_m": 488.0},
             "altitude_m": 5.0,
-            "max_speed_m_s": 2.0,
+            "max_speed_m_s": 0.85,
             "mapof": {
                 "k_eta": 1.0,
                 "k_g": 2.0,

@@ -46,5 +46,6 @@ async def test_refused_speed_is_a_config_error_before_anything_flies(tmp_path: P
     scenario = load_fleet_scenario(DEFAULT_SCENARIO_PATH).model_copy(update={"max_speed_m_s": 4.0})
     outcome = await run_demo(scenario, tmp_path / "out", stream=io.StringIO(), tty=False)
     assert outcome.bad_config and outcome.exit_code == 1
-    assert outcome.error is not None and "max_speed_m_s = 4.0 m/s is too fast" in outcome.error
+    assert outcome.error is not None
+    assert "max_speed_m_s = 4.0 m/s is above the speed bound" in outcome.error
     assert not list((tmp_path / "out" / "logs").glob("*.jsonl"))

@@ -31,7 +31,7 @@ def test_default_scenario_is_the_issue_layout() -> None:
         6.0,
         8.0,
     )
-    assert scenario.altitude_m == 5.0 and scenario.max_speed_m_s == 2.0
+    assert scenario.altitude_m == 5.0 and scenario.max_speed_m_s == 0.85
 
 
 def test_duplicate_drone_ids_are_refused_by_name(tmp_path: Path) -> None:
@@ -58,7 +58,7 @@ def test_bad_value_error_names_key_and_value(tmp_path: Path) -> None:
     """A wrong type in the file: the message names the key path and the given value."""
     path = tmp_path / "bad.yaml"
     text = DEFAULT_SCENARIO_PATH.read_text(encoding="utf-8").replace(
-        "max_speed_m_s: 2.0", "max_speed_m_s: fast"
+        "max_speed_m_s: 0.85", "max_speed_m_s: fast"
     )
     path.write_text(text, encoding="utf-8")
     with pytest.raises(FleetScenarioError, match=r"max_speed_m_s.*'fast'"):

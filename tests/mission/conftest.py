@@ -30,7 +30,7 @@ ORIGIN = {"lat_deg": 47.3977, "lon_deg": 8.5456, "alt_amsl_m": 500.0}
 FRAME = LocalFrame(ORIGIN["lat_deg"], ORIGIN["lon_deg"], ORIGIN["alt_amsl_m"])
 FLEET = "test"
 #: Test speed limit (the largest the speed bound allows for the test's latencies and ring).
-V_MAX = 1.9
+V_MAX = 1.3  # the speed bound allows 1.35 (τ = mass/k_d = 0.21 s, a = 8, ring 2 m)
 
 
 def base_config(
