@@ -12,7 +12,7 @@ import logging
 import signal
 from collections.abc import Callable
 
-from mapof_service.config import ServiceConfig, make_peer_table
+from mapof_service.config import ServiceConfig, make_peer_table, original_params_path
 from mapof_service.logs import log_event
 from mapof_service.mission.health import HealthFile, default_health_path
 from mapof_service.mission.service import MissionService
@@ -81,6 +81,7 @@ def build_vehicle(config: ServiceConfig) -> Vehicle:
         system_id=config.fcu.system_id,
         companion_component_id=config.fcu.component_id,
         telemetry_timeout_s=config.fcu.telemetry_max_age_s,
+        original_params_path=original_params_path(config),
     )
 
 

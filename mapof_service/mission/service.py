@@ -29,6 +29,7 @@ from mapof_service.core.geometry import Obstacle, Vec2
 from mapof_service.core.law import LawResult
 from mapof_service.logs import log_event
 from mapof_service.mission import machine
+from mapof_service.mission.autopilot_setup import configure_autopilot
 from mapof_service.mission.executor import EffectExecutor
 from mapof_service.mission.machine import (
     AutopilotConfigured,
@@ -383,14 +384,7 @@ class MissionService:
         """Write the service-death cover (speed, GUID_TIMEOUT, RTL altitude); whether it took."""
         cfg = self.config
         try:
-            await asyncio.wait_for(
-                self.vehicle.configure_autopilot(
-                    max_speed_m_s=cfg.control.max_speed_m_s,
-                    guided_timeout_s=cfg.failsafe.guided_timeout_s,
-                    rtl_altitude_m=cfg.failsafe.rtl_altitude_effective_m,
-                ),
-                ACTION_TIMEOUT_S,
-            )
+            await asyncio.wait_for(configure_autopilot(cfg, self.vehicle), ACTION_TIMEOUT_S)
         except Exception as exc:  # start stays refused: the service-death cover is missing
             log_event(_log, "autopilot_configure_failed", logging.ERROR, error=str(exc))
             return False

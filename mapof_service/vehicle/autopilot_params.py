@@ -1,13 +1,16 @@
 """ArduCopter parameters the service sets at start-up, in both naming generations.
 
 ArduPilot 4.7 renamed parameters to SI units (``RTL_ALT`` cm → ``RTL_ALT_M`` m, ``WPNAV_SPEED`` cm/s
-→ ``WP_SPD`` m/s; notes §6). Each setting lists the new name first; the adapter falls back to the
-next when the autopilot does not have it. Pure data and arithmetic, no I/O.
+→ ``WP_SPD`` m/s; notes §6), but a 4.7.0-dev build can still carry the old names. Each setting
+lists the new name first; the adapter reads the autopilot's parameter list once and uses the
+name the list has (``pick_listed``), so no name that does not exist is ever asked for. Pure data
+and arithmetic, no I/O.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 from dataclasses import dataclass
 
 
@@ -24,6 +27,10 @@ class ParamName:
         """Return the autopilot-unit value for ``si_value``."""
         return si_value * self.scale
 
+    def to_si(self, autopilot_value: float) -> float:
+        """Return the SI value of ``autopilot_value``."""
+        return autopilot_value / self.scale
+
 
 #: Horizontal speed limit of GUIDED position targets (m/s).
 SPEED_PARAMS: tuple[ParamName, ...] = (ParamName("WP_SPD", 1.0), ParamName("WPNAV_SPEED", 100.0))
@@ -34,6 +41,22 @@ RTL_ALTITUDE_PARAMS: tuple[ParamName, ...] = (
     ParamName("RTL_ALT_M", 1.0),
     ParamName("RTL_ALT", 100.0),
 )
+
+#: Horizontal acceleration limit of GUIDED and waypoints (m/s²): the speed bound's ``a``.
+ACCEL_PARAMS: tuple[ParamName, ...] = (ParamName("WP_ACC", 1.0), ParamName("WPNAV_ACCEL", 100.0))
+#: Horizontal jerk limit of the position controller's shaping (m/s³): with ``a`` gives ``τ``.
+JERK_PARAMS: tuple[ParamName, ...] = (
+    ParamName("PSC_JERK_NE", 1.0),
+    ParamName("PSC_JERK_XY", 1.0),
+)
+
+
+def pick_listed(names: tuple[ParamName, ...], listed: Collection[str]) -> ParamName | None:
+    """Return the first of ``names`` the autopilot's parameter list has (``None``: none of them)."""
+    for param in names:
+        if param.name in listed:
+            return param
+    return None
 
 
 def staggered_rtl_altitude_m(base_m: float, vehicle_index: int, step_m: float) -> float:

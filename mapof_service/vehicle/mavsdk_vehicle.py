@@ -33,6 +33,7 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 from concurrent.futures import Executor, ThreadPoolExecutor
 from contextlib import aclosing
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, TypeVar
 
 from mavsdk import MavsdkError
@@ -41,17 +42,22 @@ from mavsdk.plugins.offboard import PositionGlobalYaw, VelocityNedYaw
 
 from mapof_service.vehicle import mavsdk_modes
 from mapof_service.vehicle.autopilot_params import (
+    ACCEL_PARAMS,
     GUIDED_TIMEOUT_PARAMS,
+    JERK_PARAMS,
     RTL_ALTITUDE_PARAMS,
     SPEED_PARAMS,
     ParamName,
+    pick_listed,
 )
 from mapof_service.vehicle.mavsdk_logging import install_mavsdk_log_bridge
+from mapof_service.vehicle.param_backup import OriginalParams, OriginalParamsError
 from mapof_service.vehicle.protocol import (
     NO_ARM_MODES,
     FlightMode,
     GotoSetpoint,
     LinkLost,
+    MotionLimits,
     PositionSetpoint,
     Setpoint,
     Telemetry,
@@ -90,6 +96,18 @@ _REFUSAL_RESULTS = frozenset({"COMMAND_DENIED", "FAILED", "DENIED", "TEMPORARILY
 _REASON_WAIT_S = 0.3
 #: Param results after which the next (older-generation) name is tried.
 _PARAM_ABSENT_RESULTS = frozenset({"DOES_NOT_EXIST", "TIMEOUT"})
+#: Time allowed to write the original parameters back in ``close()``, s.
+_RESTORE_BUDGET_S = 3.0
+
+
+@dataclass(frozen=True, slots=True)
+class ListedParam:
+    """One entry of the autopilot's parameter list."""
+
+    value: float
+    """Value in the autopilot's units."""
+    is_int: bool
+    """An integer parameter (written with ``set_param_int``)."""
 
 
 def _result_name(exc: BaseException) -> str:
@@ -327,6 +345,8 @@ class MavsdkVehicle:
         executor_workers: int = 32,
         link_opener: LinkOpener | None = None,
         clock: Callable[[], float] = time.monotonic,
+        original_params_path: Path | None = None,
+        param_list_timeout_s: float = 10.0,
     ) -> None:
         """Configure the adapter; nothing is opened until ``connect``.
 
@@ -340,6 +360,9 @@ class MavsdkVehicle:
         ``position_rate_hz``: GLOBAL_POSITION_INT rate requested at start-up.
         ``executor_workers``: threads for waiting calls. ``link_opener``: replaces
         ``open_mavsdk_link`` (unit tests). ``clock``: monotonic seconds for stamps and ages.
+        ``original_params_path``: JSON file persisting the parameters' values from before the
+        service changed them (``None`` = memory only). ``param_list_timeout_s``: our bound on
+        reading the whole parameter list (ArduCopter has ~1300 parameters).
         """
         checks = {
             "command_timeout_s": command_timeout_s,
@@ -348,6 +371,7 @@ class MavsdkVehicle:
             "heartbeat_timeout_s": heartbeat_timeout_s,
             "telemetry_timeout_s": telemetry_timeout_s,
             "position_rate_hz": position_rate_hz,
+            "param_list_timeout_s": param_list_timeout_s,
         }
         for name, value in checks.items():
             if not (math.isfinite(value) and value > 0.0):
@@ -367,6 +391,12 @@ class MavsdkVehicle:
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self.telemetry_timeout_s = telemetry_timeout_s
         self.position_rate_hz = position_rate_hz
+        self.original_params_path = original_params_path
+        self.param_list_timeout_s = param_list_timeout_s
+        self.param_list_duration_s: float | None = None
+        """How long the last parameter-list read took, s (``None`` before one succeeded)."""
+        self._param_list: dict[str, ListedParam] | None = None
+        self._originals: OriginalParams | None = None
         self.counters = MavsdkVehicleCounters()
         self._executor_workers = executor_workers
         self._link_opener: LinkOpener = link_opener or open_mavsdk_link
@@ -538,12 +568,14 @@ class MavsdkVehicle:
         link = self._link
         if link is None:
             return
-        self._closing = True
         try:
             if link.offboard_sync.is_active():
                 self._zero_velocity(link)
         except Exception as exc:
             _log.warning("close: zeroing the streamed setpoint failed: %s", exc)
+        await self._restore_at_close()
+        self._closing = True
+        self._param_list = None
         tasks = list(self._tasks)
         for task in tasks:
             task.cancel()
@@ -565,6 +597,26 @@ class MavsdkVehicle:
             # A MAVSDK call is still blocked: destroying under it could crash the process.
             _log.error("close: MAVSDK calls still pending; the MAVSDK instance is left alive")
         _log.info("closed link to %s", self.url)
+
+    async def _restore_at_close(self) -> None:
+        """Restore the changed parameters on the ground; in the air keep them (and say so)."""
+        originals = self._originals
+        if originals is None or not originals.all():
+            return
+        names = ", ".join(p.name for p in originals.all())
+        if self._state.armed:
+            _log.warning(
+                "close: armed, so the service's FCU parameters stay (%s); their originals stay "
+                "in %s for the next clean shutdown",
+                names,
+                self.original_params_path,
+            )
+            return
+        try:
+            async with asyncio.timeout(_RESTORE_BUDGET_S):
+                await self.restore_autopilot()
+        except (VehicleError, TimeoutError) as exc:
+            _log.error("close: FCU parameters not restored (%s): %s stay changed", exc, names)
 
     # ------------------------------------------------------------------ telemetry handlers
 
@@ -1067,38 +1119,117 @@ class MavsdkVehicle:
     # ------------------------------------------------------------------ parameters
 
     async def configure_autopilot(
-        self, *, max_speed_m_s: float, guided_timeout_s: float, rtl_altitude_m: float
-    ) -> None:
+        self,
+        *,
+        max_speed_m_s: float,
+        guided_timeout_s: float,
+        rtl_altitude_m: float,
+        motion_limits: MotionLimits | None = None,
+    ) -> MotionLimits:
         """Set the autopilot-side limits that keep the copter safe if this service dies.
 
-        Sets the horizontal speed limit (``WP_SPD``/``WPNAV_SPEED``), the GUIDED velocity-target
-        timeout (``GUID_TIMEOUT``) and the RTL altitude (``RTL_ALT_M``/``RTL_ALT``), trying
-        ArduPilot 4.7 names first and falling back to the older ones; every value is read back.
+        Reads the parameter list once (one PARAM_REQUEST_LIST) and writes, under the names the
+        list has, the horizontal speed limit (``WP_SPD``/``WPNAV_SPEED``), the GUIDED
+        velocity-target timeout (``GUID_TIMEOUT``), the RTL altitude (``RTL_ALT_M``/``RTL_ALT``)
+        and, when ``motion_limits`` is given, the acceleration and jerk limits; every value is
+        read back. Each parameter's value from before the first change is persisted first
+        (``original_params_path``) and restored by ``close()`` on the ground. Returns the
+        acceleration and jerk limits the FCU holds. Without a parameter list (it failed) every
+        name is tried in turn, the 4.7 one first.
         """
-        for name, value in (
-            ("max_speed_m_s", max_speed_m_s),
-            ("guided_timeout_s", guided_timeout_s),
-            ("rtl_altitude_m", rtl_altitude_m),
-        ):
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name}={value!r} must be a positive number")
-        self._require_alive("configure_autopilot")
-        for setting, names, value in (
+        settings: list[tuple[str, tuple[ParamName, ...], float]] = [
             ("max_speed_m_s", SPEED_PARAMS, max_speed_m_s),
             ("guided_timeout_s", GUIDED_TIMEOUT_PARAMS, guided_timeout_s),
             ("rtl_altitude_m", RTL_ALTITUDE_PARAMS, rtl_altitude_m),
-        ):
+        ]
+        if motion_limits is not None:
+            if motion_limits.accel_m_s2 is not None:
+                settings.append(("max_accel_m_s2", ACCEL_PARAMS, motion_limits.accel_m_s2))
+            if motion_limits.jerk_m_s3 is not None:
+                settings.append(("max_jerk_m_s3", JERK_PARAMS, motion_limits.jerk_m_s3))
+        for name, _names, value in settings:
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name}={value!r} must be a positive number")
+        self._require_alive("configure_autopilot")
+        self._load_originals()
+        await self.read_param_list()
+        for setting, names, value in settings:
             used = await self.set_param_any_generation(setting, names, value)
             _log.info("configured %s=%g via %s", setting, value, used)
+        return await self._read_motion_limits()
+
+    def _load_originals(self) -> OriginalParams:
+        if self._originals is None:
+            try:
+                self._originals = OriginalParams(self.original_params_path, self.system_id)
+            except OriginalParamsError as exc:
+                raise VehicleError("configure_autopilot", "ORIGINALS_UNREADABLE", str(exc)) from exc
+            if self._originals.recovered:
+                _log.warning(
+                    "FCU parameters changed by an earlier run were not restored (a crash?): "
+                    "keeping their originals from %s: %s",
+                    self.original_params_path,
+                    ", ".join(f"{p.name}={p.value:g}" for p in self._originals.all()),
+                )
+        return self._originals
+
+    async def read_param_list(self) -> dict[str, ListedParam] | None:
+        """Read every parameter once (MAVSDK ``get_all_params``: one PARAM_REQUEST_LIST).
+
+        Returns name → value (``None`` when the list could not be read or came back empty; the
+        callers then ask for names one by one). The list is cached until ``close()``.
+        """
+        if self._param_list is not None:
+            return self._param_list
+        link = self._require_link("get_all_params")
+        started = time.monotonic()
+        try:
+            result = await self._call(
+                "get_all_params", link.param.get_all_params, timeout_s=self.param_list_timeout_s
+            )
+        except VehicleError as exc:
+            _log.warning("parameter list not read (%s): asking for each name instead", exc)
+            return None
+        listed = {
+            str(p.name): ListedParam(float(p.value), is_int=True)
+            for p in getattr(result, "int_params", ())
+        }
+        listed.update(
+            {
+                str(p.name): ListedParam(float(p.value), is_int=False)
+                for p in getattr(result, "float_params", ())
+            }
+        )
+        self.param_list_duration_s = time.monotonic() - started
+        if not listed:
+            _log.warning("parameter list came back empty: asking for each name instead")
+            return None
+        _log.info(
+            "parameter list: %d parameters in %.2f s", len(listed), self.param_list_duration_s
+        )
+        self._param_list = listed
+        return listed
 
     async def set_param_any_generation(
         self, setting: str, names: tuple[ParamName, ...], si_value: float
     ) -> str:
-        """Write ``si_value`` to the first of ``names`` the autopilot has; return the name used.
+        """Write ``si_value`` to the name of ``names`` the autopilot has; return the name used.
 
-        Raises ``VehicleError`` (``action`` names the setting and parameter) when none exists
-        or a write does not read back.
+        With the parameter list the name is picked from it (no request for an absent name);
+        without, each name is tried in turn. Raises ``VehicleError`` (``action`` names the
+        setting and parameter) when none exists or a write does not read back.
         """
+        listed = self._param_list
+        if listed is not None:
+            param = pick_listed(names, listed)
+            if param is None:
+                raise VehicleError(
+                    f"configure_autopilot({setting})",
+                    "DOES_NOT_EXIST",
+                    "the FCU's parameter list has none of " + ", ".join(n.name for n in names),
+                )
+            await self._write_param(param.name, param.to_autopilot(si_value), listed[param.name])
+            return param.name
         absent: list[str] = []
         for param in names:
             try:
@@ -1113,19 +1244,68 @@ class MavsdkVehicle:
                 absent.append(f"{param.name}: {exc.result}")
         raise VehicleError(f"configure_autopilot({setting})", "DOES_NOT_EXIST", "; ".join(absent))
 
-    async def _write_param(self, name: str, value: float) -> None:
-        """Write a parameter as float, or as int when it is an integer parameter; read it back."""
+    async def _read_motion_limits(self) -> MotionLimits:
+        """The FCU's acceleration and jerk limits in SI units (from the list or our writes)."""
+        values: dict[str, float | None] = {}
+        sources: list[str] = []
+        for key, names in (("accel", ACCEL_PARAMS), ("jerk", JERK_PARAMS)):
+            values[key] = None
+            listed = self._param_list
+            if listed is None:
+                continue
+            param = pick_listed(names, listed)
+            if param is None:
+                _log.warning("the FCU has none of %s", ", ".join(n.name for n in names))
+                continue
+            raw = listed[param.name].value
+            values[key] = param.to_si(raw)
+            sources.append(f"{param.name}={raw:g}")
+        return MotionLimits(
+            accel_m_s2=values["accel"], jerk_m_s3=values["jerk"], source=", ".join(sources)
+        )
+
+    async def _write_param(self, name: str, value: float, known: ListedParam | None = None) -> None:
+        """Write a parameter (as int for an integer parameter) and read it back.
+
+        ``known``: its type and current value from the parameter list; without, the type and
+        value are learnt with a read (``get_param_float`` answers WRONG_TYPE for an int). The
+        current value is persisted as the original before the first write.
+        """
         link = self._require_link(f"set_param({name})")
         t = self.param_timeout_s
-        try:
-            await self._call(
-                f"get_param_float({name})", link.param.get_param_float, name, timeout_s=t
+        if known is None:
+            try:
+                current = float(
+                    await self._call(
+                        f"get_param_float({name})", link.param.get_param_float, name, timeout_s=t
+                    )
+                )
+                known = ListedParam(current, is_int=False)
+            except VehicleError as exc:
+                if exc.result != "WRONG_TYPE":
+                    raise
+                current = float(
+                    await self._call(
+                        f"get_param_int({name})", link.param.get_param_int, name, timeout_s=t
+                    )
+                )
+                known = ListedParam(current, is_int=True)
+        originals = self._load_originals()
+        original = originals.remember(name, known.value, is_int=known.is_int)
+        if original.value != known.value:
+            _log.info(
+                "%s: the FCU holds %g, its original (kept) is %g", name, known.value, original.value
             )
-            is_int = False
-        except VehicleError as exc:
-            if exc.result != "WRONG_TYPE":
-                raise
-            is_int = True
+        await self._set_and_verify(link, name, value, is_int=known.is_int)
+        if self._param_list is not None:
+            self._param_list[name] = ListedParam(
+                float(round(value)) if known.is_int else value, known.is_int
+            )
+
+    async def _set_and_verify(
+        self, link: MavsdkLink, name: str, value: float, *, is_int: bool
+    ) -> None:
+        t = self.param_timeout_s
         if is_int:
             wanted_int = round(value)
             await self._call(
@@ -1152,3 +1332,30 @@ class MavsdkVehicle:
             raise VehicleError(
                 f"set_param({name})", "READBACK_MISMATCH", f"wrote {wanted}, read {read}"
             )
+
+    async def restore_autopilot(self) -> list[str]:
+        """Write back every persisted original (on the ground only); return the names restored.
+
+        A parameter whose write fails stays in the originals file for the next clean shutdown.
+        """
+        originals = self._originals
+        if originals is None or not originals.all():
+            return []
+        link = self._require_alive("restore_autopilot")
+        if self._state.armed:
+            raise VehicleRefused(
+                "restore_autopilot", "ARMED", "the service's limits stay while the copter flies"
+            )
+        restored: list[str] = []
+        for original in originals.all():
+            try:
+                await self._set_and_verify(
+                    link, original.name, original.value, is_int=original.is_int
+                )
+            except VehicleError as exc:
+                _log.error("restoring %s=%g failed: %s", original.name, original.value, exc)
+                continue
+            originals.forget(original.name)
+            restored.append(f"{original.name}={original.value:g}")
+        _log.info("restored FCU parameters: %s", ", ".join(restored) or "none")
+        return restored

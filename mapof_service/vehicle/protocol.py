@@ -122,6 +122,22 @@ class GotoSetpoint:
 Setpoint = VelocitySetpoint | PositionSetpoint | GotoSetpoint
 
 
+@dataclass(frozen=True, slots=True)
+class MotionLimits:
+    """The autopilot's horizontal acceleration and jerk limits (the speed bound's ``a`` and ``j``).
+
+    As an argument of ``configure_autopilot``: the values to write. As its result: the values
+    the autopilot holds now (``None`` = this vehicle does not have or did not report one).
+    """
+
+    accel_m_s2: float | None = None
+    """Horizontal acceleration limit, m/s² (``WPNAV_ACCEL`` / ``WP_ACC``)."""
+    jerk_m_s3: float | None = None
+    """Horizontal jerk limit, m/s³ (``PSC_JERK_XY`` / ``PSC_JERK_NE``)."""
+    source: str = ""
+    """Which parameters the values came from, e.g. ``"WPNAV_ACCEL=250, PSC_JERK_XY=5"``."""
+
+
 class VehicleError(Exception):
     """A vehicle action failed; ``action`` names it and ``result`` is the autopilot's answer."""
 
@@ -166,13 +182,19 @@ class Vehicle(Protocol):
         ...
 
     async def configure_autopilot(
-        self, *, max_speed_m_s: float, guided_timeout_s: float, rtl_altitude_m: float
-    ) -> None:
+        self,
+        *,
+        max_speed_m_s: float,
+        guided_timeout_s: float,
+        rtl_altitude_m: float,
+        motion_limits: MotionLimits | None = None,
+    ) -> MotionLimits:
         """Set the autopilot-side limits that keep the copter safe if this service dies.
 
         Sets the horizontal speed limit (``WP_SPD``/``WPNAV_SPEED``), the GUIDED velocity-target
-        timeout (``GUID_TIMEOUT``) and the RTL altitude (``RTL_ALT_M``/``RTL_ALT``), trying
-        ArduPilot 4.7 names first and falling back to the older ones.
+        timeout (``GUID_TIMEOUT``) and the RTL altitude (``RTL_ALT_M``/``RTL_ALT``) under the
+        names the autopilot has, and the acceleration/jerk limits when ``motion_limits`` is
+        given. Returns the acceleration and jerk limits the autopilot holds afterwards.
         """
         ...
 

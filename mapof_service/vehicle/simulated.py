@@ -32,6 +32,7 @@ from mapof_service.vehicle.protocol import (
     FlightMode,
     GotoSetpoint,
     LinkLost,
+    MotionLimits,
     PositionSetpoint,
     Setpoint,
     Telemetry,
@@ -205,9 +206,18 @@ class SimulatedVehicle:
         )
 
     async def configure_autopilot(
-        self, *, max_speed_m_s: float, guided_timeout_s: float, rtl_altitude_m: float
-    ) -> None:
-        """Store the speed, GUIDED timeout and RTL altitude as ArduPilot 4.7 parameters."""
+        self,
+        *,
+        max_speed_m_s: float,
+        guided_timeout_s: float,
+        rtl_altitude_m: float,
+        motion_limits: MotionLimits | None = None,
+    ) -> MotionLimits:
+        """Store the speed, GUIDED timeout and RTL altitude as ArduPilot 4.7 parameters.
+
+        The paper's model has no acceleration or jerk limit: ``motion_limits`` is ignored and
+        the result reports none (the speed bound then uses the config's own values).
+        """
         self._command("configure_autopilot")
         with self._lock:
             self._speed_m_s = max_speed_m_s
@@ -221,6 +231,7 @@ class SimulatedVehicle:
                 }
             )
         await asyncio.sleep(0)
+        return MotionLimits()
 
     async def set_guided(self) -> None:
         """Switch to GUIDED."""

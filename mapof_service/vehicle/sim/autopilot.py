@@ -168,6 +168,8 @@ class SimulatedAutopilot:
                 "system_id": config.system_id,
                 "speed_m_s": config.speed_limit_m_s,
                 "accel_m_s2": config.accel_limit_m_s2,
+                # The FCU's PSC_JERK_XY; the model shapes with it only when calibrated (not None).
+                "jerk_m_s3": config.jerk_limit_m_s3 or 5.0,
             },
         )
         self.time_s = 0.0
@@ -256,7 +258,9 @@ class SimulatedAutopilot:
             accel_limit_m_s2=self.params.value("accel_m_s2"),
             climb_rate_m_s=self.params.value("climb_rate_m_s"),
             descent_rate_m_s=self.params.value("descent_rate_m_s"),
-            jerk_limit_m_s3=self.config.jerk_limit_m_s3,
+            jerk_limit_m_s3=(
+                self.params.value("jerk_m_s3") if self.config.jerk_limit_m_s3 is not None else None
+            ),
         )
 
     @property

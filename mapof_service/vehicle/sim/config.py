@@ -150,8 +150,9 @@ class SimulatorConfig(BaseModel):
     param_generation: Literal["both", "4.6", "4.7"] = Field(
         "both",
         description=(
-            "Which parameter names exist: 4.6 (WPNAV_SPEED cm/s, RTL_ALT cm, SYSID_THISMAV), "
-            "4.7 (adds WP_SPD m/s, RTL_ALT_M, MAV_SYSID, drops SYSID_THISMAV), or both."
+            "Which parameter names exist: 4.6 (WPNAV_SPEED cm/s, WPNAV_ACCEL cm/s², PSC_JERK_XY, "
+            "RTL_ALT cm, SYSID_THISMAV; also what the 4.7.0-dev SITL build has), 4.7 (WP_SPD m/s, "
+            "WP_ACC, PSC_JERK_NE, RTL_ALT_M, MAV_SYSID instead), or both."
         ),
     )
 

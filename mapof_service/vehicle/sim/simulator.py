@@ -824,6 +824,9 @@ class CopterSimulator:
         elif kind == "PARAM_REQUEST_READ":
             self._handle_param_read(message)
         elif kind == "PARAM_REQUEST_LIST":
+            # Every parameter once, in index order, each PARAM_VALUE carrying index and count
+            # (MAVSDK's get_all_params re-requests any index it missed by PARAM_REQUEST_READ).
+            ap.count("param_lists")
             for index in range(ap.params.count):
                 self._send_param(ap.params.read_index(index))
         elif kind == "PARAM_SET":
