@@ -189,23 +189,38 @@ async def test_core_log_goes_to_logging_not_stdout(
 
 
 @pytest.mark.parametrize(
-    ("generation", "speed", "rtl"),
+    ("generation", "speed", "rtl", "accel"),
     [
-        ("4.7", ("WP_SPD", 2.5), ("RTL_ALT_M", 17.0)),
-        ("4.6", ("WPNAV_SPEED", 250.0), ("RTL_ALT", 1700.0)),
+        ("4.7", ("WP_SPD", 2.5), ("RTL_ALT_M", 17.0), "WP_ACC=2.5"),
+        ("4.6", ("WPNAV_SPEED", 250.0), ("RTL_ALT", 1700.0), "WPNAV_ACCEL=250"),
     ],
 )
 async def test_configure_autopilot_both_generations(
-    generation: str, speed: tuple[str, float], rtl: tuple[str, float]
+    generation: str, speed: tuple[str, float], rtl: tuple[str, float], accel: str, tmp_path: Path
 ) -> None:
-    """configure_autopilot writes the 4.7 SI names, or falls back to the 4.6 cm names."""
-    async with connected(param_generation=generation) as (sim, vehicle):
-        await vehicle.configure_autopilot(
-            max_speed_m_s=2.5, guided_timeout_s=1.5, rtl_altitude_m=17.0
-        )
-        assert sim.param(speed[0]) == pytest.approx(speed[1])
-        assert sim.param(rtl[0]) == pytest.approx(rtl[1])
-        assert sim.param("GUID_TIMEOUT") == pytest.approx(1.5)
+    """One parameter list picks each generation's names (none absent asked); close restores."""
+    originals = tmp_path / "fcu-params-1.json"
+    async with running_simulator(ready_after_s=1.0, param_generation=generation) as sim:
+        vehicle = MavsdkVehicle(sim.mavsdk_url, original_params_path=originals)
+        await vehicle.connect(timeout_s=10.0)
+        try:
+            before = {name: sim.param(name) for name in (speed[0], rtl[0], "GUID_TIMEOUT")}
+            limits = await vehicle.configure_autopilot(
+                max_speed_m_s=2.5, guided_timeout_s=1.5, rtl_altitude_m=17.0
+            )
+            assert sim.param(speed[0]) == pytest.approx(speed[1])
+            assert sim.param(rtl[0]) == pytest.approx(rtl[1])
+            assert sim.param("GUID_TIMEOUT") == pytest.approx(1.5)
+            counters = sim.snapshot().counters
+            assert counters.get("param_lists") == 1
+            assert counters.get("param_unknown", 0) == 0  # no name the FCU lacks was asked for
+            assert limits.accel_m_s2 == pytest.approx(2.5) and accel in limits.source
+            assert limits.jerk_m_s3 == pytest.approx(5.0)
+            assert originals.exists()
+        finally:
+            await vehicle.close()
+        assert {name: sim.param(name) for name in before} == pytest.approx(before)
+        assert not originals.exists()
 
 
 async def test_integer_parameter_written_as_int() -> None:
