@@ -56,8 +56,9 @@ async def _measure(url: str, system_id: int, label: str) -> None:
             await vehicle.close()
             close_s = time.perf_counter() - started
     logging.getLogger().removeHandler(errors)
+    list_s = vehicle.param_list_duration_s or float("nan")
     print(
-        f"{label:<22} list {count:>5} params in {vehicle.param_list_duration_s or float('nan'):.3f} s"
+        f"{label:<22} list {count:>5} params in {list_s:.3f} s"
         f" | configure_autopilot {configure_s:.3f} s | {limits.source} | ERROR lines "
         f"{errors.count} | close (restore) {close_s:.3f} s"
     )

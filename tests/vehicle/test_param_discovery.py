@@ -1,4 +1,4 @@
-"""MavsdkVehicle's FCU parameters against a mocked MAVSDK: one list read, originals kept, restore."""
+"""MavsdkVehicle's FCU parameters on a mocked MAVSDK: one list read, originals kept, restore."""
 
 from __future__ import annotations
 
