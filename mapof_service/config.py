@@ -10,12 +10,14 @@ The config refuses a maximum speed the law cannot stop from in time: see ``speed
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, Self
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
+from mapof_service.core import copter
 from mapof_service.core.law import MapofParams
 from mapof_service.core.speed_bound import (
     ARDUCOPTER_ACCEL_M_S2,
@@ -430,21 +432,32 @@ def acting_distance_m(config: ServiceConfig) -> float:
     return config.mapof.r_d
 
 
+@functools.lru_cache(maxsize=512)
+def _model_response_lag_s(accel_m_s2: float, jerk_m_s3: float, speed_m_s: float) -> float:
+    # The calibrated copter model flies a stop (~80 ms of arithmetic): cached per value set.
+    limits = copter.CopterLimits(accel_limit_m_s2=accel_m_s2, jerk_limit_m_s3=jerk_m_s3)
+    return copter.response_lag_s(limits, speed_m_s=speed_m_s)
+
+
 def response_lag_s(
     config: ServiceConfig, *, accel_m_s2: float | None = None, jerk_m_s3: float | None = None
 ) -> float:
     """τ: how late the configured vehicle follows a new setpoint, s.
 
-    ``fcu.kind = mavsdk``: ArduCopter's lag for its acceleration and jerk limits (the config's
-    values, or the FCU's when given). ``simulated``: the paper's second-order model, whose velocity
-    follows a setpoint with the time constant ``mass_kg / k_d``.
+    ``fcu.kind = mavsdk``: the larger of the calibrated copter model's lag at
+    ``control.max_speed_m_s`` (``core.copter.response_lag_s``: the jerk-limited shaping's
+    stopping distance beyond ``v²/(2a)``) and the lag measured on SITL behind the service's
+    setpoints (``core.speed_bound.velocity_response_lag_s``, 1.0 s at the defaults) — for the
+    config's acceleration/jerk limits or the FCU's when given. ``simulated``: the paper's
+    second-order model, whose velocity follows a setpoint with the time constant
+    ``mass_kg / k_d``.
     """
     if config.fcu.kind == "simulated":
         return config.simulated.mass_kg / config.simulated.k_d
-    return velocity_response_lag_s(
-        config.control.max_accel_m_s2 if accel_m_s2 is None else accel_m_s2,
-        config.control.max_jerk_m_s3 if jerk_m_s3 is None else jerk_m_s3,
-    )
+    accel = config.control.max_accel_m_s2 if accel_m_s2 is None else accel_m_s2
+    jerk = config.control.max_jerk_m_s3 if jerk_m_s3 is None else jerk_m_s3
+    model = _model_response_lag_s(accel, jerk, config.control.max_speed_m_s)
+    return max(model, velocity_response_lag_s(accel, jerk))
 
 
 def speed_bound_terms(

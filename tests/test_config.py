@@ -12,6 +12,7 @@ import yaml
 from pydantic import ValidationError
 
 from mapof_service.cli import main
+from mapof_service.core import copter
 from mapof_service.config import (
     ConfigFileError,
     ServiceConfig,
@@ -92,8 +93,13 @@ def test_fcu_limits_can_lower_the_bound() -> None:
     assert speed_bound_problem(config, accel_m_s2=2.5, jerk_m_s3=5.0) is None
     problem = speed_bound_problem(config, accel_m_s2=1.0, jerk_m_s3=1.0, source="the FCU")
     assert problem is not None and "for the FCU" in problem and "a = 1.00 m/s²" in problem
-    # a softer jerk alone lengthens τ: 0.75 + 2.5 / (2·1) = 2.0 s
-    assert speed_bound_terms(config, jerk_m_s3=1.0).response_lag_s == pytest.approx(2.0)
+    # a softer jerk lengthens τ: the calibrated model's stopping lag (2.49 s at j = 1) is now
+    # above the SITL-measured floor 0.75 + 2.5 / (2·1) = 2.0 s, and τ is the larger
+    soft = speed_bound_terms(config, jerk_m_s3=1.0).response_lag_s
+    model = copter.response_lag_s(
+        copter.CopterLimits(accel_limit_m_s2=2.5, jerk_limit_m_s3=1.0), speed_m_s=0.7
+    )
+    assert soft == pytest.approx(max(model, 2.0)) and model > 2.0
 
 
 def test_in_process_vehicle_lag_is_its_time_constant() -> None:
@@ -169,12 +175,15 @@ def test_check_config_speed_error_names_the_field(
     assert "  control.max_speed_m_s: " in capsys.readouterr().err
 
 
-def test_check_config_summary(capsys: pytest.CaptureFixture[str]) -> None:
-    """check-config on a valid file exits 0 with a summary."""
-    assert main(["check-config", str(CONFIGS / "uav1.yaml")]) == 0
+def test_check_config_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """check-config on a valid file exits 0 and prints the speed bound with its terms."""
+    path = tmp_path / "ok.yaml"
+    path.write_text(yaml.safe_dump(_minimal(control={"max_speed_m_s": 0.7})))
+    assert main(["check-config", str(path)]) == 0
     out = capsys.readouterr().out
-    assert out.startswith("ok: field1/uav1") and "largest safe speed 0.75 m/s" in out
+    assert out.startswith("ok: f/uav1") and "largest safe speed 0.75 m/s" in out
     assert "speed bound: 2·v·(L + τ) + v²/a ≤ D_act − r_m with L = 0.85 s, τ = 1.00 s" in out
+    assert "a = 2.50 m/s², D_act = 6.00 m, r_m = 3.00 m" in out
 
 
 def test_schema_is_json_schema(capsys: pytest.CaptureFixture[str]) -> None:

@@ -9,8 +9,9 @@ From the moment they come within the law's acting distance ``D_act`` the gap shr
     v·(L + τ) + v²/(2a) ≤ D_act − r_m            (static obstacle)
 
 A law that acts earlier earns a higher speed through a larger ``D_act``, never through a smaller
-``τ``: ``τ`` and ``a`` describe the vehicle (``velocity_response_lag_s`` below, from the
-autopilot's acceleration and jerk limits), not the law.
+``τ``: ``τ`` and ``a`` describe the vehicle (the calibrated copter model's
+``core.copter.response_lag_s``, floored by the lag measured on SITL, ``velocity_response_lag_s``
+below, both from the autopilot's acceleration and jerk limits), not the law.
 """
 
 from __future__ import annotations
@@ -32,11 +33,13 @@ default limits (shared notes ardupilot-sitl.md); the jerk-limited acceleration r
 
 
 def velocity_response_lag_s(accel_m_s2: float, jerk_m_s3: float) -> float:
-    """ArduCopter's response lag τ behind a velocity setpoint, s, for its accel and jerk limits.
+    """ArduCopter's lag behind the service's velocity setpoints as measured on SITL, s.
 
     ``τ = ARDUCOPTER_VELOCITY_LOOP_LAG_S + a / (2·j)``: a lower jerk limit ramps the acceleration
-    in more slowly and so delays the response (1.0 s at ArduCopter's defaults, as measured on
-    SITL). Raises ``ValueError`` naming a non-positive or non-finite argument.
+    in more slowly and so delays the response (1.0 s at ArduCopter's defaults, what SITL showed
+    in the crossing). The speed bound uses it as a floor under the calibrated model's stopping
+    lag (0.39-0.49 s at the defaults), which does not yet reproduce that 1 s. Raises
+    ``ValueError`` naming a non-positive or non-finite argument.
     """
     for name, value in (("accel_m_s2", accel_m_s2), ("jerk_m_s3", jerk_m_s3)):
         if not (math.isfinite(value) and value > 0.0):

@@ -13,6 +13,8 @@ import math
 from collections.abc import Collection
 from dataclasses import dataclass
 
+from mapof_service.core.copter import FCU_PARAM_NAMES
+
 
 @dataclass(frozen=True, slots=True)
 class ParamName:
@@ -43,11 +45,12 @@ RTL_ALTITUDE_PARAMS: tuple[ParamName, ...] = (
 )
 
 #: Horizontal acceleration limit of GUIDED and waypoints (m/s²): the speed bound's ``a``.
-ACCEL_PARAMS: tuple[ParamName, ...] = (ParamName("WP_ACC", 1.0), ParamName("WPNAV_ACCEL", 100.0))
+ACCEL_PARAMS: tuple[ParamName, ...] = tuple(
+    ParamName(name, 1.0 / to_si) for name, to_si in FCU_PARAM_NAMES["accel_limit_m_s2"]
+)
 #: Horizontal jerk limit of the position controller's shaping (m/s³): with ``a`` gives ``τ``.
-JERK_PARAMS: tuple[ParamName, ...] = (
-    ParamName("PSC_JERK_NE", 1.0),
-    ParamName("PSC_JERK_XY", 1.0),
+JERK_PARAMS: tuple[ParamName, ...] = tuple(
+    ParamName(name, 1.0 / to_si) for name, to_si in FCU_PARAM_NAMES["jerk_limit_m_s3"]
 )
 
 

@@ -40,6 +40,7 @@ from mavsdk import MavsdkError
 from mavsdk.plugins.mavlink_direct import MavlinkMessage
 from mavsdk.plugins.offboard import PositionGlobalYaw, VelocityNedYaw
 
+from mapof_service.core.copter import CopterLimits
 from mapof_service.vehicle import mavsdk_modes
 from mapof_service.vehicle.autopilot_params import (
     ACCEL_PARAMS,
@@ -1245,23 +1246,32 @@ class MavsdkVehicle:
         raise VehicleError(f"configure_autopilot({setting})", "DOES_NOT_EXIST", "; ".join(absent))
 
     async def _read_motion_limits(self) -> MotionLimits:
-        """The FCU's acceleration and jerk limits in SI units (from the list or our writes)."""
-        values: dict[str, float | None] = {}
+        """The FCU's acceleration and jerk limits in SI units, from the parameter list.
+
+        Mapped by the copter model (``CopterLimits.from_fcu_params``: either generation, a zero
+        ``WPNAV_ACCEL`` means the default, the jerk capped by the attitude limits as
+        ``AC_PosControl`` caps it).
+        """
+        listed = self._param_list
+        if listed is None:
+            return MotionLimits()
+        values = {name: entry.value for name, entry in listed.items()}
+        try:
+            limits = CopterLimits.from_fcu_params(values)
+        except ValueError as exc:
+            _log.warning("the FCU's motion limits are unusable: %s", exc)
+            return MotionLimits()
         sources: list[str] = []
-        for key, names in (("accel", ACCEL_PARAMS), ("jerk", JERK_PARAMS)):
-            values[key] = None
-            listed = self._param_list
-            if listed is None:
-                continue
+        for names in (ACCEL_PARAMS, JERK_PARAMS):
             param = pick_listed(names, listed)
             if param is None:
                 _log.warning("the FCU has none of %s", ", ".join(n.name for n in names))
                 continue
-            raw = listed[param.name].value
-            values[key] = param.to_si(raw)
-            sources.append(f"{param.name}={raw:g}")
+            sources.append(f"{param.name}={listed[param.name].value:g}")
         return MotionLimits(
-            accel_m_s2=values["accel"], jerk_m_s3=values["jerk"], source=", ".join(sources)
+            accel_m_s2=limits.accel_limit_m_s2 if pick_listed(ACCEL_PARAMS, listed) else None,
+            jerk_m_s3=limits.jerk_limit_m_s3 if pick_listed(JERK_PARAMS, listed) else None,
+            source=", ".join(sources),
         )
 
     async def _write_param(self, name: str, value: float, known: ListedParam | None = None) -> None:
