@@ -12,7 +12,6 @@ import yaml
 from pydantic import ValidationError
 
 from mapof_service.cli import main
-from mapof_service.core import copter
 from mapof_service.config import (
     ConfigFileError,
     ServiceConfig,
@@ -25,6 +24,7 @@ from mapof_service.config import (
     speed_bound_problem,
     speed_bound_terms,
 )
+from mapof_service.core import copter
 
 pytestmark = pytest.mark.filterwarnings("ignore::mapof_service.core.law.PaperConditionWarning")
 
