@@ -8,10 +8,12 @@ than the last accepted one (duplicates and out-of-order messages are dropped and
 message from the previous process cannot overwrite the new one.
 
 Restart evidence: a state with a *new* ``boot_id`` is accepted only when the peer's liveliness
-token went away since the current boot was adopted (:meth:`PeerTable.mark_lost`): a real restart
-closes the old Zenoh session, whose token Zenoh deletes (FIN: ~3 ms; power loss: the lease). A
-forged state with a made-up boot id while the real peer's token stays is dropped
-(``boot_unproven``), so it can neither retire the real boot nor move the obstacle.
+token went away (:meth:`PeerTable.mark_lost`) and came back (:meth:`PeerTable.mark_alive`) since
+the current boot was adopted, and no state of the current boot arrived after it came back: a
+real restart closes the old Zenoh session, whose token Zenoh deletes (FIN: ~3 ms; power loss: the
+lease), and the new process declares it again before it publishes. A forged state with a
+made-up boot id is dropped (``boot_unproven``), so it can neither retire the real boot nor move
+the obstacle -- also not while the real peer is out of radio range, nor after it came back.
 
 Staleness ("never fly blind toward a vanished peer"): ages are ``now_s - received_at_s`` on the
 *receiver's* monotonic clock (sender stamps are never compared across hosts). A peer older than
@@ -32,8 +34,8 @@ Unparsable states (e.g. a newer schema): :meth:`PeerTable.mark_unparsable` keeps
 position an obstacle (stale, growing), and the peer is not forgotten while such states keep
 arriving; the entry says ``unparsable`` so the service and the GCS can alert.
 
-Lost is cleared by the peer's liveliness token coming back (:meth:`PeerTable.mark_alive`), by a
-sender restart (a new ``boot_id``), or by a state of the same boot received more than
+Lost is cleared by the peer's liveliness token coming back (:meth:`PeerTable.mark_alive`), by an
+adopted sender restart (a new ``boot_id``, see above), or by a state of the same boot received more than
 ``TRAILING_STATE_WINDOW_S`` after the DELETE. States and liveliness travel on different paths
 (priorities, queues), so a state published just before the token was undeclared can be processed
 after the DELETE: it must not resurrect a dead peer.
@@ -102,6 +104,9 @@ class _Peer:
     lost_at_s: float = 0.0
     token_gone: bool = False
     """A liveliness DELETE was seen since the current boot was adopted (restart evidence)."""
+    token_back: bool = False
+    """...and the token came back since (a new session declared it): a new boot may be adopted
+    until a state of the current boot shows the peer simply resumed."""
     unparsable_at_s: float | None = None
     retired_boots: deque[str] = field(default_factory=lambda: deque(maxlen=_RETIRED_BOOTS_KEPT))
 
@@ -195,10 +200,10 @@ class PeerTable:
         if state.boot_id != peer.state.boot_id:
             if state.boot_id in peer.retired_boots:
                 return self._drop("retired_boot", state)
-            if not peer.token_gone:
+            if not (peer.token_gone and peer.token_back):
                 self._warn_unproven(state, received_at_s)
                 return self._drop("boot_unproven", state)
-            peer.token_gone = False
+            peer.token_gone = peer.token_back = False
             peer.retired_boots.append(peer.state.boot_id)
             self._counters["restart"] += 1
             _log.info(
@@ -208,6 +213,10 @@ class PeerTable:
             return self._drop("duplicate", state)
         elif state.seq < peer.state.seq:
             return self._drop("out_of_order", state)
+        elif peer.token_back:
+            # The same boot after its token came back: it only lost its link; the evidence a
+            # restart would need is spent (a forger cannot use the window any more).
+            peer.token_gone = peer.token_back = False
         if peer.lost:
             new_boot = state.boot_id != peer.state.boot_id
             if new_boot or received_at_s - peer.lost_at_s > self.TRAILING_STATE_WINDOW_S:
@@ -226,8 +235,9 @@ class PeerTable:
         if last is None or now_s - last >= 5.0:
             self._last_unproven_log_s[state.uav_id] = now_s
             _log.warning(
-                "state for %s with a new boot %s while its liveliness token never went away: "
-                "dropped (forged or a restart without evidence; counted as boot_unproven)",
+                "state for %s with a new boot %s without its liveliness token going away and "
+                "coming back: dropped (forged, or a restart's first state ahead of its token; "
+                "counted as boot_unproven)",
                 state.uav_id, state.boot_id,
             )
 
@@ -256,6 +266,8 @@ class PeerTable:
     def mark_alive(self, uav_id: str) -> None:
         """Clear a peer's lost flag: its liveliness token is present (again)."""
         peer = self._peers.get(uav_id)
+        if peer is not None and peer.token_gone:
+            peer.token_back = True
         if peer is not None and peer.lost:
             self._found(peer, uav_id, "liveliness token present")
 

@@ -40,6 +40,7 @@ def test_restart_with_new_boot_id_is_accepted_even_with_lower_seq() -> None:
     table = _table()
     table.update(make_state("f", "a", seq=900, boot_id="old"), 0.0)
     table.mark_lost("a", 0.1)
+    table.mark_alive("a")
     assert table.update(make_state("f", "a", seq=0, boot_id="new"), 0.2)
     assert table.counters["restart"] == 1
     assert table.entries(0.2)[0].state.boot_id == "new"
@@ -50,6 +51,7 @@ def test_late_message_from_previous_boot_is_dropped() -> None:
     table = _table()
     table.update(make_state("f", "a", seq=900, boot_id="old"), 0.0)
     table.mark_lost("a", 0.1)
+    table.mark_alive("a")
     table.update(make_state("f", "a", seq=0, boot_id="new"), 0.2)
     assert not table.update(make_state("f", "a", seq=901, boot_id="old"), 0.3)
     assert table.counters["retired_boot"] == 1
@@ -120,13 +122,17 @@ def test_lost_peer_that_keeps_publishing_past_the_window_is_found() -> None:
     assert table.counters["found"] == 1
 
 
-def test_lost_peer_restarting_is_found_at_once() -> None:
-    """A state with a new boot id right after the DELETE is a restart: no longer lost."""
+def test_lost_peer_restarting_is_adopted_once_its_token_is_back() -> None:
+    """A new boot right after the DELETE waits for the token (dropped); then it is adopted."""
     table = _table()
     table.update(make_state("f", "a", seq=9, boot_id="old"), 0.0)
     table.mark_lost("a", 0.2)
-    table.update(make_state("f", "a", seq=1, boot_id="new"), 0.25)
-    assert not table.entries(0.25)[0].lost
+    assert not table.update(make_state("f", "a", seq=1, boot_id="new"), 0.25)
+    assert table.entries(0.25)[0].lost and table.counters["boot_unproven"] == 1
+    table.mark_alive("a")
+    assert table.update(make_state("f", "a", seq=2, boot_id="new"), 0.3)
+    (entry,) = table.entries(0.3)
+    assert not entry.lost and entry.state.boot_id == "new"
 
 
 def test_liveliness_token_back_clears_lost() -> None:
@@ -162,6 +168,7 @@ def test_accepted_seq_never_decreases_within_a_boot(messages: list[tuple[str, in
     kept: dict[str, int] = {}
     for index, (boot_id, seq) in enumerate(messages):
         table.mark_lost("a", float(index) * 0.01)  # every boot change has its evidence here
+        table.mark_alive("a")
         table.update(make_state("f", "a", seq=seq, boot_id=boot_id), float(index) * 0.01)
         entry = table.entries(float(index) * 0.01)[0]
         if entry.state.boot_id in kept:
@@ -183,6 +190,26 @@ def test_new_boot_without_token_evidence_is_dropped_and_the_real_boot_kept() -> 
     (entry,) = table.entries(0.2)
     assert entry.state.boot_id == "real" and entry.state.lat_deg == 10.5
     assert table.counters["boot_unproven"] == 1 and table.counters["retired_boot"] == 0
+
+
+def test_a_peer_back_from_radio_loss_spends_the_evidence() -> None:
+    """Token gone and back, then a state of the old boot: a forged new boot is refused after."""
+    table = _table()
+    table.update(make_state("f", "a", seq=5, boot_id="real", lat_deg=10.0), 0.0)
+    table.mark_lost("a", 1.0)
+    table.mark_alive("a")
+    assert table.update(make_state("f", "a", seq=6, boot_id="real", lat_deg=10.0), 1.5)
+    assert not table.update(make_state("f", "a", seq=0, boot_id="forged", lat_deg=20.0), 1.6)
+    assert table.entries(1.6)[0].state.boot_id == "real"
+
+
+def test_token_gone_without_coming_back_is_not_evidence() -> None:
+    """While the token is deleted (out of range), a new boot id is refused."""
+    table = _table()
+    table.update(make_state("f", "a", seq=5, boot_id="real"), 0.0)
+    table.mark_lost("a", 1.0)
+    assert not table.update(make_state("f", "a", seq=0, boot_id="forged"), 2.0)
+    assert table.entries(2.0)[0].state.boot_id == "real"
 
 
 def test_token_cycle_is_the_evidence_a_new_boot_needs_once() -> None:
