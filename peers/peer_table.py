@@ -35,10 +35,10 @@ position an obstacle (stale, growing), and the peer is not forgotten while such 
 arriving; the entry says ``unparsable`` so the service and the GCS can alert.
 
 Lost is cleared by the peer's liveliness token coming back (:meth:`PeerTable.mark_alive`), by an
-adopted sender restart (a new ``boot_id``, see above), or by a state of the same boot received more than
-``TRAILING_STATE_WINDOW_S`` after the DELETE. States and liveliness travel on different paths
-(priorities, queues), so a state published just before the token was undeclared can be processed
-after the DELETE: it must not resurrect a dead peer.
+adopted sender restart (a new ``boot_id``, see above), or by a state of the same boot received
+more than ``TRAILING_STATE_WINDOW_S`` after the DELETE. States and liveliness travel on
+different paths (priorities, queues), so a state published just before the token was undeclared
+can be processed after the DELETE: it must not resurrect a dead peer.
 """
 
 from __future__ import annotations
