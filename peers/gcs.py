@@ -274,6 +274,9 @@ class GcsClient:
         except Exception as exc:  # ValidationError, or anything a hostile payload triggers
             self.counters["state_invalid"] += 1
             _log.debug("invalid state on %s: %s", key, exc)
+            uav_id = keys.parse_uav_key(self.fleet, key, "state")
+            if uav_id is not None:  # shown as UNPARSABLE, kept at its last position
+                self.peer_table.mark_unparsable(uav_id, received_at_s)
             return False
         if keys.parse_uav_key(self.fleet, key, "state") != state.uav_id:
             self.counters["state_invalid"] += 1
@@ -402,6 +405,10 @@ class GcsClient:
             verb, targets, goal=goal, obstacles=obstacles, peer_id=peer_id
         )
         results = await self.send_command(command, timeout_s=timeout_s, expected=expected)
+        if verb is CommandVerb.FORGET_PEER and peer_id is not None and any(
+            result.accepted for result in results
+        ):
+            self.peer_table.forget(peer_id)  # the alarm ends here too
         if verb is CommandVerb.SET_OBSTACLES and obstacles is not None and any(
             result.accepted for result in results
         ):

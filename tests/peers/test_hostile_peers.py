@@ -122,6 +122,8 @@ async def test_unparsable_peer_state_keeps_the_last_position_and_alerts(
         assert entry is not None and entry.unparsable and entry.stale
         assert entry.state.lat_deg == 47.0 and entry.obstacle_radius_m > state.radius_m
         assert any("unparsable states from uav3" in alert for alert in bus.alerts())
+        await wait_for(lambda: "uav3" in other.peer_table, what="v1 state at the GCS")
+        assert "UNPARSABLE" in format_status(other.entries(), other.alive_uavs)
         publisher.undeclare()
 
 
@@ -195,3 +197,4 @@ async def test_forget_peer_verb_and_the_gcs_orphan_alarm(gcs_keys: Keys, port: i
         assert result.accepted
         assert handler.received[-1].verb is CommandVerb.FORGET_PEER
         assert handler.received[-1].peer_id == "uav2"
+        assert gcs.orphan_alarms() == [] and "uav2" not in gcs.peer_table
