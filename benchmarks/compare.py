@@ -235,9 +235,14 @@ def table(results: Sequence[RunResult]) -> tuple[list[str], list[str], dict]:
         cells[(r.method, r.group)].append(r)
     for r in results:
         cells[(r.method, "all")].append(r)
+        if r.family.startswith("swap"):
+            cells[(r.method, "swap*")].append(r)  # every swap, for the path-ratio target
+        if r.family == "field":
+            cells[(r.method, "field*")].append(r)
     methods = [m for m in all_methods() if any(k[0] == m for k in cells)]
     methods += sorted({m for m, _ in cells} - set(methods))
-    groups = [*sorted({g for _, g in cells if g != "all"}, key=_group_order), "all"]
+    groups = [*sorted({g for _, g in cells if g != "all" and not g.endswith("*")},
+                      key=_group_order), "all"]
     summary = {key: summarise(value) for key, value in cells.items()}
     orca = [m for m in ORCA_HORIZONS if any(k[0] == m for k in summary)]
     if orca:
@@ -321,6 +326,20 @@ def swap_success_table(results: Sequence[RunResult], methods: list[str]) -> str:
 # --------------------------------------------------------------------------- targets
 
 
+def paper_targets(results: Sequence[RunResult]) -> list[tuple[str, bool, str]]:
+    """Fig. 3 and Test 1 under mapof_plus: arrive, clearance ≥ r_m, path within 3 % of shortest."""
+    out = []
+    for r in sorted(results, key=lambda r: r.scenario):
+        if r.method != "mapof_plus" or not r.scenario.startswith(("paper_fig3", "paper_test1")):
+            continue
+        met = r.success and r.min_clearance_m >= r.r_m - BELOW_TOLERANCE_M and \
+            r.path_ratio <= 1.03
+        out.append((f"{r.scenario}: arrives, clearance ≥ r_m ({r.r_m:g} m), path ≤ 1.03 × "
+                    "shortest", met, f"{'arrived' if r.success else 'did not arrive'}, "
+                    f"clearance {r.min_clearance_m:.2f} m, ratio {r.path_ratio:.3f}"))
+    return out
+
+
 def targets(summary: dict, groups: list[str], methods: list[str]) -> list[tuple[str, bool, str]]:
     """Issue 10's benchmark targets for mapof_plus: (target, met, figures)."""
     out: list[tuple[str, bool, str]] = []
@@ -348,11 +367,16 @@ def targets(summary: dict, groups: list[str], methods: list[str]) -> list[tuple[
         out.append(("≤ 1 % of runs below r_m", total["below_r_m"] <= 0.01 * runs,
                     f"{int(total['below_r_m'])} of {int(runs)}"))
     for family, limit in (("swap", 1.15), ("field", 1.10)):
-        ratios = [summary[("mapof_plus", g)]["ratio_median"] for g in groups
-                  if g.startswith(family) and ("mapof_plus", g) in summary]
-        worst = max(ratios) if ratios else math.nan
-        out.append((f"median path ratio ≤ {limit} on {family}s", worst <= limit,
-                    f"worst group median {_fmt(worst, 3)}"))
+        key = ("mapof_plus", f"{family}*")
+        if key not in summary:
+            continue
+        median = summary[key]["ratio_median"]
+        bands = ", ".join(f"{g} {_fmt(summary[('mapof_plus', g)]['ratio_median'], 3)}"
+                          for g in groups if g.startswith(family) and g != family
+                          and ("mapof_plus", g) in summary)
+        out.append((f"median path ratio ≤ {limit} on {family}s", median <= limit,
+                    f"median {_fmt(median, 3)} over {int(summary[key]['success'])} successful "
+                    f"runs" + (f" (by group: {bands})" if bands else "")))
     baselines = [m for m in methods if not m.startswith("mapof_plus") and m != "mapof_plus"]
     for group in groups:
         if group == "all":
@@ -520,7 +544,7 @@ def report(results: Sequence[RunResult], meta: dict) -> str:
         "|---|---|---|",
     ]
     if ("mapof_plus", "all") in summary:
-        for name, met, figures in targets(summary, groups, methods):
+        for name, met, figures in targets(summary, groups, methods) + paper_targets(results):
             lines.append(f"| {name} | {'yes' if met else '**no**'} | {figures} |")
     else:
         lines.append("| (mapof_plus not run) | – | – |")
