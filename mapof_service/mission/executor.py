@@ -44,7 +44,7 @@ from mapof_service.mission.machine import (
 from mapof_service.mission.recorder import FlightRecorder
 from mapof_service.mission.shaping import zero_velocity
 from mapof_service.mission.watchdog import StallWatchdog
-from mapof_service.vehicle.protocol import Setpoint, Vehicle, VehicleError
+from mapof_service.vehicle.protocol import GotoSetpoint, Setpoint, Vehicle, VehicleError
 from peers.wire import MissionState
 
 _log = logging.getLogger(__name__)
@@ -58,7 +58,12 @@ ZERO_SETPOINT_TIMEOUT_S = 2.0
 
 
 class SetpointSender:
-    """Sends setpoints in order of arrival, one at a time, the newest replacing an unsent one."""
+    """Sends setpoints in order of arrival, the newest replacing an unsent one.
+
+    One send at a time, except that a velocity/position setpoint goes out beside a send still
+    waiting on a round trip (an ``offboard.start``): the stream needs no ack, so it stays current
+    while the start's ack is slow. Gotos (one DO_REPOSITION ack each) stay strictly serial.
+    """
 
     def __init__(
         self,
@@ -71,6 +76,7 @@ class SetpointSender:
         self._count = count
         self._next: SendSetpoint | None = None
         self._task: asyncio.Task[None] | None = None
+        self._beside: asyncio.Task[None] | None = None
         self._tg: asyncio.TaskGroup | None = None
         self.sent = 0
         """Setpoints handed to the vehicle."""
@@ -86,15 +92,23 @@ class SetpointSender:
         if self._next is not None:
             self._count("setpoint_superseded")
         self._next = effect
-        if self._tg is not None and (self._task is None or self._task.done()):
+        if self._tg is None:
+            return
+        if self._task is None or self._task.done():
             self._task = self._tg.create_task(self._drain(), name="setpoint-sender")
+        elif not isinstance(effect.setpoint, GotoSetpoint) and (
+            self._beside is None or self._beside.done()
+        ):
+            # The sender has been waiting on a round trip since an earlier tick.
+            self._beside = self._tg.create_task(self._drain(), name="setpoint-sender-beside")
 
     def cancel(self) -> None:
-        """Drop the waiting setpoint and abandon one in flight."""
+        """Drop the waiting setpoint and abandon those in flight."""
         self._next = None
-        if self._task is not None and not self._task.done():
-            self._task.cancel()
-        self._task = None
+        for task in (self._task, self._beside):
+            if task is not None and not task.done():
+                task.cancel()
+        self._task = self._beside = None
 
     async def _drain(self) -> None:
         while (item := self._next) is not None:

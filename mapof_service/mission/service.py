@@ -28,7 +28,7 @@ from mapof_service.core.frames import LocalFrame, is_valid_fix
 from mapof_service.core.geometry import Obstacle, Vec2
 from mapof_service.core.law import LawResult
 from mapof_service.logs import log_event
-from mapof_service.mission import machine
+from mapof_service.mission import machine, records
 from mapof_service.mission.autopilot_setup import configure_autopilot
 from mapof_service.mission.executor import EffectExecutor
 from mapof_service.mission.machine import (
@@ -52,12 +52,10 @@ from mapof_service.mission.shaping import ShapingLimits
 from mapof_service.mission.states import AIRBORNE_STATES
 from mapof_service.mission.watchdog import StallWatchdog
 from mapof_service.vehicle.protocol import (
-    PositionSetpoint,
     Setpoint,
     Telemetry,
     Vehicle,
     VehicleError,
-    VelocitySetpoint,
 )
 from peers.peer_table import PeerTable
 from peers.wire import CommandAck, MissionCommand, MissionState, UavState
@@ -504,7 +502,20 @@ class MissionService:
         if self._bus is not None and self._bus.status_due():
             self._publish_status(law, position)
         if self.recorder is not None and position is not None and self.state in AIRBORNE_STATES:
-            self._record_tick(now_s, telemetry, position, law, setpoint, obstacles)
+            self.recorder.record(
+                records.tick_record(
+                    now_s=now_s,
+                    state=self.state,
+                    telemetry=telemetry,
+                    position=position,
+                    law=law,
+                    setpoint=setpoint,
+                    obstacles=obstacles,
+                    statics=len(self.machine.static_obstacles),
+                    period_error_s=self._period_error_s,
+                    compute_s=self.stats.last_compute_s,
+                )
+            )
         self._periodic(now_s)
 
     def _obstacles(
@@ -531,46 +542,21 @@ class MissionService:
     def _publish(self, telemetry: Telemetry) -> None:
         if self._bus is None:
             return
-        if not is_valid_fix(telemetry.lat_deg, telemetry.lon_deg) or not all(
-            math.isfinite(v)
-            for v in (
-                telemetry.alt_amsl_m,
-                telemetry.alt_rel_m,
-                telemetry.velocity_north_m_s,
-                telemetry.velocity_east_m_s,
-                telemetry.velocity_down_m_s,
-                telemetry.heading_deg,
-            )
-        ):
+        if not records.publishable(telemetry):
             self.executor.count("publish_skipped_no_fix")
             skipped = self.counters["publish_skipped_no_fix"]
             if skipped == 1 or skipped % 200 == 0:
                 log_event(_log, "publish_skipped_no_fix", logging.WARNING, skipped=skipped,
                           state=self.state.value)
             return
-        battery = telemetry.battery_percent
-        if battery is not None and not 0.0 <= battery <= 100.0:
-            battery = None
         self._seq += 1
-        state = UavState(
-            fleet=self.config.fleet,
-            uav_id=self.config.uav_id,
+        state = records.uav_state(
+            self.config,
+            telemetry,
+            self.state,
             seq=self._seq,
             stamp_s=self._clock(),
             boot_id=self._boot_id,
-            lat_deg=telemetry.lat_deg,
-            lon_deg=telemetry.lon_deg,
-            alt_amsl_m=telemetry.alt_amsl_m,
-            alt_rel_m=telemetry.alt_rel_m,
-            velocity_north_m_s=telemetry.velocity_north_m_s,
-            velocity_east_m_s=telemetry.velocity_east_m_s,
-            velocity_down_m_s=telemetry.velocity_down_m_s,
-            heading_deg=telemetry.heading_deg,
-            state=self.state,
-            armed=telemetry.armed,
-            battery_percent=battery,
-            radius_m=self.config.control.vehicle_radius_m,
-            max_speed_m_s=self.config.control.max_speed_m_s,
             tick_rate_hz=self._published_rate_hz,
             period_error_p99_ms=self._published_p99_ms,
         )
@@ -639,85 +625,6 @@ class MissionService:
             )
 
     def _mission_header(self, effect: OpenMission, path: str) -> dict[str, Any]:
-        params = self.config.mapof
-        return {
-            "type": "mission",
-            "t_s": self._clock(),
-            "wall_s": self._wall_clock(),
-            "uav_id": self.config.uav_id,
-            "fleet": self.config.fleet,
-            "path": path,
-            "origin": self.config.origin.model_dump(),
-            "goal": list(effect.goal) if effect.goal is not None else None,
-            "obstacles": [list(o) for o in effect.static_obstacles],
-            "r_m": params.r_m,
-            "r_d": params.r_d,
-            "vehicle_radius_m": self.config.control.vehicle_radius_m,
-            "output_mode": self.config.control.output_mode,
-            "max_speed_m_s": self.config.control.max_speed_m_s,
-        }
-
-    def _record_tick(
-        self,
-        now_s: float,
-        telemetry: Telemetry,
-        position: Vec2,
-        law: LawResult | None,
-        setpoint: Setpoint | None,
-        obstacles: list[Obstacle],
-    ) -> None:
-        assert self.recorder is not None
-        statics = len(self.machine.static_obstacles)
-        nearest: dict[str, Any] | None = None
-        best = math.inf
-        for index, obstacle in enumerate(obstacles):
-            clearance = (
-                math.hypot(obstacle.x_m - position.x, obstacle.y_m - position.y) - obstacle.radius_m
-            )
-            if clearance < best:
-                best = clearance
-                nearest = {
-                    "index": index,
-                    "x_m": obstacle.x_m,
-                    "y_m": obstacle.y_m,
-                    "radius_m": obstacle.radius_m,
-                    "clearance_m": clearance,
-                    "peer": index >= statics,
-                }
-        self.recorder.record(
-            {
-                "type": "tick",
-                "t_s": now_s,
-                "state": self.state.value,
-                "x_m": position.x,
-                "y_m": position.y,
-                "lat_deg": telemetry.lat_deg,
-                "lon_deg": telemetry.lon_deg,
-                "alt_rel_m": telemetry.alt_rel_m,
-                "vn_m_s": telemetry.velocity_north_m_s,
-                "ve_m_s": telemetry.velocity_east_m_s,
-                "mode": telemetry.mode.value,
-                "sigma": law.region if law else None,
-                "force": list(law.force) if law else None,
-                "obstacle_index": law.obstacle_index if law else None,
-                "setpoint": _setpoint_record(setpoint),
-                "nearest": nearest,
-                "peers": [[o.x_m, o.y_m, o.radius_m] for o in obstacles[statics:]],
-                "period_error_ms": 1e3 * self._period_error_s,
-                "compute_ms": 1e3 * self.stats.last_compute_s,
-            }
+        return records.mission_header(
+            self.config, effect, path=path, t_s=self._clock(), wall_s=self._wall_clock()
         )
-
-
-def _setpoint_record(setpoint: Setpoint | None) -> dict[str, Any] | None:
-    if setpoint is None:
-        return None
-    if isinstance(setpoint, VelocitySetpoint):
-        return {
-            "kind": "velocity",
-            "north_m_s": setpoint.north_m_s,
-            "east_m_s": setpoint.east_m_s,
-            "down_m_s": setpoint.down_m_s,
-        }
-    kind = "position" if isinstance(setpoint, PositionSetpoint) else "goto"
-    return {"kind": kind, "lat_deg": setpoint.lat_deg, "lon_deg": setpoint.lon_deg}

@@ -542,8 +542,7 @@ def _diagram_from_docs() -> tuple[set[str], set[tuple[str, str]]]:
 def test_random_sequences_keep_the_invariants(
     sequence: list[tuple[tuple[str, Any, bool], float]], start: MissionState
 ) -> None:
-    """Random events: motion only while commanding; every fault ends in hold/land/RTL (or the
-    link failsafe, a pilot, the ground); only states and transitions the docs' diagram shows."""
+    """Random events: motion only while commanding, faults end safe, only the docs' diagram."""
     doc_states, doc_edges = _diagram_from_docs()
     m = reach(start)
     now_s = T0
@@ -656,8 +655,7 @@ def _imports(path: Path) -> set[str]:
 
 
 def test_machine_imports_no_asyncio_vehicle_or_bus() -> None:
-    """mission/machine.py and every module of ours it pulls in import no asyncio, threads,
-    clocks, logging, vehicle adapter or bus (walked through the sources)."""
+    """machine.py and our modules it pulls in import no asyncio, threads, clock, adapter, bus."""
     seen: set[str] = set()
     todo = ["mapof_service.mission.machine"]
     offenders: list[str] = []
