@@ -38,3 +38,17 @@ def test_acl_example_is_what_the_generator_writes() -> None:
     body = re.sub(r"^//.*$", "", text, flags=re.M)
     assert json.loads(body) == acl_config("alpha", ["gcs"], ["uav1", "uav2"])
     zenoh.Config().insert_json5("access_control", body)
+
+
+@pytest.mark.parametrize("name", ["drone-secure.json5", "gcs-secure.json5"])
+def test_secure_examples_use_mtls_usrpwd_and_the_fleet_acl(name: str) -> None:
+    """The secure examples refuse plain links, use mTLS and usrpwd, and carry the generated ACL."""
+    cfg = zenoh.Config.from_file(str(CONFIGS / name))
+    assert json.loads(cfg.get_json("transport/link/protocols")) == ["tls"]
+    assert json.loads(cfg.get_json("transport/link/tls/enable_mtls")) is True
+    assert json.loads(cfg.get_json("transport/auth/usrpwd/user"))
+    acl, expected = json.loads(cfg.get_json("access_control")), acl_config(
+        "alpha", ["gcs"], ["uav1", "uav2"])
+    assert acl["enabled"] is True and acl["default_permission"] == "deny"
+    for part in ("rules", "subjects"):
+        assert [item["id"] for item in acl[part]] == [item["id"] for item in expected[part]]
