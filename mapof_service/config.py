@@ -19,6 +19,8 @@ from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, Settings
 
 from mapof_service.core import copter
 from mapof_service.core.law import MapofParams
+from mapof_service.core.law_plus import MapofPlusParams
+from mapof_service.core.law_plus import acting_distance_m as plus_acting_distance_m
 from mapof_service.core.speed_bound import (
     ARDUCOPTER_ACCEL_M_S2,
     ARDUCOPTER_JERK_M_S3,
@@ -37,6 +39,8 @@ FailsafeAction = Literal["continue", "hold", "land", "rtl"]
 """What the service commands when a failsafe fires (``continue`` = keep flying the mission)."""
 FinalAction = Literal["hold", "land", "rtl"]
 """A terminal action (shutdown, geofence, arrival)."""
+ControlLaw = Literal["mapof", "mapof_plus"]
+"""The avoidance law the service flies (docs/mapof-law.md)."""
 
 
 class _Section(BaseModel):
@@ -321,6 +325,16 @@ class ServiceConfig(BaseSettings):
     )
     obstacles: list[ObstacleConfig] = Field(default_factory=list, description="Static obstacles.")
     mapof: MapofParams = Field(description="Parameters of the MAPOF law.")
+    control_law: ControlLaw = Field(
+        default="mapof_plus",
+        description="The avoidance law: mapof_plus (the fleet-grade law, default) or mapof "
+        "(the paper's law as printed, see docs/mapof-law.md).",
+    )
+    mapof_plus: MapofPlusParams = Field(
+        default_factory=MapofPlusParams,
+        description="mapof_plus's own parameters (its speed and acceleration limits are taken "
+        "from control.max_speed_m_s and control.max_accel_m_s2).",
+    )
     flight: FlightConfig = Field(default_factory=FlightConfig, description="Mission geometry.")
     control: ControlConfig = Field(default_factory=ControlConfig, description="Control loop.")
     failsafe: FailsafeConfig = Field(default_factory=FailsafeConfig, description="Failsafes.")
@@ -428,7 +442,16 @@ def latency_budget_s(config: ServiceConfig) -> float:
 
 
 def acting_distance_m(config: ServiceConfig) -> float:
-    """D_act: the distance at which the configured law starts to act, m (r_d for ``mapof``)."""
+    """D_act: the distance at which the configured law starts to act, m.
+
+    ``mapof``: r_d. ``mapof_plus``: where it acts on a head-on peer at ``control.max_speed_m_s``
+    (``core.law_plus.acting_distance_m``: separation + margins + 2·v·horizon_s); static
+    obstacles are known in advance and routed around, so the peer's distance is the binding one.
+    """
+    if config.control_law == "mapof_plus":
+        return plus_acting_distance_m(
+            config.mapof, config.mapof_plus, config.control.max_speed_m_s
+        )
     return config.mapof.r_d
 
 
@@ -537,6 +560,22 @@ def make_peer_table(config: ServiceConfig) -> PeerTable:
         forget_after_s=config.peer_forget_after_s,
         fleet_max_speed_m_s=config.fleet_speed_m_s,
         post_loss_travel_m=config.post_loss_travel_m,
+    )
+
+
+def plus_params(config: ServiceConfig) -> MapofPlusParams:
+    """``config.mapof_plus`` matched to the vehicle: the control section's speed and acceleration
+    limits, and a filter lag of at least the vehicle's response lag τ plus one tick.
+    """
+    lag = max(
+        config.mapof_plus.response_lag_s, response_lag_s(config) + 1.0 / config.control.rate_hz
+    )
+    return config.mapof_plus.model_copy(
+        update={
+            "max_speed_m_s": config.control.max_speed_m_s,
+            "accel_limit_m_s2": config.control.max_accel_m_s2,
+            "response_lag_s": lag,
+        }
     )
 
 

@@ -32,7 +32,8 @@ from typing import ClassVar, Final
 
 from mapof_service.core.frames import LocalFrame, is_valid_fix
 from mapof_service.core.geometry import Obstacle, Vec2
-from mapof_service.core.law import LawResult, MapofParams, mapof_law
+from mapof_service.core.law import REGION_ATTRACT, LawResult, MapofParams, mapof_law
+from mapof_service.core.law_plus import PlusCommand
 from mapof_service.mission.monitors import Progress, geofence_breach
 from mapof_service.mission.shaping import ShapingLimits, shape_setpoint
 from mapof_service.mission.states import COMMANDING_STATES, EXPECTED_MODES
@@ -214,6 +215,9 @@ class Tick(Event):
     stale_peers: frozenset[str] = frozenset()
     orphans: tuple[Orphan, ...] = ()
     """Airborne orphans (peers lost in the air), from the peer table."""
+    plus: PlusCommand | None = None
+    """mapof_plus's command for this tick (the shell owns that law's route and memory and
+    evaluates it while avoiding); ``None``: the paper's law is evaluated here."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -1315,7 +1319,12 @@ def _control(run: _Run, tick: Tick, position: Vec2) -> None:
     goal = m.goal
     assert goal is not None
     previous = m.previous_law
-    law = mapof_law(position, goal, tick.obstacles, cfg.mapof, previous)
+    plus = tick.plus
+    if plus is None:
+        law = mapof_law(position, goal, tick.obstacles, cfg.mapof, previous)
+        force, shaping_region = law.force, law.region
+    else:
+        law, force, shaping_region = _plus_as_law(plus, goal, cfg)
     run.emit(LawEvaluated(law))
     if previous is not None and law.region != previous.region:
         run.emit(
@@ -1339,8 +1348,8 @@ def _control(run: _Run, tick: Tick, position: Vec2) -> None:
         limits=cfg.limits,
         position=position,
         goal=goal,
-        force=law.force,
-        region=law.region,
+        force=force,
+        region=shaping_region,
         heading_deg=telemetry.heading_deg,
         altitude_rel_m=telemetry.alt_rel_m,
         target_altitude_rel_m=m.altitude_m,
@@ -1350,6 +1359,25 @@ def _control(run: _Run, tick: Tick, position: Vec2) -> None:
         frame=cfg.frame,
     )
     run.emit(SendSetpoint(shaped.setpoint, now_s + cfg.setpoint_lifetime_s, m.epoch))
+
+
+def _plus_as_law(plus: PlusCommand, goal: Vec2, cfg: MachineConfig) -> tuple[LawResult, Vec2, int]:
+    """mapof_plus's velocity as the shaping's input: the record, the 'force', the region.
+
+    Velocity mode sends ``F / k_d``, so ``F = k_d · v``; the position modes aim at ``ξ + F``, so
+    ``F = v · position_lookahead_s``. Region 1 (the goal hand-over and the least approach speed)
+    only when nothing shaped the command; otherwise the law's own σ (2-4), or 2.
+    """
+    limits = cfg.limits
+    v = plus.velocity
+    scale = limits.k_d if limits.output_mode == "velocity" else limits.position_lookahead_s
+    free = plus.mode in ("goal", "route") and not plus.filter_active
+    region = REGION_ATTRACT if free else (plus.region if plus.region != REGION_ATTRACT else 2)
+    record = LawResult(
+        Vec2(limits.k_d * v.x, limits.k_d * v.y), plus.region, None, False, None, goal, None,
+        cfg.mapof,
+    )
+    return record, Vec2(v.x * scale, v.y * scale), region
 
 
 __all__ = [

@@ -23,10 +23,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from mapof_service.config import ServiceConfig, make_peer_table
+from mapof_service.config import ServiceConfig, make_peer_table, plus_params
 from mapof_service.core.frames import LocalFrame, is_valid_fix
 from mapof_service.core.geometry import Obstacle, Vec2
 from mapof_service.core.law import LawResult
+from mapof_service.core.law_plus import MapofPlusLaw, PeerState, PlusCommand, Route, plan_route
 from mapof_service.logs import log_event
 from mapof_service.mission import machine, records
 from mapof_service.mission.autopilot_setup import configure_autopilot
@@ -249,6 +250,15 @@ class MissionService:
         self._published_p99_ms = 0.0
         self._published_rate_hz = 0.0
         self._period_error_s = 0.0
+        # mapof_plus (the default law): its memory and route live here, not in the pure machine;
+        # routes are planned off the loop (an executor thread) whenever goal or obstacles change.
+        self._plus = (
+            MapofPlusLaw(config.mapof, plus_params(config), config.uav_id)
+            if config.control_law == "mapof_plus"
+            else None
+        )
+        self._plus_key: tuple[object, ...] | None = None
+        self._route_job: asyncio.Future[Route | None] | None = None
 
     # ------------------------------------------------------------------ the machine's view
 
@@ -309,6 +319,7 @@ class MissionService:
 
     async def run(self, stop: asyncio.Event) -> None:
         """Connect, serve the mission until ``stop`` is set, then shut down cleanly."""
+        log_event(_log, "control_law", law=self.config.control_law)
         self.watchdog.start()
         try:
             try:
@@ -329,6 +340,8 @@ class MissionService:
             self.executor.attach(None)
             await self._shutdown()
         finally:
+            if self._route_job is not None:
+                self._route_job.cancel()
             self.watchdog.stop()
             if self.recorder is not None:
                 self.recorder.close()
@@ -479,8 +492,11 @@ class MissionService:
         obstacles: list[Obstacle] = []
         stale: frozenset[str] = frozenset()
         orphans: tuple[Orphan, ...] = ()
+        plus: PlusCommand | None = None
         if position is not None and telemetry_fresh(self.machine.config, telemetry, now_s):
-            obstacles, stale, orphans = self._obstacles(now_s)
+            obstacles, stale, orphans, peers = self._obstacles(now_s)
+            if self._plus is not None and self.state == MissionState.AVOIDING:
+                plus = self._plus_command(position, telemetry, peers)
         stall_fired = self.watchdog.fired
         if stall_fired:
             self.watchdog.acknowledge()
@@ -493,6 +509,7 @@ class MissionService:
                 stall_fired=stall_fired,
                 stale_peers=stale,
                 orphans=orphans,
+                plus=plus,
             )
         )
         law, setpoint = self.executor.last_law, self.executor.last_setpoint
@@ -520,11 +537,12 @@ class MissionService:
 
     def _obstacles(
         self, now_s: float
-    ) -> tuple[list[Obstacle], frozenset[str], tuple[Orphan, ...]]:
+    ) -> tuple[list[Obstacle], frozenset[str], tuple[Orphan, ...], list[PeerState]]:
         own = self.config.control.vehicle_radius_m
         out = [Obstacle(o.x_m, o.y_m, o.radius_m + own) for o in self.machine.static_obstacles]
         stale: list[str] = []
         orphans: list[Orphan] = []
+        peers: list[PeerState] = []
         for entry in self.peer_table.entries(now_s):
             state = entry.state
             if entry.stale:
@@ -535,7 +553,75 @@ class MissionService:
             out.append(Obstacle(x, y, entry.obstacle_radius_m + own))
             if entry.orphan:
                 orphans.append(Orphan(state.uav_id, Vec2(x, y), entry.age_s))
-        return out, frozenset(stale), tuple(orphans)
+            if self._plus is not None:
+                peers.append(
+                    PeerState(
+                        state.uav_id,
+                        Vec2(x, y),
+                        Vec2(state.velocity_east_m_s, state.velocity_north_m_s),
+                        entry.age_s,
+                        entry.obstacle_radius_m + own,
+                        cooperative=state.state == MissionState.AVOIDING and not entry.stale,
+                    )
+                )
+        return out, frozenset(stale), tuple(orphans), peers
+
+    def _plus_command(
+        self, position: Vec2, telemetry: Telemetry, peers: list[PeerState]
+    ) -> PlusCommand | None:
+        """mapof_plus's command; (re)plans the route off the loop when goal or obstacles change."""
+        law, goal = self._plus, self.goal
+        if law is None or goal is None:
+            return None
+        statics = self.machine.static_obstacles
+        key = (goal, statics)
+        if key != self._plus_key:
+            own = self.config.control.vehicle_radius_m
+            law.set_static_obstacles([Obstacle(o.x_m, o.y_m, o.radius_m + own) for o in statics])
+            law.set_route(None)
+            self._plus_key = key
+            self._plan_route(position, goal, key, replace_running=True)
+        velocity = Vec2(telemetry.velocity_east_m_s, telemetry.velocity_north_m_s)
+        command = law.command(position, velocity, goal, peers)
+        if command.replan_needed:
+            self._plan_route(position, goal, key, replace_running=False)
+        return command
+
+    def _plan_route(
+        self, start: Vec2, goal: Vec2, key: tuple[object, ...], *, replace_running: bool
+    ) -> None:
+        law = self._plus
+        if law is None or not law.obstacles:
+            return  # nothing to route around: mapof_plus flies straight at the goal
+        if self._route_job is not None and not self._route_job.done():
+            if not replace_running:
+                return
+            self._route_job.cancel()
+        job = asyncio.get_running_loop().run_in_executor(
+            None, plan_route, start, goal, law.obstacles, law.params, law.plus
+        )
+        self._route_job = job
+        self.executor.count("route_plan")
+        job.add_done_callback(lambda done: self._install_route(done, key))
+
+    def _install_route(self, job: asyncio.Future[Route | None], key: tuple[object, ...]) -> None:
+        if job.cancelled():
+            return
+        error = job.exception()
+        if error is not None:
+            self.executor.count("route_plan_error")
+            log_event(_log, "route_plan_failed", logging.ERROR, error=repr(error))
+            return
+        route = job.result()
+        if self._plus is None or key != self._plus_key:
+            return  # planned for a goal or obstacle set that has changed since
+        self._plus.set_route(route)
+        log_event(
+            _log,
+            "route_planned",
+            points=len(route.points) if route else 0,
+            length_m=round(route.length_m, 2) if route else None,
+        )
 
     # ------------------------------------------------------------------ output
 

@@ -17,10 +17,13 @@ S = MissionState
 
 
 async def test_start_takeoff_avoid_arrive(fleet: Fleet) -> None:
-    """A signed start flies the drone around a static obstacle to the goal and holds there."""
+    """A signed start flies the drone around a static obstacle to the goal and holds there.
+
+    On the paper's law, whose regions the recorder shows; mapof_plus: the test after this one.
+    """
     config = fleet.config(
         "uav1", start=(0.0, 0.0), goal=(9.0, 0.3),
-        obstacles=[{"x_m": 4.5, "y_m": 0.0, "radius_m": 0.0}],
+        obstacles=[{"x_m": 4.5, "y_m": 0.0, "radius_m": 0.0}], control_law="mapof",
     )
     drone = await fleet.launch(config)
     await wait_state(drone, S.READY)
@@ -51,6 +54,30 @@ async def test_start_takeoff_avoid_arrive(fleet: Fleet) -> None:
     png = log.with_suffix(".png")
     assert main(["plot", str(log), "-o", str(png)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+
+
+async def test_mapof_plus_routes_around_the_obstacle_and_arrives(fleet: Fleet) -> None:
+    """The default law plans its route off the loop, flies it clear of the circle and arrives."""
+    config = fleet.config(
+        "uav1", start=(0.0, 0.0), goal=(9.0, 0.3),
+        obstacles=[{"x_m": 4.5, "y_m": 0.0, "radius_m": 0.0}],
+    )
+    assert config.control_law == "mapof_plus"
+    drone = await fleet.launch(config)
+    await wait_state(drone, S.READY)
+    assert (await fleet.send(CommandVerb.START, "uav1")).accepted
+    await wait_state(drone, S.AVOIDING, 5)
+    min_clearance = math.inf
+    while drone.state == S.AVOIDING:
+        x, y = drone.position()
+        min_clearance = min(min_clearance, math.hypot(x - 4.5, y))
+        await asyncio.sleep(0.02)
+    assert drone.state == S.ARRIVED, drone.service.reason
+    x, y = drone.position()
+    assert math.hypot(x - 9.0, y - 0.3) < 0.8
+    assert min_clearance > config.mapof.r_m + config.control.vehicle_radius_m - 0.1
+    assert drone.service.counters.get("route_plan", 0) >= 1
+
 
 
 def test_plot_refuses_a_log_without_ticks(

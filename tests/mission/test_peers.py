@@ -90,7 +90,7 @@ async def _refuse(command: MissionCommand) -> CommandAck:
 
 
 async def test_symmetric_crossing_deadlock_is_caught_as_stuck(fleet: Fleet) -> None:
-    """An exactly symmetric 90° crossing deadlocks (seed note 10); stuck detection holds.
+    """An exactly symmetric 90° crossing deadlocks the paper's law (note 10); stuck holds.
 
     The other drone is the exact mirror image (x, y) → (y, x) of the one under test, published
     over real Zenoh: the geometry of two drones running the same law, start and goal swapped by
@@ -103,7 +103,8 @@ async def test_symmetric_crossing_deadlock_is_caught_as_stuck(fleet: Fleet) -> N
     async with mirror_bus:
         fleet.ports.append(port)
         drone = await fleet.launch(fleet.config("uav1", start=(-6.0, 0.0), goal=(6.0, 0.0),
-                                                failsafe={"stuck_time_s": 3.0}))
+                                                failsafe={"stuck_time_s": 3.0},
+                                                control_law="mapof"))
         stop = asyncio.Event()
         mirror = asyncio.create_task(_mirror(mirror_bus, "uav1", stop))
         try:
