@@ -198,3 +198,19 @@ def test_rtl_stagger() -> None:
     config = ServiceConfig(**_minimal(failsafe={"rtl_altitude_m": 10, "rtl_altitude_step_m": 4,
                                                 "rtl_altitude_slot": 3}))
     assert math.isclose(config.failsafe.rtl_altitude_effective_m, 22.0)
+
+
+def test_control_law_defaults_to_mapof_plus_and_check_config_prints_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The service flies mapof_plus unless control_law says mapof; check-config names the law."""
+    assert ServiceConfig(**_minimal()).control_law == "mapof_plus"
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(_minimal()))
+    assert main(["check-config", str(path)]) == 0
+    assert "law mapof_plus (route, clusters" in capsys.readouterr().out
+    path.write_text(yaml.safe_dump(_minimal(control_law="mapof")))
+    assert main(["check-config", str(path)]) == 0
+    assert "law mapof (the paper's law)" in capsys.readouterr().out
+    with pytest.raises(ValidationError, match="control_law"):
+        ServiceConfig(**_minimal(control_law="orca"))

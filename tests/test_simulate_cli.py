@@ -12,6 +12,8 @@ from mapof_service.cli import main
 SCENARIOS = Path(__file__).resolve().parents[1] / "configs" / "scenarios"
 JSON_KEYS = {
     "start",
+    "goal",
+    "min_separation_m",
     "reached",
     "path_length_m",
     "shortest_path_m",
@@ -66,7 +68,7 @@ BASE = "name: x\n" + LAW + "dynamics: {mass_kg: 0.6, k_d: 3}\ngoal: [1, 2]\n"
         (BASE.replace("k_eta: 1", "k_eta: -1") + "starts: [[0, 0]]\n",
          "law.k_eta: Input should be greater than 0 (value: -1)"),
         (BASE + "starts: [[0, 0]]\nobstacles: [[1, 2, 3, 4]]\n", "obstacles.0"),
-        (BASE, "starts: Field required"),
+        (BASE, "give goal and starts (one run per start), or drones (a fleet)"),
         ("name: [unclosed\n", "not valid YAML"),
         ("- just\n- a list\n", "expected a mapping at the top level, got list"),
     ],
@@ -87,3 +89,53 @@ def test_missing_file_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFix
     """A missing scenario file exits 2 naming the path."""
     assert main(["simulate", str(tmp_path / "nope.yaml")]) == 2
     assert "nope.yaml: cannot read" in capsys.readouterr().err
+
+
+FLEET = Path(__file__).resolve().parents[1] / "configs" / "fleet"
+
+
+def test_fleet_scenario_every_drone_on_mapof_plus(capsys: pytest.CaptureFixture[str]) -> None:
+    """A drones: scenario flies every drone on its control_law; JSON rows per drone, ≥ r_m apart."""
+    assert main(["simulate", str(SCENARIOS / "swap_4.yaml"), "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert len(rows) == 4 and all(set(r) == JSON_KEYS for r in rows)
+    assert all(r["reached"] for r in rows)
+    assert min(r["min_separation_m"] for r in rows) >= 3.0
+    assert rows[0]["goal"] == [-10.0, 0.0]
+
+
+def test_law_flag_overrides_the_file_and_copter_dynamics_run(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """--law mapof_plus on a paper scenario and --dynamics copter both run and report."""
+    assert main(["simulate", str(SCENARIOS / "paper_test1.yaml"), "--law", "mapof_plus",
+                 "--dynamics", "copter", "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)
+    assert set(row) == JSON_KEYS and row["reached"] and row["min_separation_m"] is None
+    assert row["min_clearance_m"] >= 2.0
+    assert row["path_length_m"] <= 1.03 * row["shortest_path_m"]
+
+
+def test_demo_fleet_file_is_simulated(capsys: pytest.CaptureFixture[str]) -> None:
+    """simulate reads the demo's fleet files (configs/fleet/) and flies their drones."""
+    assert main(["simulate", str(FLEET / "demo.yaml"), "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert len(rows) == 2 and all(r["reached"] for r in rows)
+    assert min(r["min_separation_m"] for r in rows) >= 3.0
+
+
+def test_goal_inside_a_security_circle_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A scenario whose goal lies inside an obstacle's circle exits 2 naming goal and obstacle."""
+    path = tmp_path / "bad.yaml"
+    path.write_text(BASE + "starts: [[0, 0]]\nobstacles: [[1.5, 2.5]]\n")
+    assert main(["simulate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "goal" in err and "inside the security circle of obstacle 0" in err
+
+
+def test_apf_cannot_fly_a_fleet(capsys: pytest.CaptureFixture[str]) -> None:
+    """--law apf on a drones: scenario is refused with a clear message (exit 2)."""
+    assert main(["simulate", str(SCENARIOS / "swap_4.yaml"), "--law", "apf"]) == 2
+    assert "apf" in capsys.readouterr().err

@@ -7,6 +7,7 @@ origin: {lat_deg: 47.397742, lon_deg: 8.545594, alt_amsl_m: 488.0}
 altitude_m: 5.0
 max_speed_m_s: 0.85                   # the speed bound allows 0.89 here (check-config on a drone config)
 mapof: {k_eta: 1.0, k_g: 2.0, k_zeta: 2.0, r_m: 3.0, r_d: 6.0, temp_target_distance_m: 8.0}
+control_law: mapof_plus          # the fleet-grade law (docs/mapof-law.md); mapof: the paper's
 obstacles:
   - {x_m: -8.0, y_m: -0.5}
   - {x_m: 8.0, y_m: -1.5}

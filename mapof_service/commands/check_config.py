@@ -42,6 +42,7 @@ def summary(config: ServiceConfig) -> str:
         f"  origin ({config.origin.lat_deg}, {config.origin.lon_deg}), "
         f"altitude {config.flight.altitude_m} m, goal {goal_text}, "
         f"{len(config.obstacles)} static obstacle(s)",
+        f"  law {_law_text(config)}",
         f"  mapof r_m {config.mapof.r_m} m, r_d {config.mapof.r_d} m; control {c.rate_hz:g} Hz, "
         f"output {c.output_mode}, max speed {c.max_speed_m_s} m/s",
         f"  speed bound: {describe_speed_bound(bound)}",
@@ -82,6 +83,22 @@ def _bound_source(config: ServiceConfig) -> str:
     return (
         f"τ from ArduCopter's accel {c.max_accel_m_s2:g} m/s² and jerk {c.max_jerk_m_s3:g} m/s³; "
         f"at run the FCU's limits are {verb} and a slower FCU is refused"
+    )
+
+
+def _law_text(config: ServiceConfig) -> str:
+    """The chosen law; for mapof_plus its switched-on features and the distance it acts at."""
+    if config.control_law != "mapof_plus":
+        return f"{config.control_law} (the paper's law)"
+    from mapof_service.config import plus_params
+    from mapof_service.core.law_plus import FEATURES, acting_distance_m
+
+    plus = plus_params(config)
+    features = [name for name in FEATURES if getattr(plus, name)]
+    acting = acting_distance_m(config.mapof, plus, plus.max_speed_m_s)
+    return (
+        f"mapof_plus ({', '.join(features) or 'every feature off'}; acts on a head-on peer "
+        f"from {acting:.1f} m at {plus.max_speed_m_s:g} m/s)"
     )
 
 

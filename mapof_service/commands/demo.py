@@ -24,7 +24,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--drones",
         type=int,
         metavar="N",
-        help="fly N drones (2-6) on the documented opposing-lanes layout (docs/demo.md)",
+        help="fly N drones (2-16) on the documented opposing-lanes layout (docs/demo.md)",
     )
     parser.add_argument(
         "--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)"

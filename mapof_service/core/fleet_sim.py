@@ -51,6 +51,9 @@ class FleetDrone:
     uav_id: str = ""
     radius_m: float = 0.0
     """The drone's own size as the others see it, metres."""
+    avoids: bool = True
+    """False: a moving obstacle flying F1 alone (the paper's Test 2 second UAV), which the
+    others see as a peer that does not cooperate; the run does not wait for it to arrive."""
 
 
 @dataclass(slots=True)
@@ -81,12 +84,12 @@ class FleetResult:
 
     runs: list[DroneRun]
     time_s: float
-    """Simulated time when every drone had arrived (or the limit), seconds."""
+    """Simulated time when every avoiding drone had arrived (or the limit), seconds."""
 
     @property
     def all_reached(self) -> bool:
-        """Whether every drone arrived."""
-        return all(run.reached for run in self.runs)
+        """Whether every avoiding drone arrived."""
+        return all(run.reached for run in self.runs if run.drone.avoids)
 
     @property
     def min_separation_m(self) -> float:
@@ -185,6 +188,11 @@ def simulate_fleet(
                     continue
                 position = Vec2(float(pos[i, 0]), float(pos[i, 1]))
                 key: object
+                if not drones[i].avoids:
+                    goal = drones[i].goal
+                    commands[i] = (params.k_eta * (goal.x - position.x),
+                                   params.k_eta * (goal.y - position.y))
+                    continue
                 if law == "mapof_plus":
                     peers = [
                         PeerState(
@@ -193,7 +201,7 @@ def simulate_fleet(
                             Vec2(float(vel[j, 0]), float(vel[j, 1])),
                             0.0,
                             drones[j].radius_m,
-                            not done[j],
+                            drones[j].avoids and not done[j],
                         )
                         for j in range(count)
                         if j != i
@@ -230,7 +238,7 @@ def simulate_fleet(
             if vehicle == "paper":
                 if done[i]:
                     continue
-                if law == "mapof_plus":
+                if law == "mapof_plus" and drones[i].avoids:
                     fx, fy = dynamics.k_d * applied[0], dynamics.k_d * applied[1]
                 else:
                     fx, fy = applied
@@ -244,7 +252,7 @@ def simulate_fleet(
                     motion = copter.MotionCommand(horizontal="brake", vertical="climb_rate")
                 else:
                     cx, cy = applied
-                    if law == "mapof":
+                    if law == "mapof" or not drones[i].avoids:
                         cx, cy = cx / dynamics.k_d, cy / dynamics.k_d
                     motion = copter.MotionCommand(
                         horizontal="velocity", vertical="climb_rate",
@@ -269,7 +277,7 @@ def simulate_fleet(
             if step_index % record_every == 0:
                 run.trajectory.append(Vec2(x, y))
         _measure(pos, static_xy, static_r, runs, time_s)
-        if all(done):
+        if all(done[i] or not drones[i].avoids for i in range(count)):
             break
     for i, run in enumerate(runs):
         final = Vec2(float(pos[i, 0]), float(pos[i, 1]))

@@ -75,6 +75,10 @@ a peer (the reciprocal rule), clipped by the safety filter, escaping from inside
 holding short of a goal occupied by a hovering peer."""
 
 
+FEATURES = ("route", "clusters", "tangent_cone", "peer_intent", "reciprocal", "safety_filter")
+"""The switchable additions of ``mapof_plus`` (``MapofPlusParams`` fields), for ablations."""
+
+
 class MapofPlusParams(BaseModel):
     """Parameters of ``mapof_plus`` beyond the paper's (``MapofParams`` keeps r_m, r_d, gains)."""
 
@@ -185,7 +189,8 @@ class PlusCommand(NamedTuple):
     """The velocity before the safety filter, m/s."""
     mode: Mode
     region: int
-    """The paper's σ for logs and plots: 1 attract, 2/3 avoid (right/left), 4 escape/repel."""
+    """The paper's σ for logs and plots: 1 attract (goal, route), 2/3 avoiding a cluster or a peer
+    on the right/left, 4 escaping from inside a separation."""
     temporary_target: Vec2
     """The point the nominal velocity aims at (route carrot, tangent point, hold-short point)."""
     route: tuple[Vec2, ...]
@@ -386,7 +391,7 @@ class MapofPlusLaw:
 
         # 3. Peers: the reciprocal rule turns the nominal velocity to pass on the right.
         if predicted and region != REGION_REPEL:
-            turned, conflict = self._pass_peers(
+            turned, conflict, turn = self._pass_peers(
                 position, nominal, predicted, peer_id, math.hypot(goal[0] - px, goal[1] - py)
             )
             if conflict is not None:
@@ -394,6 +399,8 @@ class MapofPlusLaw:
                 peer_id = conflict
                 if mode != "hold_short":
                     mode = "avoid_peer"
+                    # σ as in the paper: 2 passing on the right, 3 on the left.
+                    region = REGION_AVOID_P2 if turn < 0.0 else REGION_AVOID_P1
 
         # 4. The last line.
         command = nominal
@@ -609,11 +616,12 @@ class MapofPlusLaw:
         peers: Sequence[_Predicted],
         skip: str | None,
         to_goal_m: float,
-    ) -> tuple[Vec2, str | None]:
+    ) -> tuple[Vec2, str | None, float]:
         plus = self.plus
         px, py = position
         vx, vy = nominal
         conflict: str | None = None
+        first_turn = 0.0
         for _ in range(2):
             worst: tuple[float, float, float, str] | None = None
             for peer in peers:
@@ -668,6 +676,7 @@ class MapofPlusLaw:
             if worst is None:
                 break
             _, turn, _, conflict = worst
+            first_turn = first_turn or turn
             # The relative velocity turned onto the cone's edge; this drone's share of the change.
             peer = next(p for p in peers if p.uav_id == conflict)
             wx, wy = vx - peer.vx, vy - peer.vy
@@ -680,7 +689,7 @@ class MapofPlusLaw:
             speed = math.hypot(vx, vy)
             if speed > plus.max_speed_m_s:
                 vx, vy = vx * plus.max_speed_m_s / speed, vy * plus.max_speed_m_s / speed
-        return Vec2(vx, vy), conflict
+        return Vec2(vx, vy), conflict, first_turn
 
     def _unstick(
         self,

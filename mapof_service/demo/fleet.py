@@ -338,6 +338,12 @@ class DemoFleet:
             "goal": {"x_m": spec.goal[0], "y_m": spec.goal[1]},
             "obstacles": [o.model_dump() for o in scenario.obstacles],
             "mapof": scenario.mapof.model_dump(),
+            "control_law": scenario.control_law,
+            **(
+                {"mapof_plus": scenario.mapof_plus.model_dump()}
+                if scenario.mapof_plus is not None
+                else {}
+            ),
             "flight": {
                 "altitude_m": scenario.altitude_of(spec),
                 "arrived_action": "hold",

@@ -8,6 +8,8 @@ A fleet scenario is a YAML file (``configs/fleet/demo.yaml`` is the default)::
     altitude_m: 5.0                               # default flight altitude, m above home
     max_speed_m_s: 0.85                           # the service's own speed bound
     mapof: {k_eta, k_g, k_zeta, r_m, r_d, temp_target_distance_m}
+    control_law: mapof_plus                       # or mapof (the paper's law); default mapof_plus
+    mapof_plus: {...}                             # optional MapofPlusParams overrides
     obstacles: [{x_m: -8.0, y_m: -0.5, radius_m: 0.0}, ...]
     drones: [{uav_id: uav1, start: [-20, 0], goal: [20, -1], altitude_m: 5.0}, ...]
 
@@ -23,14 +25,15 @@ from typing import Annotated, Self
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from mapof_service.config import GeoOrigin
+from mapof_service.config import ControlLaw, GeoOrigin
 from mapof_service.core.geometry import Obstacle
 from mapof_service.core.law import MapofParams
+from mapof_service.core.law_plus import MapofPlusParams
 from mapof_service.validation import InputFileError, describe_validation_error, read_yaml_mapping
 
 #: The fewest and most drones ``--drones`` accepts (the machine runs one service per drone).
 MIN_DRONES = 2
-MAX_DRONES = 6
+MAX_DRONES = 16
 
 Point = Annotated[
     tuple[float, float], Field(description="A point [x_m, y_m]: east and north of the origin, m.")
@@ -85,9 +88,15 @@ class FleetScenario(_Model):
         default=0.85, gt=0.0, le=5.0, description="The services' horizontal speed bound, m/s."
     )
     mapof: MapofParams = Field(description="MAPOF law parameters shared by every drone.")
+    control_law: ControlLaw = Field(
+        default="mapof_plus", description="The law every drone flies (mapof_plus or mapof)."
+    )
+    mapof_plus: MapofPlusParams | None = Field(
+        default=None, description="mapof_plus parameter overrides (None: the service defaults)."
+    )
     obstacles: list[ObstacleSpec] = Field(default_factory=list, description="Static obstacles.")
     drones: list[DroneSpec] = Field(
-        min_length=1, max_length=MAX_DRONES, description="The drones, 1 to 6."
+        min_length=1, max_length=MAX_DRONES, description="The drones, 1 to 16."
     )
     time_limit_s: float = Field(
         default=90.0, gt=0.0, le=600.0, description="Time allowed from start to all arrived, s."
@@ -167,6 +176,7 @@ def default_scenario() -> FleetScenario:
                 "r_d": 6.0,
                 "temp_target_distance_m": 8.0,
             },
+            "control_law": "mapof_plus",
             "obstacles": [{"x_m": -8.0, "y_m": -0.5}, {"x_m": 8.0, "y_m": -1.5}],
             "drones": [
                 {"uav_id": "uav1", "start": [-20.0, 0.0], "goal": [20.0, -1.0]},

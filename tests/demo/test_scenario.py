@@ -65,7 +65,7 @@ def test_bad_value_error_names_key_and_value(tmp_path: Path) -> None:
         load_fleet_scenario(path)
 
 
-@pytest.mark.parametrize("count", [2, 3, 4, 5, 6])
+@pytest.mark.parametrize("count", [2, 3, 4, 5, 6, 8, 12, 16])
 def test_opposing_lanes_alternate_directions_and_cross(count: int) -> None:
     """--drones N: N valid drones, alternately east- and westbound, each to the mirrored lane."""
     base = load_fleet_scenario(DEFAULT_SCENARIO_PATH)
@@ -79,10 +79,10 @@ def test_opposing_lanes_alternate_directions_and_cross(count: int) -> None:
     assert scenario.mapof == base.mapof and scenario.max_speed_m_s == base.max_speed_m_s
 
 
-@pytest.mark.parametrize("count", [0, 1, 7])
-def test_opposing_lanes_refuses_counts_outside_2_to_6(count: int) -> None:
-    """--drones outside 2..6 is refused with the allowed range in the message."""
-    with pytest.raises(FleetScenarioError, match="between 2 and 6"):
+@pytest.mark.parametrize("count", [0, 1, 17])
+def test_opposing_lanes_refuses_counts_outside_2_to_16(count: int) -> None:
+    """--drones outside 2..16 is refused with the allowed range in the message."""
+    with pytest.raises(FleetScenarioError, match="between 2 and 16"):
         opposing_lanes(count, load_fleet_scenario(DEFAULT_SCENARIO_PATH))
 
 
