@@ -564,8 +564,10 @@ def make_peer_table(config: ServiceConfig) -> PeerTable:
 
 
 def plus_params(config: ServiceConfig) -> MapofPlusParams:
-    """``config.mapof_plus`` matched to the vehicle: the control section's speed and acceleration
-    limits, and a filter lag of at least the vehicle's response lag τ plus one tick.
+    """``config.mapof_plus`` matched to the vehicle (speed, acceleration, response lag).
+
+    The control section's speed and acceleration limits; a filter lag of at least the vehicle's
+    response lag τ (``response_lag_s``) plus one tick.
     """
     lag = max(
         config.mapof_plus.response_lag_s, response_lag_s(config) + 1.0 / config.control.rate_hz

@@ -68,15 +68,15 @@ def test_defaults_are_velocity_mode_at_20_hz() -> None:
 def test_speed_bound_refuses_and_names_largest_safe_value() -> None:
     """A max speed the law cannot stop from is refused naming the field, the value and the limit."""
     with pytest.raises(ValidationError) as info:
-        ServiceConfig(**_minimal(control={"max_speed_m_s": 1.0}))
+        ServiceConfig(**_minimal(control={"max_speed_m_s": 1.0}, control_law="mapof"))
     message = str(info.value)
     assert "control.max_speed_m_s = 1.0 m/s" in message and "limit of 0.75 m/s" in message
     assert "τ = 1.00 s" in message and "D_act = 6.00 m" in message
 
 
 def test_speed_bound_terms_of_the_default_config() -> None:
-    """Defaults: L = tick + telemetry + staleness, τ = 1 s from ArduCopter's limits, D_act = r_d."""
-    config = ServiceConfig(**_minimal(control={"max_speed_m_s": 0.7}))
+    """Paper law: L = tick + telemetry + staleness, τ = 1 s (ArduCopter limits), D_act = r_d."""
+    config = ServiceConfig(**_minimal(control={"max_speed_m_s": 0.7}, control_law="mapof"))
     terms = speed_bound_terms(config)
     assert terms.latency_s == pytest.approx(0.05 + 0.3 + 0.5) == latency_budget_s(config)
     assert terms.response_lag_s == pytest.approx(1.0) == response_lag_s(config)
@@ -89,7 +89,7 @@ def test_speed_bound_terms_of_the_default_config() -> None:
 
 def test_fcu_limits_can_lower_the_bound() -> None:
     """A lower FCU acceleration or jerk than the config assumed is a problem naming its source."""
-    config = ServiceConfig(**_minimal(control={"max_speed_m_s": 0.7}))
+    config = ServiceConfig(**_minimal(control={"max_speed_m_s": 0.7}, control_law="mapof"))
     assert speed_bound_problem(config, accel_m_s2=2.5, jerk_m_s3=5.0) is None
     problem = speed_bound_problem(config, accel_m_s2=1.0, jerk_m_s3=1.0, source="the FCU")
     assert problem is not None and "for the FCU" in problem and "a = 1.00 m/s²" in problem
@@ -170,7 +170,7 @@ def test_check_config_speed_error_names_the_field(
 ) -> None:
     """The speed-bound error is reported at control.max_speed_m_s with its value."""
     path = tmp_path / "fast.yaml"
-    path.write_text(yaml.safe_dump(_minimal(control={"max_speed_m_s": 4.0})))
+    path.write_text(yaml.safe_dump(_minimal(control={"max_speed_m_s": 4.0}, control_law="mapof")))
     assert main(["check-config", str(path)]) == 2
     assert "  control.max_speed_m_s: " in capsys.readouterr().err
 
@@ -178,7 +178,7 @@ def test_check_config_speed_error_names_the_field(
 def test_check_config_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """check-config on a valid file exits 0 and prints the speed bound with its terms."""
     path = tmp_path / "ok.yaml"
-    path.write_text(yaml.safe_dump(_minimal(control={"max_speed_m_s": 0.7})))
+    path.write_text(yaml.safe_dump(_minimal(control={"max_speed_m_s": 0.7}, control_law="mapof")))
     assert main(["check-config", str(path)]) == 0
     out = capsys.readouterr().out
     assert out.startswith("ok: f/uav1") and "largest safe speed 0.75 m/s" in out
@@ -214,3 +214,13 @@ def test_control_law_defaults_to_mapof_plus_and_check_config_prints_it(
     assert "law mapof (the paper's law)" in capsys.readouterr().out
     with pytest.raises(ValidationError, match="control_law"):
         ServiceConfig(**_minimal(control_law="orca"))
+
+
+def test_mapof_plus_acts_on_peers_from_its_prediction_horizon() -> None:
+    """mapof_plus: D_act is where it acts on a head-on peer (2·v·horizon beyond the separation)."""
+    config = ServiceConfig(**_minimal(control={"max_speed_m_s": 2.0}))
+    plus = config.mapof_plus
+    expected = 3.0 + plus.safety_margin_m + plus.peer_conflict_margin_m + 2 * 2.0 * plus.horizon_s
+    assert acting_distance_m(config) == pytest.approx(expected)
+    assert speed_bound_terms(config).acting_distance_m == pytest.approx(expected)
+    assert largest_safe_speed_m_s(config) >= 2.0
