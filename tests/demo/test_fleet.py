@@ -43,7 +43,10 @@ async def test_fleet_generates_loopback_signed_configs_and_cleans_up(tmp_path: P
 
 async def test_refused_speed_is_a_config_error_before_anything_flies(tmp_path: Path) -> None:
     """A scenario speed the service's bound refuses: bad_config, the message names the bound."""
-    scenario = load_fleet_scenario(DEFAULT_SCENARIO_PATH).model_copy(update={"max_speed_m_s": 4.0})
+    # On the paper's law, whose acting distance is r_d (mapof_plus acts far earlier).
+    scenario = load_fleet_scenario(DEFAULT_SCENARIO_PATH).model_copy(
+        update={"max_speed_m_s": 4.0, "control_law": "mapof"}
+    )
     outcome = await run_demo(scenario, tmp_path / "out", stream=io.StringIO(), tty=False)
     assert outcome.bad_config and outcome.exit_code == 1
     assert outcome.error is not None
