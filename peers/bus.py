@@ -258,8 +258,13 @@ class FleetBus:
 
         def on_state(sample: zn.Sample) -> None:  # Zenoh thread: copy out, hand over
             payload = sample.payload
-            if len(payload) > max_bytes:  # before any copy or decoding
+            size = len(payload)
+            if size > max_bytes:  # before any copy or decoding
                 self._oversized += 1
+                self._log_rate_limited(
+                    "state_oversized", "state of %d bytes on %s dropped unread (limit %d)",
+                    size, sample.key_expr, max_bytes,
+                )
                 return
             telemetry.push((str(sample.key_expr), payload.to_bytes(), monotonic()))
 
