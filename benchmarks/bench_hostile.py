@@ -59,7 +59,7 @@ class _PreIssue11Table(PeerTable):
     def update(self, state: UavState, received_at_s: float) -> bool:
         peer = self._peers.get(state.uav_id)
         if peer is not None:
-            peer.token_gone = True
+            peer.token_gone = peer.token_back = True
         return super().update(state, received_at_s)
 
 
