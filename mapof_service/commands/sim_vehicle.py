@@ -121,6 +121,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="seconds until position and home (default: = --ready-after; ArduCopter ~20 of 40)",
     )
+    group.add_argument(
+        "--armable-after",
+        type=float,
+        default=None,
+        help=(
+            "seconds until SYS_STATUS says armable while GUIDED arming still waits for the EKF "
+            "at --ready-after (default: = --ready-after; SITL: ~10 s earlier)"
+        ),
+    )
     group.add_argument("--speed-limit", type=float, default=10.0, help="WPNAV_SPEED, m/s")
     group.add_argument("--accel-limit", type=float, default=2.5, help="WPNAV_ACCEL, m/s²")
     group.add_argument("--gps-cep", type=float, default=0.0, help="GPS error CEP, m")
@@ -196,6 +205,7 @@ def _build(args: argparse.Namespace) -> list[CopterSimulator]:
             "start_north_m": north,
             "ready_after_s": args.ready_after,
             "position_after_s": args.position_after,
+            "armable_after_s": args.armable_after,
             "speed_limit_m_s": args.speed_limit,
             "accel_limit_m_s2": args.accel_limit,
             "gps_cep_m": args.gps_cep,

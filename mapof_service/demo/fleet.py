@@ -70,7 +70,11 @@ class FleetOptions:
     """Knobs of a fleet run (defaults: the demo's)."""
 
     ready_after_s: float = 2.0
-    """Simulator boot time without a position estimate, s (ArduCopter needs ~40 s)."""
+    """Simulator boot time until the EKF uses GPS and GUIDED arming works, s (ArduCopter ~40 s).
+
+    Like ArduCopter, the simulators report a position from a quarter of it and SYS_STATUS says
+    armable from half of it (unless ``sim_overrides`` sets ``position_after_s`` /
+    ``armable_after_s``): the services must wait for the EKF, not for MAVSDK's health."""
     output_mode: Literal["velocity", "position", "goto"] = "velocity"
     """The services' output mode (docs/service.md)."""
     shutdown_action: Literal["hold", "land"] = "land"
@@ -276,6 +280,8 @@ class DemoFleet:
                 "start_east_m": spec.start[0],
                 "start_north_m": spec.start[1],
                 "ready_after_s": self.options.ready_after_s,
+                "position_after_s": self.options.ready_after_s / 4.0,
+                "armable_after_s": self.options.ready_after_s / 2.0,
                 "seed": index,
                 **self.options.sim_overrides,
             }

@@ -946,6 +946,8 @@ def _start(m: MachineState, e: Command, now_s: float) -> Outcome:
         return _refuse(m, "in_air: start needs a landed vehicle")
     if not is_valid_fix(telemetry.lat_deg, telemetry.lon_deg):
         return _refuse(m, "no_position: no valid GPS fix")
+    if telemetry.arm_blocker is not None:  # refused now, not "accepted" then failing to arm
+        return _refuse(m, f"cannot_arm: {telemetry.arm_blocker}")
     if command.goal_lat_deg is not None:
         m = _set_goal(m, command, now_s)
     if m.goal is None:

@@ -51,6 +51,13 @@ from mapof_service.vehicle.autopilot_params import (
     ParamName,
     pick_listed,
 )
+from mapof_service.vehicle.ekf_status import (
+    MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+    EkfStatusParseError,
+    describe_ekf_flags,
+    ekf_position_ok,
+    parse_ekf_flags,
+)
 from mapof_service.vehicle.mavsdk_logging import install_mavsdk_log_bridge
 from mapof_service.vehicle.param_backup import OriginalParams, OriginalParamsError
 from mapof_service.vehicle.protocol import (
@@ -97,6 +104,8 @@ _REFUSAL_RESULTS = frozenset({"COMMAND_DENIED", "FAILED", "DENIED", "TEMPORARILY
 _REASON_WAIT_S = 0.3
 #: Param results after which the next (older-generation) name is tried.
 _PARAM_ABSENT_RESULTS = frozenset({"DOES_NOT_EXIST", "TIMEOUT"})
+#: An EKF_STATUS_REPORT older than this no longer counts (it is requested at 2 Hz), s.
+_EKF_MAX_AGE_S = 5.0
 #: Time allowed to write the original parameters back in ``close()``, s.
 _RESTORE_BUDGET_S = 3.0
 
@@ -283,6 +292,8 @@ class MavsdkVehicleCounters:
     """HEARTBEATs from other systems/components (ignored by design)."""
     bad_unix_times: int = 0
     """SYSTEM_TIME values (``subscribe_unix_epoch_time``) that were not a number (dropped)."""
+    bad_ekf_reports: int = 0
+    """EKF_STATUS_REPORTs whose flags could not be read (dropped)."""
 
 
 @dataclass
@@ -309,6 +320,8 @@ class _State:
     global_position_ok: bool = False
     home_position_ok: bool = False
     armable: bool = False
+    ekf_flags: int | None = None
+    ekf_stamp_s: float = math.nan
     home: tuple[float, float, float] | None = None
     # (FCU UNIX time s, monotonic stamp s) in one attribute: a reader on another thread (the
     # bus's wall clock) never sees a new time with an old stamp.
@@ -463,6 +476,11 @@ class MavsdkVehicle:
             functools.partial(link.mavlink_streams.subscribe_message, "HEARTBEAT"),
             self._on_heartbeat,
         )
+        self._spawn(
+            "ekf_status",
+            functools.partial(link.mavlink_streams.subscribe_message, "EKF_STATUS_REPORT"),
+            self._on_ekf_status,
+        )
         self._spawn("connection", link.connection_states, self._on_connection)
 
     def _spawn(
@@ -533,6 +551,23 @@ class MavsdkVehicle:
             )
         ]
         requests.append(("SYS_STATUS(1 Hz)", sys_status_interval))
+        # EKF_STATUS_REPORT: the readiness signal (vehicle.ekf_status); ArduPilot streams none
+        # on a fresh link.
+        requests.append(
+            (
+                "EKF_STATUS_REPORT(2 Hz)",
+                functools.partial(
+                    self._send_command_long,
+                    "set_message_interval(EKF_STATUS_REPORT)",
+                    mavsdk_modes.message_interval_command_fields(
+                        MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+                        2.0,
+                        target_system=link.system_id,
+                        target_component=AUTOPILOT_COMPONENT_ID,
+                    ),
+                ),
+            )
+        )
         # SYSTEM_TIME (the FCU's GPS clock, vehicle.clock): last, as the least important.
         requests.append(
             (
@@ -721,6 +756,31 @@ class MavsdkVehicle:
             _log.info("flight mode %s -> %s (custom_mode %d)", s.heartbeat_mode, mode, custom_mode)
         s.heartbeat_mode = mode
 
+    def _on_ekf_status(self, message: Any) -> None:
+        """Cache the autopilot's EKF_STATUS_REPORT flags (the readiness signal) with a stamp."""
+        if message.system_id != self.system_id or message.component_id != AUTOPILOT_COMPONENT_ID:
+            return
+        try:
+            flags = parse_ekf_flags(message.fields_json)
+        except EkfStatusParseError as exc:
+            self.counters.bad_ekf_reports += 1
+            _log.warning(
+                "dropped EKF_STATUS_REPORT (%d so far): %s", self.counters.bad_ekf_reports, exc
+            )
+            return
+        s = self._state
+        was_ok = s.ekf_flags is not None and ekf_position_ok(s.ekf_flags)
+        if ekf_position_ok(flags) != was_ok:
+            _log.info(
+                "EKF %s (flags 0x%04x)",
+                "has an absolute position: GUIDED arming possible"
+                if ekf_position_ok(flags)
+                else f"not ready to arm in GUIDED: {describe_ekf_flags(flags)}",
+                flags,
+            )
+        s.ekf_flags = flags
+        s.ekf_stamp_s = self._clock()
+
     def _on_connection(self, connected: Any) -> None:
         was = self._state.connected
         self._state.connected = bool(connected)
@@ -781,7 +841,26 @@ class MavsdkVehicle:
             home_alt_amsl_m=home[2] if home else None,
             fcu_unix_time_s=fcu_time[0] if fcu_time else None,
             fcu_unix_time_stamp_s=fcu_time[1] if fcu_time else None,
+            arm_blocker=self._arm_blocker(),
         )
+
+    def _ekf_blocker(self) -> str | None:
+        """Why the EKF does not allow arming in GUIDED (``None`` = it does)."""
+        s = self._state
+        if s.ekf_flags is None:
+            return "no EKF_STATUS_REPORT from the autopilot yet"
+        age_s = self._clock() - s.ekf_stamp_s
+        if age_s > _EKF_MAX_AGE_S:
+            return f"the last EKF_STATUS_REPORT is {age_s:.0f} s old"
+        if not ekf_position_ok(s.ekf_flags):
+            return f"EKF: {describe_ekf_flags(s.ekf_flags)} (flags 0x{s.ekf_flags:04x})"
+        return None
+
+    def _arm_blocker(self) -> str | None:
+        """Why arming in GUIDED would be refused now, as far as the telemetry shows."""
+        if not self._state.armable:
+            return "the autopilot's pre-arm checks do not pass (SYS_STATUS)"
+        return self._ekf_blocker()
 
     def _ready_missing(self) -> list[str]:
         s = self._state
@@ -794,6 +873,9 @@ class MavsdkVehicle:
             missing.append("armable")
         if not math.isfinite(s.lat_deg):
             missing.append("position estimate")
+        ekf = self._ekf_blocker()
+        if ekf is not None:
+            missing.append(f"EKF position for GUIDED arming ({ekf})")
         return missing
 
     async def _wait_for(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
@@ -813,7 +895,13 @@ class MavsdkVehicle:
         return True
 
     async def wait_ready(self, timeout_s: float) -> None:
-        """Wait until global position, home and the armable flag are all OK."""
+        """Wait until the FCU can really arm in GUIDED.
+
+        Global position, home and the armable flag (SYS_STATUS, MAVSDK's health) and the EKF's
+        absolute horizontal position (EKF_STATUS_REPORT: ``horiz_pos_abs`` set,
+        ``const_pos_mode`` clear), which ArduCopter needs to arm in GUIDED and comes seconds
+        after the health flags.
+        """
         link = self._require_link("wait_ready")
 
         def ready() -> bool:
@@ -944,6 +1032,9 @@ class MavsdkVehicle:
         mode = self._mode()
         if mode in NO_ARM_MODES or mode is FlightMode.UNKNOWN:
             raise VehicleRefused("arm", f"MODE_{mode}", "arming is unsafe here; set_guided() first")
+        ekf = self._ekf_blocker()
+        if ekf is not None:  # ArduCopter would answer "PreArm: Need Position Estimate"
+            raise VehicleRefused("arm", "EKF_NOT_READY", ekf)
         if mode is not FlightMode.GUIDED:
             await self._set_mode(link, FlightMode.GUIDED)
         # MAVSDK's own mode view decides its pre-arm BRAKE switch (the abort path): it must have

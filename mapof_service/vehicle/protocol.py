@@ -82,6 +82,9 @@ class Telemetry:
     arrived. ArduPilot sends 0 before GPS lock: check plausibility (``vehicle.clock``)."""
     fcu_unix_time_stamp_s: float | None = None
     """Monotonic time ``fcu_unix_time_s`` was received (``None`` with it)."""
+    arm_blocker: str | None = None
+    """Why the autopilot would refuse to arm in GUIDED now (e.g. its EKF has no absolute
+    position yet); ``None`` when the adapter sees nothing against arming."""
 
 
 @dataclass(frozen=True, slots=True)

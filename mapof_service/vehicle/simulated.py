@@ -14,7 +14,8 @@ modelled by the force they apply:
 Fault injection for tests: ``set_link_alive(False)`` (telemetry freezes, commands raise
 ``LinkLost``), ``pilot_set_mode(mode)`` (a pilot or autopilot failsafe changes the mode),
 ``refuse(action)`` (the next call of that action is denied), ``stall_next_setpoint(seconds)``
-(``send_setpoint`` blocks the calling thread, i.e. starves the event loop), ``set_battery(...)``.
+(``send_setpoint`` blocks the calling thread, i.e. starves the event loop), ``set_battery(...)``,
+``block_arming(reason)`` (the autopilot cannot arm, e.g. no EKF position: ``arm_blocker``).
 """
 
 from __future__ import annotations
@@ -109,6 +110,7 @@ class SimulatedVehicle:
         self._rtl_alt_m = 15.0
         # Fault injection.
         self._refusals: dict[str, str] = {}
+        self._arm_blocker: str | None = None
         self._stall_s = 0.0
         #: Every action called, in order (setpoints are counted, not listed).
         self.actions: list[str] = []
@@ -129,6 +131,11 @@ class SimulatedVehicle:
     def refuse(self, action: str, result: str = "COMMAND_DENIED") -> None:
         """Make every later call of ``action`` (e.g. ``"arm"``) fail with ``result``."""
         self._refusals[action] = result
+
+    def block_arming(self, reason: str | None) -> None:
+        """Make the autopilot unable to arm (``reason``, e.g. no EKF position) or able again."""
+        with self._lock:
+            self._arm_blocker = reason
 
     def stall_next_setpoint(self, seconds: float) -> None:
         """Make the next ``send_setpoint`` block its thread (the event loop) for ``seconds``."""
@@ -183,6 +190,7 @@ class SimulatedVehicle:
             mode, armed, in_air = self._mode, self._armed, self._in_air
             battery, link = self._battery, self._link_alive
             yaw = self._yaw_deg
+            arm_blocker = self._arm_blocker
         lat, lon = self._frame.to_geodetic(x, y)
         home_lat, home_lon = self._home_geodetic
         return Telemetry(
@@ -203,6 +211,7 @@ class SimulatedVehicle:
             home_lat_deg=home_lat,
             home_lon_deg=home_lon,
             home_alt_amsl_m=self._alt0,
+            arm_blocker=arm_blocker,
         )
 
     async def configure_autopilot(
@@ -247,6 +256,11 @@ class SimulatedVehicle:
         if mode in NO_ARM_MODES:
             self.actions.append("arm-refused")
             raise VehicleRefused("arm", "REFUSED", f"arming in {mode} is unsafe")
+        with self._lock:
+            blocker = self._arm_blocker
+        if blocker is not None:
+            self.actions.append("arm-refused")
+            raise VehicleError("arm", "FAILED", f"autopilot: PreArm: {blocker}")
         self._command("arm")
         with self._lock:
             self._armed = True

@@ -124,6 +124,38 @@ async def test_connect_and_wait_ready_waits_out_the_not_ready_period() -> None:
         assert vehicle.counters.rate_request_failures == 0
 
 
+async def test_ready_only_once_the_ekf_allows_guided_arming() -> None:
+    """Health and armable come first (the SITL gap); ready and arming only with the EKF's position.
+
+    During the gap the simulator itself refuses GUIDED arming with "PreArm: Need Position
+    Estimate" (MAVSDK's health says armable all the while); the adapter refuses before asking.
+    """
+    async with connected(position_after_s=0.2, armable_after_s=0.5, ready_after_s=3.0) as (
+        sim,
+        vehicle,
+    ):
+        await eventually(
+            lambda: vehicle._state.armable and vehicle._state.home_position_ok,
+            10.0,
+            "MAVSDK health OK and armable",
+        )
+        assert not sim.snapshot().ready  # the gap: armable in SYS_STATUS, EKF not using GPS
+        blocker = vehicle.telemetry().arm_blocker
+        assert blocker is not None and "EKF" in blocker
+        with pytest.raises(VehicleTimeout) as err:
+            await vehicle.wait_ready(timeout_s=0.2)
+        assert "EKF position for GUIDED arming" in str(err.value)
+        await vehicle.set_guided()
+        with pytest.raises(VehicleRefused) as refused:
+            await vehicle.arm()
+        assert refused.value.result == "EKF_NOT_READY"
+        assert sim.snapshot().counters.get("arms", 0) == 0
+        await vehicle.wait_ready(timeout_s=15.0)
+        assert sim.snapshot().ready and vehicle.telemetry().arm_blocker is None
+        await vehicle.arm()  # GUIDED arming works from the moment wait_ready returns
+        assert sim.snapshot().armed
+
+
 async def test_fcu_gps_time_reaches_telemetry_and_the_wall_clock() -> None:
     """The FCU's SYSTEM_TIME (an hour off the host) reaches telemetry and FcuWallClock follows it.
 

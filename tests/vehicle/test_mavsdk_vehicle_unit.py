@@ -62,6 +62,10 @@ from mapof_service.vehicle.protocol import (
 )
 
 HOME = (47.397742, 8.545594, 488.0)
+#: EKF_STATUS_REPORT flags of an EKF using GPS (attitude, velocities, positions, predictions).
+EKF_READY_FLAGS = 0x1 | 0x2 | 0x4 | 0x8 | 0x10 | 0x20 | 0x100 | 0x200
+#: Before GPS: constant-position mode, no horizontal position (what SITL shows while waiting).
+EKF_WAITING_FLAGS = 0x1 | 0x4 | 0x20 | 0x80
 
 # MAVSDK's telemetry view of each ArduCopter mode (notes §2).
 MAVSDK_VIEW = {
@@ -175,10 +179,17 @@ class Fakes:
         self.tel.push("armed", self.armed)
 
     def ready(self) -> None:
-        """Push health, home and a position: what wait_ready wants."""
+        """Push health, home, a position and a usable EKF: what wait_ready wants."""
         self.tel.push("health", Health(True, True, True, True, True, True, True))
         self.tel.push("home", HomePosition(0, *HOME, 0.0))
         self.position(HOME[0], HOME[1], HOME[2], 0.0)
+        self.ekf(EKF_READY_FLAGS)
+
+    def ekf(self, flags: int, *, system_id: int = 1) -> None:
+        """Push one EKF_STATUS_REPORT with ``flags``."""
+        body = json.dumps({"flags": flags, "velocity_variance": 0.1, "pos_horiz_variance": 0.1})
+        message = MavlinkMessage("EKF_STATUS_REPORT", system_id, 1, 0, 0, body)
+        self.mav.push("EKF_STATUS_REPORT", message)
 
     def position(self, lat: float, lon: float, amsl: float, rel: float) -> None:
         self.tel.push("position", Position(lat, lon, amsl, rel))
@@ -309,6 +320,7 @@ async def vehicle(fakes: Fakes) -> AsyncIterator[MavsdkVehicle]:
     )
     await v.connect(timeout_s=1.0)
     fakes.heartbeat(FlightMode.STABILIZE)
+    fakes.ekf(EKF_READY_FLAGS)
     await settle()
     yield v
     await v.close()
@@ -327,10 +339,15 @@ async def test_connect_requests_telemetry_rates(vehicle: MavsdkVehicle, fakes: F
     fakes.telemetry_rates.set_rate_position.assert_awaited_once_with(20.0)
     for method in ("set_rate_in_air", "set_rate_battery", "set_rate_home"):
         getattr(fakes.telemetry_rates, method).assert_awaited_once()
-    # SYS_STATUS (health) through our own SET_MESSAGE_INTERVAL: MAVSDK's set_rate_health fails
-    (message,), _ = fakes.mavlink_direct.send_command.await_args
-    fields = json.loads(message.fields_json)
-    assert (fields["command"], fields["param1"], fields["param2"]) == (511, 1.0, 1e6)
+    # SYS_STATUS (health) through our own SET_MESSAGE_INTERVAL: MAVSDK's set_rate_health fails;
+    # EKF_STATUS_REPORT (the readiness signal) at 2 Hz the same way
+    intervals = [
+        json.loads(c.args[0].fields_json) for c in fakes.mavlink_direct.send_command.await_args_list
+    ]
+    assert [(f["command"], f["param1"], f["param2"]) for f in intervals] == [
+        (511, 1.0, 1e6),
+        (511, 193.0, 5e5),
+    ]
     assert vehicle.counters.rate_request_failures == 0
 
 
@@ -613,7 +630,8 @@ async def test_arm_refused_in_no_arm_modes(
     with pytest.raises(VehicleRefused):
         await vehicle.arm()
     fakes.action.arm.assert_not_called()
-    assert fakes.mavlink_direct.send_command.await_count == 1  # only connect's SYS_STATUS rate
+    # only connect's SYS_STATUS and EKF_STATUS_REPORT rates
+    assert fakes.mavlink_direct.send_command.await_count == 2
 
 
 async def test_arm_sets_guided_before_arm(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
@@ -1035,7 +1053,7 @@ async def test_close_stops_streams_and_destroys(fakes: Fakes) -> None:
     v = unconnected_vehicle(fakes)
     await v.connect(timeout_s=1.0)
     await settle()
-    assert fakes.tel.open_streams == 11 and fakes.mav.open_streams == 1
+    assert fakes.tel.open_streams == 11 and fakes.mav.open_streams == 2  # HEARTBEAT, EKF
     fakes.offboard_sync.is_active.return_value = True
     await v.close()
     assert fakes.tel.open_streams == 0 and fakes.mav.open_streams == 0

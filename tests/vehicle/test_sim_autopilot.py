@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from mapof_service.vehicle.ekf_status import EKF_CONST_POS_MODE, EKF_POS_HORIZ_ABS
 from mapof_service.vehicle.sim import SimulatorConfig
 from mapof_service.vehicle.sim.autopilot import (
     MAV_RESULT_ACCEPTED,
@@ -87,6 +88,32 @@ def test_position_after_must_not_exceed_ready_after() -> None:
     """A config with position_after_s > ready_after_s is rejected naming both fields."""
     with pytest.raises(ValueError, match="position_after_s"):
         SimulatorConfig(position_after_s=5.0, ready_after_s=2.0)
+
+
+def test_prearm_reported_before_the_ekf_allows_guided_arming() -> None:
+    """armable_after_s: SYS_STATUS says pre-arm OK while the EKF still has no horizontal fix."""
+    autopilot = SimulatedAutopilot(
+        SimulatorConfig(position_after_s=0.5, armable_after_s=1.0, ready_after_s=3.0)
+    )
+    advance(autopilot, 1.5)
+    assert autopilot.prearm_reported and not autopilot.ready
+    flags = autopilot.ekf_status_flags
+    assert flags & EKF_CONST_POS_MODE and not flags & EKF_POS_HORIZ_ABS
+    assert autopilot.set_mode(CopterMode.GUIDED) == MAV_RESULT_ACCEPTED
+    assert autopilot.arm(force=False) == MAV_RESULT_FAILED
+    assert "PreArm: Need Position Estimate" in texts(autopilot)
+    advance(autopilot, 1.6)
+    assert autopilot.ekf_status_flags & EKF_POS_HORIZ_ABS
+    assert not autopilot.ekf_status_flags & EKF_CONST_POS_MODE
+    assert autopilot.arm(force=False) == MAV_RESULT_ACCEPTED
+
+
+def test_armable_after_must_lie_between_position_and_ready() -> None:
+    """armable_after_s outside [position time, ready_after_s] is rejected naming the field."""
+    with pytest.raises(ValueError, match="armable_after_s"):
+        SimulatorConfig(position_after_s=1.0, armable_after_s=0.5, ready_after_s=2.0)
+    with pytest.raises(ValueError, match="armable_after_s"):
+        SimulatorConfig(armable_after_s=3.0, ready_after_s=2.0)
 
 
 def test_takeoff_needs_armed_guided_and_landed() -> None:

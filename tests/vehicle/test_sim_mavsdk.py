@@ -202,6 +202,31 @@ async def test_position_comes_before_armable_like_arducopter() -> None:
         assert await send_command(system, 400, param1=1.0) == 0
 
 
+async def test_armable_before_the_ekf_uses_gps_like_sitl() -> None:
+    """armable_after_s < ready_after_s: MAVSDK says armable, GUIDED arming still refused."""
+    async with (
+        running_simulator(position_after_s=0.2, armable_after_s=0.4, ready_after_s=30.0) as sim,
+        connected_mavsdk(sim) as system,
+    ):
+        telemetry = TelemetryAsync(system)
+        await wait_ready(telemetry)  # health all OK and is_armable: what MAVSDK offers
+        direct = MavlinkDirectAsync(system)
+
+        async def ekf_flags() -> int:
+            async with aclosing(direct.subscribe_message("EKF_STATUS_REPORT")) as reports:
+                async for report in reports:
+                    return int(json.loads(report.fields_json)["flags"])
+            raise AssertionError("no EKF_STATUS_REPORT")
+
+        assert "EKF_STATUS_REPORT" not in sim.stream_rates_hz()  # as SITL: only when asked
+        assert await send_command(system, 511, param1=193.0, param2=500_000.0) == 0
+        flags = await asyncio.wait_for(ekf_flags(), 5.0)
+        assert flags & 0x80 and not flags & 0x10  # const_pos_mode, no horiz_pos_abs
+        assert await set_mode(system, GUIDED) == 0
+        assert await send_command(system, 400, param1=1.0) == 4  # PreArm: Need Position Estimate
+        assert not sim.snapshot().armed
+
+
 async def test_params_speed_under_both_generations_names() -> None:
     """WPNAV_SPEED (cm/s) and WP_SPD (m/s) are one value; setting either changes both."""
     async with running_simulator(ready_after_s=0.5) as sim, connected_mavsdk(sim) as system:

@@ -27,6 +27,18 @@ from mapof_service.core.copter import (
     step_gust,
     step_position_error,
 )
+from mapof_service.vehicle.ekf_status import (
+    EKF_ATTITUDE,
+    EKF_CONST_POS_MODE,
+    EKF_GPS_GLITCHING,
+    EKF_POS_HORIZ_ABS,
+    EKF_POS_HORIZ_REL,
+    EKF_POS_VERT_ABS,
+    EKF_PRED_POS_HORIZ_ABS,
+    EKF_PRED_POS_HORIZ_REL,
+    EKF_VELOCITY_HORIZ,
+    EKF_VELOCITY_VERT,
+)
 from mapof_service.vehicle.sim.config import SimulatorConfig
 from mapof_service.vehicle.sim.params import ParamStore
 
@@ -185,6 +197,9 @@ class SimulatedAutopilot:
         """Armable: the position estimate is good enough for GUIDED arming (``ready_after_s``)."""
         self.has_position = False
         """The EKF origin and home are set, positions are reported (``position_after_s``)."""
+        self.prearm_reported = False
+        """SYS_STATUS reports the pre-arm checks passed (``armable_after_s``): MAVSDK's
+        ``is_armable``, possibly before GUIDED arming is really possible (``ready``)."""
         self.home: Home | None = None
         self.origin: Home | None = None
         self.home_changed = False
@@ -474,7 +489,31 @@ class SimulatedAutopilot:
 
     def _become_ready(self) -> None:
         self.ready = True
+        self.prearm_reported = True
         self.say(SEVERITY_INFO, "EKF3 IMU0 is using GPS")
+
+    @property
+    def ekf_status_flags(self) -> int:
+        """EKF_STATUS_REPORT.flags as ArduPilot's EKF3 reports them.
+
+        Before it uses GPS the EKF is in constant-position mode with no horizontal position;
+        from ``ready_after_s`` on it has an absolute horizontal position (what ArduCopter's
+        ``position_ok()`` needs for arming in GUIDED). A GPS glitch sets the glitching bit.
+        """
+        flags = EKF_ATTITUDE | EKF_VELOCITY_VERT | EKF_POS_VERT_ABS
+        if self.ready:
+            flags |= (
+                EKF_VELOCITY_HORIZ
+                | EKF_POS_HORIZ_REL
+                | EKF_POS_HORIZ_ABS
+                | EKF_PRED_POS_HORIZ_REL
+                | EKF_PRED_POS_HORIZ_ABS
+            )
+        else:
+            flags |= EKF_CONST_POS_MODE
+        if self.glitch_active:
+            flags |= EKF_GPS_GLITCHING
+        return flags
 
     # ----------------------------------------------------------------- stepping
     def step(self, dt_s: float) -> None:
@@ -482,6 +521,8 @@ class SimulatedAutopilot:
         self.time_s += dt_s
         if not self.has_position and self.time_s >= self.config.position_time_s:
             self._acquire_position()
+        if not self.prearm_reported and self.time_s >= self.config.armable_time_s:
+            self.prearm_reported = True
         if not self.ready and self.time_s >= self.config.ready_after_s:
             self._become_ready()
         self._step_environment(dt_s)

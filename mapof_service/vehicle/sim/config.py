@@ -73,6 +73,17 @@ class SimulatorConfig(BaseModel):
             "None = at ready_after_s. Must not exceed ready_after_s."
         ),
     )
+    armable_after_s: float | None = Field(
+        None,
+        ge=0.0,
+        description=(
+            "Seconds after start from which SYS_STATUS already reports the pre-arm checks passed "
+            "(MAVSDK: health OK and is_armable) while GUIDED arming is still refused with "
+            "'PreArm: Need Position Estimate' until the EKF uses GPS at ready_after_s (real SITL: "
+            "~10 s earlier); the EKF_STATUS_REPORT flags show the gap. None = at ready_after_s. "
+            "Must lie between the position time and ready_after_s."
+        ),
+    )
     speed_limit_m_s: float = Field(
         10.0, gt=0.0, description="Initial WPNAV_SPEED / WP_SPD, m/s (ArduCopter default 10)."
     )
@@ -166,7 +177,19 @@ class SimulatorConfig(BaseModel):
                 f"SimulatorConfig.position_after_s ({self.position_after_s}) must not exceed "
                 f"ready_after_s ({self.ready_after_s})"
             )
+        armable = self.armable_after_s
+        if armable is not None and not self.position_time_s <= armable <= self.ready_after_s:
+            raise ValueError(
+                f"SimulatorConfig.armable_after_s ({armable}) must lie between the position time "
+                f"({self.position_time_s}, position_after_s) and ready_after_s "
+                f"({self.ready_after_s})"
+            )
         return self
+
+    @property
+    def armable_time_s(self) -> float:
+        """When SYS_STATUS starts reporting the pre-arm checks passed, s after start."""
+        return self.ready_after_s if self.armable_after_s is None else self.armable_after_s
 
     @property
     def position_time_s(self) -> float:

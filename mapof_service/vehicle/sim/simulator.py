@@ -50,6 +50,7 @@ MSG_GLOBAL_POSITION_INT = 33
 MSG_GPS_GLOBAL_ORIGIN = 49
 MSG_BATTERY_STATUS = 147
 MSG_AUTOPILOT_VERSION = 148
+MSG_EKF_STATUS_REPORT = 193
 MSG_HOME_POSITION = 242
 MSG_EXTENDED_SYS_STATE = 245
 
@@ -65,6 +66,7 @@ STREAMABLE = frozenset(
         MSG_GPS_GLOBAL_ORIGIN,
         MSG_BATTERY_STATUS,
         MSG_AUTOPILOT_VERSION,
+        MSG_EKF_STATUS_REPORT,
         MSG_HOME_POSITION,
         MSG_EXTENDED_SYS_STATE,
     }
@@ -560,6 +562,10 @@ class CopterSimulator:
             MSG_ATTITUDE: status,
             MSG_EXTENDED_SYS_STATE: status,
             MSG_BATTERY_STATUS: status,
+            # Like SITL on a fresh link: streamed only once asked (SET_MESSAGE_INTERVAL). MAVSDK
+            # derives is_global_position_ok from it when it comes, so without it MAVSDK's health
+            # looks ready seconds before GUIDED arming is possible (the gap of issue 8).
+            MSG_EKF_STATUS_REPORT: 0.0,
             MSG_GLOBAL_POSITION_INT: position,
             MSG_LOCAL_POSITION_NED: position,
         }
@@ -652,7 +658,7 @@ class CopterSimulator:
             health = _SENSORS_ALWAYS
             if ap.has_position:
                 health |= _SENSOR_GPS | _SENSOR_AHRS
-            if ap.ready:
+            if ap.prearm_reported:
                 health |= _SENSOR_PREARM
             self._send(
                 mav.sys_status_encode(
@@ -669,6 +675,13 @@ class CopterSimulator:
                     0,
                     0,
                     0,
+                )
+            )
+        elif message_id == MSG_EKF_STATUS_REPORT:
+            position_variance = 0.05 if ap.ready else 1.0
+            self._send(
+                mav.ekf_status_report_encode(
+                    ap.ekf_status_flags, 0.02, position_variance, 0.02, 0.02, 0.0
                 )
             )
         elif message_id == MSG_SYSTEM_TIME:
