@@ -139,7 +139,8 @@ def write_keypair(private_path: Path, public_path: Path) -> Ed25519PrivateKey:
     return key
 
 
-def _atomic_write_json(path: Path, obj: Any) -> None:
+def atomic_write_json(path: Path, obj: Any) -> None:
+    """Write ``obj`` as JSON to ``path`` atomically (temporary file, fsync, rename, fsync dir)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -194,7 +195,7 @@ class CounterStore:
             marks = dict(self._marks)
             marks[fingerprint] = counter
             if self.path is not None:
-                _atomic_write_json(self.path, marks)
+                atomic_write_json(self.path, marks)
             self._marks = marks
 
 

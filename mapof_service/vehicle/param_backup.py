@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from peers.signing import atomic_write_json
 
 
 class OriginalParamsError(ValueError):
@@ -96,7 +96,7 @@ class OriginalParams:
             "system_id": self.system_id,
             "params": {p.name: {"value": p.value, "is_int": p.is_int} for p in params.values()},
         }
-        _atomic_write_json(self.path, data)
+        atomic_write_json(self.path, data)
 
 
 def _load(path: Path, system_id: int) -> dict[str, OriginalParam]:
@@ -127,16 +127,3 @@ def _load(path: Path, system_id: int) -> dict[str, OriginalParam]:
         )
     return params
 
-
-def _atomic_write_json(path: Path, obj: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            json.dump(obj, handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

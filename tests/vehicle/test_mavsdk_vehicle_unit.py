@@ -302,26 +302,41 @@ async def fakes() -> Fakes:
     return make_fakes()
 
 
-@pytest.fixture
-async def vehicle(fakes: Fakes) -> AsyncIterator[MavsdkVehicle]:
+async def connected_vehicle(
+    fakes: Fakes, *, ekf_flags: int | None = EKF_READY_FLAGS, **settings: Any
+) -> MavsdkVehicle:
+    """A MavsdkVehicle on ``fakes`` (short timeouts, the fake clock), connected, in STABILIZE.
+
+    ``ekf_flags``: the first EKF_STATUS_REPORT (``None``: none yet). ``settings`` override the
+    constructor's keyword arguments.
+    """
+
     async def opener(
         url: str, system_id: int, component_id: int, timeout_s: float, executor: Executor
     ) -> MavsdkLink:
         assert (url, system_id, component_id) == ("udpin://127.0.0.1:1", 1, 191)
         return fakes.link
 
-    v = MavsdkVehicle(
-        "udpin://127.0.0.1:1",
-        command_timeout_s=0.3,
-        param_timeout_s=0.3,
-        mode_confirm_timeout_s=0.3,
-        link_opener=opener,
-        clock=fakes.clock,
-    )
+    options: dict[str, Any] = {
+        "command_timeout_s": 0.3,
+        "param_timeout_s": 0.3,
+        "mode_confirm_timeout_s": 0.3,
+        "link_opener": opener,
+        "clock": fakes.clock,
+        **settings,
+    }
+    v = MavsdkVehicle("udpin://127.0.0.1:1", **options)
     await v.connect(timeout_s=1.0)
     fakes.heartbeat(FlightMode.STABILIZE)
-    fakes.ekf(EKF_READY_FLAGS)
+    if ekf_flags is not None:
+        fakes.ekf(ekf_flags)
     await settle()
+    return v
+
+
+@pytest.fixture
+async def vehicle(fakes: Fakes) -> AsyncIterator[MavsdkVehicle]:
+    v = await connected_vehicle(fakes)
     yield v
     await v.close()
 

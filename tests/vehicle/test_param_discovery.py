@@ -10,13 +10,14 @@ from typing import Any
 import pytest
 from mavsdk.plugins.param import AllParams, FloatParam, IntParam
 
-from mapof_service.vehicle.mavsdk_vehicle import MavsdkLink, MavsdkVehicle
+from mapof_service.vehicle.mavsdk_vehicle import MavsdkVehicle
 from mapof_service.vehicle.param_backup import OriginalParams, OriginalParamsError
 from mapof_service.vehicle.protocol import MotionLimits, VehicleError
 from tests.vehicle.test_mavsdk_vehicle_unit import (
     FakeParams,
     Fakes,
     FlightMode,
+    connected_vehicle,
     make_fakes,
     settle,
 )
@@ -54,20 +55,16 @@ class ListedFakeParams(FakeParams):
 
 
 async def _vehicle(fakes: Fakes, path: Path | None) -> MavsdkVehicle:
-    async def opener(*_args: Any) -> MavsdkLink:
-        return fakes.link
+    return await connected_vehicle(fakes, original_params_path=path)
 
-    vehicle = MavsdkVehicle(
-        "udpin://127.0.0.1:1",
-        param_timeout_s=0.3,
-        command_timeout_s=0.3,
-        link_opener=opener,
-        clock=fakes.clock,
-        original_params_path=path,
-    )
-    await vehicle.connect(timeout_s=1.0)
-    fakes.heartbeat(FlightMode.STABILIZE)
-    await settle()
+
+async def _configured(
+    fakes: Fakes, store: ListedFakeParams, path: Path | None
+) -> MavsdkVehicle:
+    """A connected vehicle on ``store`` that has run configure_autopilot once (0.7 m/s, 18 m)."""
+    store.attach(fakes.param)
+    vehicle = await _vehicle(fakes, path)
+    await vehicle.configure_autopilot(max_speed_m_s=0.7, guided_timeout_s=1.0, rtl_altitude_m=18.0)
     return vehicle
 
 
@@ -129,9 +126,7 @@ async def test_originals_persisted_and_restored_at_a_clean_close(
     """The values before the change go to the file first; close() on the ground restores them."""
     path = tmp_path / "fcu-params-1.json"
     store = ListedFakeParams(OLD_NAMES)
-    store.attach(fakes.param)
-    vehicle = await _vehicle(fakes, path)
-    await vehicle.configure_autopilot(max_speed_m_s=0.7, guided_timeout_s=1.0, rtl_altitude_m=18.0)
+    vehicle = await _configured(fakes, store, path)
     saved = json.loads(path.read_text())
     assert saved["system_id"] == 1
     assert saved["params"]["WPNAV_SPEED"] == {"value": 1000.0, "is_int": False}
@@ -145,9 +140,7 @@ async def test_restarted_service_keeps_the_first_originals(fakes: Fakes, tmp_pat
     """After a crash the FCU shows our values; the restarted service still restores the first."""
     path = tmp_path / "fcu-params-1.json"
     store = ListedFakeParams(OLD_NAMES)
-    store.attach(fakes.param)
-    first = await _vehicle(fakes, path)
-    await first.configure_autopilot(max_speed_m_s=0.7, guided_timeout_s=1.0, rtl_altitude_m=18.0)
+    await _configured(fakes, store, path)
     # a crash: no close(); the FCU keeps the service's values and the file stays
     assert store.params["WPNAV_SPEED"] == (False, 70.0) and path.exists()
     second_fakes = make_fakes()
@@ -165,9 +158,7 @@ async def test_armed_close_keeps_the_service_values(fakes: Fakes, tmp_path: Path
     """Closing while armed (holding in the air) leaves the parameters and the originals file."""
     path = tmp_path / "fcu-params-1.json"
     store = ListedFakeParams(OLD_NAMES)
-    store.attach(fakes.param)
-    vehicle = await _vehicle(fakes, path)
-    await vehicle.configure_autopilot(max_speed_m_s=0.7, guided_timeout_s=1.0, rtl_altitude_m=18.0)
+    vehicle = await _configured(fakes, store, path)
     fakes.heartbeat(FlightMode.BRAKE, armed=True)
     await settle()
     await vehicle.close()

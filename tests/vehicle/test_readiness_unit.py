@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import AsyncIterator
-from typing import Any
 
 import pytest
 from mavsdk.plugins.mavlink_direct import MavlinkMessage
@@ -14,14 +13,14 @@ from mapof_service.vehicle.ekf_status import (
     ekf_position_ok,
     parse_ekf_flags,
 )
-from mapof_service.vehicle.mavsdk_vehicle import MavsdkLink, MavsdkVehicle
+from mapof_service.vehicle.mavsdk_vehicle import MavsdkVehicle
 from mapof_service.vehicle.protocol import VehicleRefused, VehicleTimeout
 from tests.vehicle.test_mavsdk_vehicle_unit import (
     EKF_READY_FLAGS,
     EKF_WAITING_FLAGS,
     HOME,
     Fakes,
-    FlightMode,
+    connected_vehicle,
     make_fakes,
     settle,
 )
@@ -34,19 +33,7 @@ async def fakes() -> AsyncIterator[Fakes]:
 
 @pytest.fixture
 async def vehicle(fakes: Fakes) -> AsyncIterator[MavsdkVehicle]:
-    async def opener(*_args: Any) -> MavsdkLink:
-        return fakes.link
-
-    v = MavsdkVehicle(
-        "udpin://127.0.0.1:1",
-        command_timeout_s=0.3,
-        mode_confirm_timeout_s=0.3,
-        link_opener=opener,
-        clock=fakes.clock,
-    )
-    await v.connect(timeout_s=1.0)
-    fakes.heartbeat(FlightMode.STABILIZE)
-    await settle()
+    v = await connected_vehicle(fakes, ekf_flags=None)
     yield v
     await v.close()
 
