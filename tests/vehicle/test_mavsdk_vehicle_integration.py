@@ -289,15 +289,18 @@ async def test_arm_refused_in_brake_without_calling_arm() -> None:
         assert snap.counters.get("commands_refused", 0) == refused_before
 
 
-async def test_arm_before_position_estimate_fails_with_the_autopilots_reason() -> None:
-    """Arming before the EKF is up fails (FAILED) and the error quotes the copter's PreArm text."""
+async def test_arm_before_position_estimate_is_refused_naming_the_ekf() -> None:
+    """Arming before the EKF is up is refused (EKF_NOT_READY, with the flags) before sending."""
     async with connected(ready_after_s=30.0) as (sim, vehicle):
         await vehicle.set_guided()  # GUIDED is accepted before a position estimate (notes §6)
-        with pytest.raises(VehicleError) as err:
+        await eventually(lambda: vehicle._state.ekf_flags is not None, 5.0, "EKF report")
+        refused_before = sim.snapshot().counters.get("commands_refused", 0)
+        with pytest.raises(VehicleRefused) as err:
             await vehicle.arm()
-        assert (err.value.action, err.value.result) == ("arm", "FAILED")
-        assert "PreArm: Need Position Estimate" in err.value.detail
-        assert not sim.snapshot().armed
+        assert (err.value.action, err.value.result) == ("arm", "EKF_NOT_READY")
+        assert "no absolute horizontal position" in err.value.detail
+        snap = sim.snapshot()
+        assert not snap.armed and snap.counters.get("commands_refused", 0) == refused_before
 
 
 async def test_link_loss_detected_and_recovered() -> None:
