@@ -517,7 +517,7 @@ class MissionService:
             self.last_tick = TickRecord(position, law, setpoint)
         self._publish(telemetry)
         if self._bus is not None and self._bus.status_due():
-            self._publish_status(law, position)
+            self._publish_status(law, plus, position)
         if self.recorder is not None and position is not None and self.state in AIRBORNE_STATES:
             self.recorder.record(
                 records.tick_record(
@@ -652,11 +652,25 @@ class MissionService:
             self.executor.count("publish_error")
             log_event(_log, "publish_failed", logging.WARNING, error=str(exc))
 
-    def _publish_status(self, law: LawResult | None, position: Vec2 | None) -> None:
+    def _publish_status(
+        self, law: LawResult | None, plus: PlusCommand | None, position: Vec2 | None
+    ) -> None:
         """The display-only status (<= 2 Hz, the bus adds its counters and alerts)."""
         assert self._bus is not None
-        target = None
-        if law is not None and law.region in (2, 3):
+        target: tuple[float, float] | None = None
+        region = law.region if law is not None else None
+        waypoint_index = waypoint_count = None
+        if plus is not None:  # mapof_plus: its carrot / tangent point and the route flown
+            region = plus.region
+            target = (plus.temporary_target.x, plus.temporary_target.y)
+            if plus.route:
+                waypoint_count = len(plus.route)
+                waypoint_index = min(
+                    range(waypoint_count),
+                    key=lambda i: math.hypot(plus.route[i].x - plus.temporary_target.x,
+                                             plus.route[i].y - plus.temporary_target.y),
+                )
+        elif law is not None and law.region in (2, 3):
             partition = law.partition
             if partition is not None:  # region 2 steers to g1*, region 3 to g2*
                 point = partition.g1 if law.region == 2 else partition.g2
@@ -669,8 +683,10 @@ class MissionService:
         )
         try:
             self._bus.publish_status(
-                region=law.region if law is not None else None,
+                region=region,
                 temporary_target=target,
+                waypoint_index=waypoint_index,
+                waypoint_count=waypoint_count,
                 goal_distance_m=distance,
             )
         except Exception as exc:  # display only: never let it disturb the loop

@@ -87,7 +87,7 @@ async def test_one_shot_commands_neither_arm_nor_trip_the_gcs_failsafe(
     fleet = one_shot_fleet
     drone = await fleet.launch(fleet.config(
         "uav1", goal=(30.0, 0.0), failsafe={"gcs_lost_action": "hold", "gcs_lost_grace_s": 0.3},
-        control={"max_speed_m_s": 0.5},
+        control={"max_speed_m_s": 0.5}, obstacles=[{"x_m": 12.0, "y_m": 0.0, "radius_m": 0.5}],
     ))
     await wait_state(drone, S.READY)
     assert (await fleet.send(V.START, "uav1")).accepted
@@ -98,8 +98,11 @@ async def test_one_shot_commands_neither_arm_nor_trip_the_gcs_failsafe(
     assert drone.state == S.AVOIDING and bus.gcs_present is None
     assert fleet.gcs is not None  # the running service's status key reaches the GCS
     await wait_for(lambda: "uav1" in fleet.gcs.statuses, 2, "uav1 status")  # type: ignore[union-attr]
-    status = fleet.gcs.statuses["uav1"]
-    assert status.state == S.AVOIDING and status.region == 1 and status.goal_distance_m
+    gcs = fleet.gcs
+    await wait_for(lambda: bool(gcs.statuses["uav1"].waypoint_count), 3, "route in the status")
+    status = gcs.statuses["uav1"]
+    assert status.state == S.AVOIDING and status.region is not None and status.goal_distance_m
+    assert status.temporary_target is not None and status.waypoint_index is not None
     assert status.counters["state_published"] > 0
     supervisor = GcsClient(loopback_zenoh_config(None, [fleet.ports[0]]), fleet=FLEET,
                            gcs_id="supervisor", signer=None, supervising=True)
