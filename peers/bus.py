@@ -67,6 +67,8 @@ _log = logging.getLogger(__name__)
 #: Largest state payload decoded, bytes: a UavState is ~450 bytes; 4 KiB leaves room for any
 #: valid one (ids and boot ids are <= 64 chars) and refuses the rest before decoding.
 MAX_STATE_BYTES = 4096
+#: Largest command payload read, bytes: 256 obstacles are ~25 KiB of JSON.
+MAX_COMMAND_BYTES = 65536
 #: Least time between two published statuses, s (<= 2 Hz).
 STATUS_MIN_INTERVAL_S = 0.5
 
@@ -155,7 +157,7 @@ class FleetBus:
         self._declared: list[Any] = []
         self._tasks: list[asyncio.Task[None]] = []
         self._telemetry: DropOldestInbox[tuple[str, bytes, float]] | None = None
-        self._commands: DropOldestInbox[tuple[zn.Query, bytes]] | None = None
+        self._commands: DropOldestInbox[tuple[zn.Query, bytes | None]] | None = None
         self._counters: Counter[str] = Counter()
         self._last_state: MissionState = MissionState.CONNECTING
         self._seen_gcs: set[str] = set()
@@ -270,6 +272,9 @@ class FleetBus:
 
         def on_query(query: zn.Query) -> None:  # Zenoh thread
             payload = query.payload
+            if payload is not None and len(payload) > MAX_COMMAND_BYTES:
+                commands.push((query, None))  # refused unread on the loop (no Zenoh call here)
+                return
             commands.push((query, payload.to_bytes() if payload is not None else b""))
 
         loop = asyncio.get_running_loop()
@@ -548,15 +553,24 @@ class FleetBus:
         )
         return self._ack(command_id, False, str(rejection))
 
-    def _reject_evicted(self, item: tuple[zn.Query, bytes]) -> None:
+    def _reject_evicted(self, item: tuple[zn.Query, bytes | None]) -> None:
         query, payload = item
         rejection = CommandRejected(
             RejectReason.QUEUE_OVERFLOW, "too many commands queued; oldest refused"
         )
-        self._reply(query, self._reject(_command_id_of(payload), rejection))
+        self._reply(query, self._reject(_command_id_of(payload or b""), rejection))
 
-    async def _process_command(self, payload: bytes) -> CommandAck:
-        """Verify, then hand to the handler; always returns the ack to reply."""
+    async def _process_command(self, payload: bytes | None) -> CommandAck:
+        """Verify, then hand to the handler; always returns the ack to reply.
+
+        ``payload`` ``None``: larger than :data:`MAX_COMMAND_BYTES`, refused without reading it.
+        """
+        if payload is None:
+            self._counters["cmd_oversized"] += 1
+            return self._reject("", CommandRejected(
+                RejectReason.INVALID_PAYLOAD,
+                f"command larger than {MAX_COMMAND_BYTES} bytes refused unread",
+            ))
         verifier = self._verifier
         try:
             command, raw = verifier.parse(payload)

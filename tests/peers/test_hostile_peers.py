@@ -198,3 +198,21 @@ async def test_forget_peer_verb_and_the_gcs_orphan_alarm(gcs_keys: Keys, port: i
         assert handler.received[-1].verb is CommandVerb.FORGET_PEER
         assert handler.received[-1].peer_id == "uav2"
         assert gcs.orphan_alarms() == [] and "uav2" not in gcs.peer_table
+
+
+async def test_oversized_command_is_refused_unread_and_answered(gcs_keys: Keys, port: int) -> None:
+    """A 1 MB query payload on the command queryable gets an invalid_payload ack, never parsed."""
+    from peers.wire import CommandAck
+
+    async with (
+        open_drone("me", loopback_zenoh_config(port), gcs_keys.signing("me")) as (bus, handler),
+        open_gcs(port, gcs_keys.signer(), supervising=False) as gcs,
+    ):
+        await wait_for(lambda: "me" in gcs.alive_uavs, what="liveliness")
+        replies = await gcs.query(keys.uav_cmd(FLEET, "me"), b'{"a":"' + b"x" * 1_000_000 + b'"}',
+                                  3.0)
+        (ack,) = [CommandAck.model_validate_json(data) for _, data in replies]
+        assert not ack.accepted and ack.reason.startswith("invalid_payload: command larger")
+        assert bus.counters["cmd_oversized"] == 1 and handler.received == []
+        (result,) = await gcs.send(CommandVerb.HOLD, ["me"])  # and the next command is served
+        assert result.accepted
