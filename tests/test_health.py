@@ -275,3 +275,5 @@ def test_health_record_carries_the_bus_counters(tmp_path: Path) -> None:
     assert health.update("avoiding", 3, lambda: {"state_received": 7, "state_oversized": 2})
     record = HealthRecord.model_validate_json((tmp_path / "health.json").read_bytes())
     assert record.counters == {"state_received": 7, "state_oversized": 2}
+    ok, message = check_health(tmp_path / "health.json")
+    assert ok and message.endswith("bus received 7 accepted 0 state_oversized 2")

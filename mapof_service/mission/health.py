@@ -197,6 +197,18 @@ def check_health(path: Path | str, max_age_s: float = DEFAULT_MAX_AGE_S) -> tupl
         return False, f"{health_path}: invalid health record ({problems})"
     age_s = time.monotonic() - record.monotonic_s
     summary = f"pid {record.pid}, state {record.state}, tick {record.tick}, age {age_s:.2f} s"
+    refused = {
+        name: value
+        for name, value in record.counters.items()
+        if value and name not in ("state_received", "table_accepted", "state_published")
+        and (name.startswith(("state_", "cmd_rejected", "table_boot", "table_unparsable")))
+    }
+    if record.counters:
+        summary += (
+            f", bus received {record.counters.get('state_received', 0)} accepted "
+            f"{record.counters.get('table_accepted', 0)}"
+            + "".join(f" {name} {value}" for name, value in sorted(refused.items()))
+        )
     if not _pid_alive(record.pid):
         return False, f"{health_path}: writer is gone ({summary})"
     if record.state == STOPPED_STATE:
