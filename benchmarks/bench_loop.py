@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import atexit
 import itertools
 import json
 import os
@@ -115,6 +116,16 @@ def free_udp_port() -> int:
         return port
 
 
+def health_path(folder: Path) -> Path:
+    """The health file: on tmpfs (/dev/shm) as deployed (/run, /dev/shm), else in ``folder``."""
+    shm = Path("/dev/shm")
+    if shm.is_dir() and os.access(shm, os.W_OK):
+        path = shm / f"bench_loop_health_{folder.name}.json"
+        atexit.register(path.unlink, True)
+        return path
+    return folder / "health.json"
+
+
 def write_config(folder: Path, *, listen: int, connect: list[int], output_mode: str,
                  step_hz: float, mavlink_port: int | None) -> Path:
     fcu: dict[str, Any] = {"kind": "simulated", "url": "sim://bench", "telemetry_max_age_s": 0.3}
@@ -138,7 +149,8 @@ def write_config(folder: Path, *, listen: int, connect: list[int], output_mode: 
         "zenoh": loopback_zenoh_config(listen, connect).model_dump(mode="json"),
         "signing": {"insecure": True},
         "recorder": {"folder": str(folder / "logs")},
-        "health_file_path": str(folder / "health.json"),
+        # On a tmpfs as deployed (/run under systemd, /dev/shm in the image; docs/deployment.md).
+        "health_file_path": str(health_path(folder)),
         "log_level": "WARNING",
     }
     path = folder / "bench.yaml"
@@ -222,6 +234,16 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
                           for e in gcs.entries()):
                 await asyncio.sleep(0.02)
             await asyncio.sleep(1.0)  # settle
+            profiler = None
+            if args.py_spy is not None:
+                # Samples of the running service (only while on a CPU: --idle is not given),
+                # collapsed stacks; --nonblocking: the service is not paused to sample it.
+                profiler = await asyncio.create_subprocess_exec(
+                    str(Path(sys.executable).with_name("py-spy")), "record", "--pid",
+                    str(process.pid), "--duration", str(int(args.seconds)), "--rate", "250",
+                    "--nonblocking", "--threads", "--format", "raw", "-o", str(args.py_spy),
+                    stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL,
+                )
             cpu0, t0 = cpu_seconds(process.pid), time.monotonic()
             flooding = asyncio.create_task(
                 flood(gcs, args.flood_rate, args.flood_bytes, args.seconds)
@@ -230,8 +252,10 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
             await asyncio.sleep(max(0.0, t0 + args.seconds - time.monotonic()))
             flood_sent = await flooding
             await asyncio.sleep(0.6)  # one more health-file write
-            health = json.loads((folder / "health.json").read_text())
+            health = json.loads(health_path(folder).read_text())
             cpu1, t1 = cpu_seconds(process.pid), time.monotonic()
+            if profiler is not None:
+                await asyncio.wait_for(profiler.wait(), 30)
             memory = memory_kib(process.pid)
             states = [e.state for e in gcs.entries() if e.uav_id == "uav1"]
             process.send_signal(signal.SIGTERM)
@@ -343,6 +367,10 @@ def main() -> int:
                         help="hostile states per second on another drone's key (issue 11)")
     parser.add_argument("--flood-bytes", type=int, default=1_000_000,
                         help="size of each hostile state, bytes")
+    parser.add_argument("--py-spy", type=Path, metavar="FILE",
+                        help="also profile the service with py-spy (root/ptrace) during the "
+                             "window: collapsed stacks to FILE (CPU figures then include "
+                             "py-spy's sampling cost)")
     parser.add_argument("--physics-hz", type=float, default=50.0,
                         help="simulated vehicle's physics rate (runs inside the service process)")
     args = parser.parse_args()

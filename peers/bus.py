@@ -71,6 +71,9 @@ MAX_STATE_BYTES = 4096
 MAX_COMMAND_BYTES = 65536
 #: Least time between two published statuses, s (<= 2 Hz).
 STATUS_MIN_INTERVAL_S = 0.5
+#: Peer states are decoded when the service's tick flushes them, or at the latest this long
+#: after the last flush, s (no loop wake-up per received state).
+STATE_POLL_INTERVAL_S = 0.1
 
 CommandHandler = Callable[[MissionCommand], Awaitable[CommandAck]]
 
@@ -231,7 +234,11 @@ class FleetBus:
     async def __aenter__(self) -> Self:
         loop = asyncio.get_running_loop()
         self._telemetry = DropOldestInbox(
-            loop, self._telemetry_queue_size, name="state", deliver=self._handle_states
+            loop,
+            self._telemetry_queue_size,
+            name="state",
+            deliver=self._handle_states,
+            poll_interval_s=STATE_POLL_INTERVAL_S,
         )
         self._commands = DropOldestInbox(
             loop, self._command_queue_size, name="cmd", on_evicted=self._reject_evicted
@@ -434,6 +441,15 @@ class FleetBus:
         return True
 
     # ------------------------------------------------------------------ telemetry
+
+    def flush_states(self) -> None:
+        """Decode the peer states received so far into the peer table (loop thread).
+
+        States do not wake the loop when they arrive: the service calls this at the start of
+        every tick; without calls they are decoded every ``STATE_POLL_INTERVAL_S``.
+        """
+        if self._telemetry is not None:
+            self._telemetry.flush()
 
     def _handle_states(self, batch: list[tuple[str, bytes, float]]) -> None:
         """Loop thread, straight from the inbox (no task hop): decode a batch of states."""

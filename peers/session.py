@@ -89,6 +89,12 @@ class DropOldestInbox(Generic[T]):
     the task wake-up (an ``asyncio.Event`` costs one more loop iteration: ~0.1 ms of the 20 Hz
     hop on the test VM) and suits non-blocking handlers; it must not raise (an exception is
     counted in :attr:`deliver_errors` and logged, never propagated into the loop).
+
+    With ``poll_interval_s`` (``deliver`` mode only) a push does not wake the loop at all: the
+    consumer calls :meth:`flush` when it wants the items (the service: at the start of every
+    tick), and a loop timer delivers whatever is queued at most ``poll_interval_s`` after the
+    last flush, for when nobody flushes. At 20 Hz per peer the wake-ups cost more CPU than the
+    decoding (~0.1 ms each on the test VM); the items keep the stamps taken at their arrival.
     """
 
     def __init__(
@@ -99,9 +105,12 @@ class DropOldestInbox(Generic[T]):
         name: str,
         on_evicted: Callable[[T], None] | None = None,
         deliver: Callable[[list[T]], None] | None = None,
+        poll_interval_s: float | None = None,
     ) -> None:
         if maxsize < 1:
             raise ValueError(f"{name} queue size {maxsize!r} must be >= 1")
+        if poll_interval_s is not None and (deliver is None or not poll_interval_s > 0.0):
+            raise ValueError(f"{name}: poll_interval_s needs deliver and a positive interval")
         self.name = name
         self.maxsize = maxsize
         self._loop = loop
@@ -112,6 +121,10 @@ class DropOldestInbox(Generic[T]):
         self._on_evicted = on_evicted
         self._deliver = deliver
         self._closed = False
+        self._poll_interval_s = poll_interval_s
+        self._fallback: asyncio.TimerHandle | None = None
+        if poll_interval_s is not None:
+            self._fallback = loop.call_later(poll_interval_s, self._on_fallback)
         self.deliver_errors = 0
         """Batches whose ``deliver`` call raised (logged; the items are lost)."""
         self.received = 0
@@ -133,7 +146,7 @@ class DropOldestInbox(Generic[T]):
                 has_evicted = True
                 self.dropped += 1
             self._items.append(item)
-            wake = not self._wake_pending
+            wake = not self._wake_pending and self._poll_interval_s is None
             self._wake_pending = True
         try:
             if wake:
@@ -157,9 +170,24 @@ class DropOldestInbox(Generic[T]):
             self.deliver_errors += 1
             _log.exception("%s inbox: deliver raised; %d items lost", self.name, len(items))
 
+    def flush(self) -> None:
+        """Loop thread: deliver what is queued now (poll mode: and re-arm the fallback timer)."""
+        if self._poll_interval_s is not None and not self._closed:
+            if self._fallback is not None:
+                self._fallback.cancel()
+            self._fallback = self._loop.call_later(self._poll_interval_s, self._on_fallback)
+        self._deliver_pending()
+
+    def _on_fallback(self) -> None:
+        self._fallback = None
+        self.flush()
+
     def close(self) -> None:
         """Stop delivering (loop thread): later batches, already scheduled or not, are dropped."""
         self._closed = True
+        if self._fallback is not None:
+            self._fallback.cancel()
+            self._fallback = None
 
     def _evicted(self, item: T | None) -> None:
         now_s = time.monotonic()

@@ -1,7 +1,11 @@
 """The JSONL flight recorder: one file per mission, one JSON object per tick or event.
 
 Writing happens on its own thread (a queue in between) so a slow SD card never blocks the loop;
-``record`` only enqueues a dict. Dropped records (queue full) are counted and logged.
+``record`` only enqueues a dict. ``record_deferred`` enqueues a function and its (immutable)
+arguments instead: the writer thread builds the dict, in batches every ``flush_interval_s``,
+so the 20 Hz loop does not pay for it (each tick's code runs cold after 50 ms of sleep: building
+the tick record there cost ~0.1 ms on the test VM). Dropped records (queue full) are counted and
+logged.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ import math
 import queue
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +25,22 @@ from mapof_service.logs import log_event
 _log = logging.getLogger(__name__)
 
 _STOP = object()
+
+
+class _Deferred:
+    """A record the writer thread builds: ``build(*args)`` -> the record's dict."""
+
+    __slots__ = ("args", "build", "kwargs")
+
+    def __init__(
+        self,
+        build: Callable[..., dict[str, Any]],
+        args: tuple[Any, ...],
+        kwargs: dict[str, Any],
+    ) -> None:
+        self.build = build
+        self.args = args
+        self.kwargs = kwargs
 
 
 class FlightRecorder:
@@ -38,6 +59,8 @@ class FlightRecorder:
         self.path: Path | None = None
         self.dropped = 0
         self.written = 0
+        self.build_errors = 0
+        """Deferred records whose builder raised (logged; the record is lost)."""
 
     def open_mission(self) -> Path:
         """Start a new file for a new mission (closing any previous one); return its path."""
@@ -60,6 +83,18 @@ class FlightRecorder:
 
     def record(self, entry: dict[str, Any]) -> None:
         """Enqueue one record (no-op without an open mission)."""
+        self._enqueue(entry)
+
+    def record_deferred(
+        self, build: Callable[..., dict[str, Any]], *args: Any, **kwargs: Any
+    ) -> None:
+        """Enqueue ``build(*args, **kwargs)``, run on the writer thread (no-op when not open).
+
+        The arguments must not change afterwards: pass immutable snapshots.
+        """
+        self._enqueue(_Deferred(build, args, kwargs))
+
+    def _enqueue(self, entry: object) -> None:
         if self._thread is None:
             return
         try:
@@ -90,6 +125,19 @@ class FlightRecorder:
                     if item is _STOP:
                         handle.flush()
                         return
+                    if isinstance(item, _Deferred):
+                        try:
+                            item = item.build(*item.args, **item.kwargs)
+                        except Exception:
+                            self.build_errors += 1
+                            _log.exception("flight recorder: building a record failed")
+                            item = None
+                    if item is None:
+                        try:
+                            item = source.get_nowait()
+                        except queue.Empty:
+                            break
+                        continue
                     try:
                         handle.write(json.dumps(item, allow_nan=False, default=str) + "\n")
                     except ValueError:

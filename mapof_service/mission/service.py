@@ -90,6 +90,10 @@ class StatePublisher(Protocol):
         """Whether a display-only status would be published now (<= 2 Hz)."""
         ...
 
+    def flush_states(self) -> None:
+        """Decode the peer states received since the last call into the peer table."""
+        ...
+
     def publish_status(
         self,
         *,
@@ -483,6 +487,8 @@ class MissionService:
 
     def _tick(self, now_s: float) -> None:
         self._tick_count += 1
+        if self._bus is not None:
+            self._bus.flush_states()  # peer states do not wake the loop on arrival
         telemetry = self.vehicle.telemetry()
         position = (
             self.frame.to_local(telemetry.lat_deg, telemetry.lon_deg)
@@ -519,19 +525,20 @@ class MissionService:
         if self._bus is not None and self._bus.status_due():
             self._publish_status(law, plus, position)
         if self.recorder is not None and position is not None and self.state in AIRBORNE_STATES:
-            self.recorder.record(
-                records.tick_record(
-                    now_s=now_s,
-                    state=self.state,
-                    telemetry=telemetry,
-                    position=position,
-                    law=law,
-                    setpoint=setpoint,
-                    obstacles=obstacles,
-                    statics=len(self.machine.static_obstacles),
-                    period_error_s=self._period_error_s,
-                    compute_s=self.stats.last_compute_s,
-                )
+            # Built on the recorder's thread (the tick stays short); the arguments are
+            # immutable snapshots, the obstacle list is this tick's own.
+            self.recorder.record_deferred(
+                records.tick_record,
+                now_s=now_s,
+                state=self.state,
+                telemetry=telemetry,
+                position=position,
+                law=law,
+                setpoint=setpoint,
+                obstacles=obstacles,
+                statics=len(self.machine.static_obstacles),
+                period_error_s=self._period_error_s,
+                compute_s=self.stats.last_compute_s,
             )
         self._periodic(now_s)
 

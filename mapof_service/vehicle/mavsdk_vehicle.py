@@ -208,6 +208,11 @@ class MavsdkLink:
     keepalive: tuple[Any, ...] = ()
     """Objects that must live as long as the link: mavsdk's asyncio plugin wrappers destroy
     their synchronous plugin in ``__del__``, so dropping one kills the plugin we still use."""
+    kinematics_callbacks: Any = None
+    """The synchronous Telemetry plugin, whose ``subscribe_position/velocity_ned/heading(cb)``
+    call back on MAVSDK's thread: the 20 Hz kinematics then update the cache without waking the
+    event loop (an async stream costs one loop wake-up per GLOBAL_POSITION_INT). ``None`` (test
+    fakes): they come through ``telemetry_streams`` like the other streams."""
 
 
 LinkOpener = Callable[[str, int, int, float, Executor], Awaitable[MavsdkLink]]
@@ -272,6 +277,7 @@ async def open_mavsdk_link(
         telemetry_rates=ExecutorPort(telemetry._plugin, executor),
         destroy=sdk.destroy,
         keepalive=(sdk, system, telemetry, action, offboard, param, mavlink),
+        kinematics_callbacks=telemetry._plugin,
     )
 
 
@@ -423,6 +429,8 @@ class MavsdkVehicle:
         self._rates_ok = False
         # Serialises the emergency path (any thread) against teardown.
         self._sync_lock = threading.Lock()
+        self._kinematics_lock = threading.Lock()
+        self._kinematics_subscriptions: list[tuple[Any, str, Any]] = []
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -460,9 +468,19 @@ class MavsdkVehicle:
 
     def _start_streams(self, link: MavsdkLink) -> None:
         tel = link.telemetry_streams
-        self._spawn("position", tel.subscribe_position, self._on_position)
-        self._spawn("velocity_ned", tel.subscribe_velocity_ned, self._on_velocity)
-        self._spawn("heading", tel.subscribe_heading, self._on_heading)
+        kinematics = (
+            ("position", self._on_position),
+            ("velocity_ned", self._on_velocity),
+            ("heading", self._on_heading),
+        )
+        if link.kinematics_callbacks is not None:
+            plugin = link.kinematics_callbacks
+            for name, handle in kinematics:
+                subscription = getattr(plugin, f"subscribe_{name}")(self._on_mavsdk_thread(handle))
+                self._kinematics_subscriptions.append((plugin, name, subscription))
+        else:
+            for name, handle in kinematics:
+                self._spawn(name, getattr(tel, f"subscribe_{name}"), handle)
         self._spawn("armed", tel.subscribe_armed, self._on_armed)
         self._spawn("in_air", tel.subscribe_in_air, self._on_in_air)
         self._spawn("battery", tel.subscribe_battery, self._on_battery)
@@ -482,6 +500,33 @@ class MavsdkVehicle:
             self._on_ekf_status,
         )
         self._spawn("connection", link.connection_states, self._on_connection)
+
+    def _on_mavsdk_thread(self, handle: Callable[[Any], None]) -> Callable[[Any, Any], None]:
+        """A MAVSDK callback (its own thread) feeding ``handle`` under the kinematics lock.
+
+        It never touches the event loop: waiters re-check the cache at 5 Hz (``_wait_for``).
+        """
+
+        def callback(item: Any, user_data: Any) -> None:
+            del user_data
+            if self._closing:
+                return
+            try:
+                with self._kinematics_lock:
+                    handle(item)
+            except Exception:
+                self.counters.stream_errors += 1
+                _log.exception("telemetry callback failed")
+
+        return callback
+
+    def _unsubscribe_kinematics(self) -> None:
+        subscriptions, self._kinematics_subscriptions = self._kinematics_subscriptions, []
+        for plugin, name, subscription in subscriptions:
+            try:
+                getattr(plugin, f"unsubscribe_{name}")(subscription)
+            except Exception as exc:
+                _log.warning("unsubscribing %s failed: %s", name, exc)
 
     def _spawn(
         self, name: str, subscribe: Callable[[], AsyncIterator[Any]], handle: Callable[[Any], None]
@@ -624,6 +669,7 @@ class MavsdkVehicle:
             if executor is not None:
                 executor.shutdown(wait=True, cancel_futures=True)
             with self._sync_lock:
+                self._unsubscribe_kinematics()
                 link.destroy()
 
         try:
@@ -821,16 +867,20 @@ class MavsdkVehicle:
         s = self._state
         home = s.home
         fcu_time = s.fcu_time
+        with self._kinematics_lock:  # written by MAVSDK's thread: one consistent sample
+            stamp_s, lat, lon = s.position_stamp_s, s.lat_deg, s.lon_deg
+            alt_amsl, alt_rel, heading = s.alt_amsl_m, s.alt_rel_m, s.heading_deg
+            north, east, down = s.velocity_north_m_s, s.velocity_east_m_s, s.velocity_down_m_s
         return Telemetry(
-            position_stamp_s=s.position_stamp_s,
-            lat_deg=s.lat_deg,
-            lon_deg=s.lon_deg,
-            alt_amsl_m=s.alt_amsl_m,
-            alt_rel_m=s.alt_rel_m,
-            velocity_north_m_s=s.velocity_north_m_s,
-            velocity_east_m_s=s.velocity_east_m_s,
-            velocity_down_m_s=s.velocity_down_m_s,
-            heading_deg=s.heading_deg,
+            position_stamp_s=stamp_s,
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_amsl_m=alt_amsl,
+            alt_rel_m=alt_rel,
+            velocity_north_m_s=north,
+            velocity_east_m_s=east,
+            velocity_down_m_s=down,
+            heading_deg=heading,
             mode=self._mode(),
             armed=s.armed,
             in_air=s.in_air,
