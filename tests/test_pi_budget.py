@@ -29,7 +29,7 @@ async def test_poll_mode_inbox_delivers_on_flush_or_by_the_fallback_timer() -> N
     assert batches == [[0, 1, 2, 3, 4]]
     inbox.push(5)
     started = time.monotonic()
-    while not batches[1:] and time.monotonic() - started < 2.0:
+    while not batches[1:] and time.monotonic() - started < 2.0:  # noqa: ASYNC110 - polling
         await asyncio.sleep(0.01)
     assert batches[1:] == [[5]] and 0.1 < time.monotonic() - started < 1.0  # the fallback
     inbox.close()
