@@ -420,6 +420,15 @@ def _turn_heading(current_deg: float, target_deg: float, max_change_deg: float) 
     return _wrap_deg(current_deg + math.copysign(max_change_deg, delta))
 
 
+def _next_heading(
+    state: CopterState, command: MotionCommand, limits: CopterLimits, dt_s: float
+) -> float:
+    """The heading after ``dt_s``: towards the commanded one at the yaw-rate limit, if any."""
+    if command.heading_deg is None or not math.isfinite(command.heading_deg):
+        return state.heading_deg
+    return _turn_heading(state.heading_deg, command.heading_deg, limits.yaw_rate_deg_s * dt_s)
+
+
 def _speed_limit(command: MotionCommand, limits: CopterLimits) -> float:
     if command.speed_limit_m_s is not None and command.speed_limit_m_s > 0.0:
         return command.speed_limit_m_s
@@ -609,9 +618,7 @@ def step(
         velocity_up = max(velocity_up, 0.0)
         next_accel_up = max(next_accel_up, 0.0)
 
-    heading = state.heading_deg
-    if command.heading_deg is not None and math.isfinite(command.heading_deg):
-        heading = _turn_heading(heading, command.heading_deg, limits.yaw_rate_deg_s * dt_s)
+    heading = _next_heading(state, command, limits, dt_s)
 
     return CopterState(
         east_m=east,
@@ -669,9 +676,7 @@ def _fall(
         up = 0.0
         velocity_up = 0.0
         velocity_east = velocity_north = 0.0
-    heading = state.heading_deg
-    if command.heading_deg is not None and math.isfinite(command.heading_deg):
-        heading = _turn_heading(heading, command.heading_deg, limits.yaw_rate_deg_s * dt_s)
+    heading = _next_heading(state, command, limits, dt_s)
     return CopterState(
         east_m=east,
         north_m=north,
@@ -786,9 +791,7 @@ def _legacy_step(
         if command.vertical == "fall":
             velocity_east = velocity_north = 0.0
 
-    heading = state.heading_deg
-    if command.heading_deg is not None and math.isfinite(command.heading_deg):
-        heading = _turn_heading(heading, command.heading_deg, limits.yaw_rate_deg_s * dt_s)
+    heading = _next_heading(state, command, limits, dt_s)
 
     return CopterState(
         east_m=east,

@@ -81,28 +81,9 @@ def load_trace(path: Path) -> Trace:
         else:
             body.append(line)
     reader = csv.DictReader(body)
+    numeric = [name for name in reader.fieldnames or () if name not in ("t_s", "cmd")]
     rows = [
-        Row(
-            t_s=float(r["t_s"]),
-            cmd=r["cmd"],
-            **{
-                k: _number(r[k])
-                for k in (
-                    "cmd_e_m",
-                    "cmd_n_m",
-                    "cmd_u_m",
-                    "cmd_ve_m_s",
-                    "cmd_vn_m_s",
-                    "cmd_vu_m_s",
-                    "e_m",
-                    "n_m",
-                    "u_m",
-                    "ve_m_s",
-                    "vn_m_s",
-                    "vu_m_s",
-                )
-            },
-        )
+        Row(t_s=float(r["t_s"]), cmd=r["cmd"], **{k: _number(r[k]) for k in numeric})
         for r in reader
     ]
     params = {}
