@@ -28,7 +28,8 @@ ablation (docs/mapof-law.md, "mapof_plus"):
 ``safety_filter``
     The last line: the commanded velocity is the one nearest the nominal velocity that satisfies,
     for every peer and static obstacle near enough to matter, a half-plane constraint
-    ``n·v >= b`` keeping the separation above ``r_m + safety_margin_m`` given the drone's response
+    ``n·v >= b`` keeping the separation above ``r_m + safety_margin_m`` (static obstacles:
+    ``static_margin_m``) given the drone's response
     lag and braking acceleration; solved exactly by the incremental 2-D linear program RVO2 uses
     (closed-form, no iterations). Inside the separation the constraint demands a separating speed
     proportional to the depth, so the escape never vanishes (not even with a peer right on top).
@@ -122,7 +123,15 @@ class MapofPlusParams(BaseModel):
         description="Command-to-motion lag the filter allows for (loop + telemetry + FCU), s.",
     )
     safety_margin_m: float = Field(
-        default=0.25, ge=0, description="Extra separation the filter keeps beyond r_m, metres."
+        default=0.5,
+        ge=0,
+        description="Extra separation the filter keeps from peers beyond r_m, metres.",
+    )
+    static_margin_m: float = Field(
+        default=0.2,
+        ge=0,
+        description="Extra clearance the filter keeps from static obstacles beyond r_m, metres "
+        "(below route_margin_m, so the filter never blocks a planned route).",
     )
     route_margin_m: float = Field(
         default=0.3, ge=0, description="Planning inflation of static discs beyond r_m, metres."
@@ -283,6 +292,8 @@ class MapofPlusLaw:
         self.plus = plus
         self.uav_id = uav_id
         self.route: Route | None = None
+        self._route_xy = np.zeros((0, 2))
+        self._near = (np.zeros(0), np.zeros(0), np.zeros(0))
         self._segment = 0
         self._sides: dict[str, int] = {}
         self._peer_sides: dict[str, int] = {}
@@ -321,6 +332,11 @@ class MapofPlusLaw:
     def set_route(self, route: Route | None) -> None:
         """Install a route from ``plan_route`` (None: fly straight at the goal)."""
         self.route = route if self.plus.route else None
+        self._route_xy = (
+            np.array(self.route.points, dtype=float).reshape(-1, 2)
+            if self.route is not None
+            else np.zeros((0, 2))
+        )
         self._segment = 0
 
     def plan(self, start: Vec2, goal: Vec2) -> Route | None:
@@ -351,6 +367,11 @@ class MapofPlusLaw:
                     raise NonFiniteInputError(name, tuple(value))
         plus = self.plus
         predicted = [_predict(peer, self.params, plus) for peer in peers]
+        if self.obstacles:
+            # Offsets and distances to every static obstacle, once per evaluation.
+            off_x = px - self._ox
+            off_y = py - self._oy
+            self._near = (off_x, off_y, np.sqrt(off_x * off_x + off_y * off_y))
 
         # 1. The target: the route's carrot, or the goal; held short of a hovering peer.
         mode: Mode = "goal"
@@ -470,30 +491,37 @@ class MapofPlusLaw:
                 break
         # String pulling: aim at the furthest route point ahead in plain sight (the segment to it
         # clear of every circle inflated by half the route margin), if beyond the carrot.
-        ahead = points[self._segment + 1 : self._segment + 1 + _VISIBLE_AHEAD]
+        first = self._segment + 1
+        ahead = self._route_xy[first : first + _VISIBLE_AHEAD]
         visible = self._furthest_visible(position, ahead)
-        if visible is not None and self._segment + 1 + visible > k:
-            carrot = ahead[visible]
+        if visible is not None and first + visible > k:
+            carrot = points[first + visible]
         off_route = distance > self.plus.replan_deviation_m and visible is None
         return carrot, off_route
 
-    def _furthest_visible(self, position: Vec2, points: Sequence[Vec2]) -> int | None:
-        if not points:
+    def _furthest_visible(self, position: Vec2, points: np.ndarray) -> int | None:
+        """Index of the furthest of ``points`` whose segment from ``position`` is clear."""
+        if not len(points):
             return None
         if not self.obstacles:
             return len(points) - 1
         px, py = position
-        targets = np.array(points, dtype=float)
-        dx = targets[:, 0:1] - px
-        dy = targets[:, 1:2] - py
-        wx = self._ox - px
-        wy = self._oy - py
-        length_sq = np.maximum(dx * dx + dy * dy, 1e-12)
-        t = np.clip((wx * dx + wy * dy) / length_sq, 0.0, 1.0)
+        dx = points[:, 0:1] - px
+        dy = points[:, 1:2] - py
+        length_sq = dx * dx + dy * dy
+        # Only discs within reach of the furthest candidate can cut a segment.
+        radius = self._security + 0.5 * self.plus.route_margin_m
+        off_x, off_y, distance = self._near
+        near = np.flatnonzero(distance < math.sqrt(float(length_sq.max())) + radius)
+        if not len(near):
+            return len(points) - 1
+        wx = -off_x[near]
+        wy = -off_y[near]
+        t = np.clip((wx * dx + wy * dy) / np.maximum(length_sq, 1e-12), 0.0, 1.0)
         qx = wx - t * dx
         qy = wy - t * dy
-        radius = self._security + 0.5 * self.plus.route_margin_m
-        clear = ~((qx * qx + qy * qy) < radius * radius).any(axis=1)
+        limit = radius[near]
+        clear = ~((qx * qx + qy * qy) < limit * limit).any(axis=1)
         indices = np.flatnonzero(clear)
         return int(indices[-1]) if len(indices) else None
 
@@ -514,9 +542,7 @@ class MapofPlusLaw:
     def _inside_static(self, position: Vec2) -> int | None:
         if not self.obstacles:
             return None
-        dx = position[0] - self._ox
-        dy = position[1] - self._oy
-        depth = self._security - np.sqrt(dx * dx + dy * dy)
+        depth = self._security - self._near[2]
         index = int(depth.argmax())
         return index if depth[index] > 0.0 else None
 
@@ -732,11 +758,9 @@ class MapofPlusLaw:
         soft: list[tuple[float, float, float]] = []
         escaping = False
         if self.obstacles:
-            off_x = px - self._ox
-            off_y = py - self._oy
-            distance = np.sqrt(off_x * off_x + off_y * off_y)
-            gap = distance - self._security - plus.safety_margin_m
-            for index in np.flatnonzero(gap < reach):
+            off_x, off_y, distance = self._near
+            gap = distance - self._security - plus.static_margin_m
+            for index in np.flatnonzero(gap < reach).tolist():
                 d = float(distance[index])
                 if d > 0.0:
                     nx, ny = float(off_x[index]) / d, float(off_y[index]) / d
@@ -792,7 +816,8 @@ class _Predicted(NamedTuple):
 def _predict(peer: PeerState, params: MapofParams, plus: MapofPlusParams) -> _Predicted:
     x, y = peer.position
     vx, vy = peer.velocity
-    if not all(math.isfinite(v) for v in (x, y, vx, vy, peer.age_s, peer.radius_m)):
+    checksum = x + y + vx + vy + peer.age_s + peer.radius_m
+    if checksum - checksum != 0.0:  # finite only if every term is
         raise NonFiniteInputError(f"peer {peer.uav_id}", tuple(peer))
     age = max(0.0, peer.age_s)
     separation = params.r_m + peer.radius_m
