@@ -451,6 +451,44 @@ def write_fixture(
     return len(rows)
 
 
+MAV_CMD_DO_SEND_BANNER = 42428
+"""ArduPilot's command to re-send its version banner as STATUSTEXT (ardupilotmega.xml)."""
+
+
+async def _firmware_banner(recorder: Recorder, timeout_s: float = 5.0) -> str | None:
+    """ArduPilot's own version line (e.g. ``ArduCopter V4.7.0-dev (2598e9d4)``), or None.
+
+    MAVSDK's ``Info.get_version`` gives the numbers but mangles the git hash, so ask the
+    firmware to send its banner again and read the STATUSTEXT.
+    """
+
+    async def wait_banner() -> str | None:
+        async for message in recorder.mavlink.subscribe_message("STATUSTEXT"):
+            text = str(json.loads(message.fields_json).get("text", ""))
+            if text.startswith("Ardu") and " V" in text:
+                return text
+        return None
+
+    waiter = asyncio.create_task(wait_banner())
+    await asyncio.sleep(0.2)
+    fields = json.dumps(
+        {
+            "target_system": recorder.system_id,
+            "target_component": 1,
+            "command": MAV_CMD_DO_SEND_BANNER,
+            "confirmation": 0,
+            **{f"param{i}": 0.0 for i in range(1, 8)},
+        }
+    )
+    await recorder.mavlink.send_command(
+        MavlinkMessage("COMMAND_LONG", 0, 0, recorder.system_id, 1, fields)
+    )
+    try:
+        return await asyncio.wait_for(waiter, timeout_s)
+    except TimeoutError:
+        return None
+
+
 async def _read_params(recorder: Recorder) -> dict[str, float]:
     every = await recorder.param.get_all_params()
     values: dict[str, float] = {p.name: float(p.value) for p in every.float_params}
@@ -498,11 +536,15 @@ async def record(args: argparse.Namespace) -> None:
             restore = {k: originals[k] for k in SETTINGS[args.setting] if k in originals}
             await _set_params(recorder, SETTINGS[args.setting])
             params = await _read_params(recorder)
-            version = await recorder.info.get_version()
-            firmware = (
-                f"ArduCopter {version.flight_sw_major}.{version.flight_sw_minor}."
-                f"{version.flight_sw_patch} (git {version.flight_sw_git_hash[:8]}), SITL quad"
-            )
+            banner = await _firmware_banner(recorder)
+            if banner is None:
+                version = await recorder.info.get_version()
+                banner = (
+                    f"ArduCopter V{version.flight_sw_major}.{version.flight_sw_minor}."
+                    f"{version.flight_sw_patch}"
+                )
+            # "ArduCopter V4.7.0-dev (2598e9d4)" -> "ArduCopter 4.7.0-dev (git 2598e9d4)"
+            firmware = banner.replace(" V", " ", 1).replace(" (", " (git ", 1) + ", SITL quad"
             header = {
                 "firmware": firmware,
                 "setting": args.setting,

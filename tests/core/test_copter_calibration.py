@@ -61,6 +61,7 @@ def test_every_manoeuvre_is_recorded_at_both_parameter_settings() -> None:
         "goto",
         "land",
         "crossing",
+        "crossing_demo",
     }
     for setting in ("default", "gentle"):
         recorded = {t.name for t in TRACES if t.setting == setting}
@@ -71,7 +72,7 @@ def test_every_manoeuvre_is_recorded_at_both_parameter_settings() -> None:
     gentle = {t.params["WPNAV_ACCEL"] for t in TRACES if t.setting == "gentle"}
     default = {t.params["WPNAV_ACCEL"] for t in TRACES if t.setting == "default"}
     assert gentle.isdisjoint(default)
-    assert sum(p.stat().st_size for p in FIXTURES.glob("*.csv")) < 650_000
+    assert sum(p.stat().st_size for p in FIXTURES.glob("*.csv")) < 800_000
 
 
 @pytest.mark.parametrize("trace", TRACES, ids=_id)
