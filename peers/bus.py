@@ -398,11 +398,13 @@ class FleetBus:
         waypoint_index: int | None = None,
         waypoint_count: int | None = None,
         goal_distance_m: float | None = None,
+        display: dict[str, Any] | None = None,
     ) -> bool:
         """Publish the display-only :class:`UavStatus` (with the bus counters and alerts).
 
         At most one every :data:`STATUS_MIN_INTERVAL_S` (calls in between return ``False``,
         uncounted: the caller may call it every tick); also ``False`` before the first state.
+        ``display``: further :class:`UavStatus` fields (origin, r_m/r_d, goal) for displays.
         """
         now_s = self._monotonic()
         if not self.status_due():
@@ -430,6 +432,8 @@ class FleetBus:
                 orphans=[entry.uav_id for entry in entries if entry.orphan][:64],
                 alerts=[alert[:200] for alert in self.alerts(now_s)][:16],
                 counters=counters,
+                peer_ages_s={entry.uav_id: round(entry.age_s, 3) for entry in entries[:64]},
+                **(display or {}),
             )
             self._status_publisher.put(status.model_dump_json().encode())
         except (ValidationError, zn.ZError) as exc:

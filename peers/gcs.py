@@ -144,6 +144,8 @@ class GcsClient:
         }
         self.statuses: dict[str, UavStatus] = {}
         """The latest display-only status of each drone."""
+        self.status_received_at_s: dict[str, float] = {}
+        """Monotonic time each drone's latest status arrived, s."""
         self._alarmed: set[str] = set()
 
     @property
@@ -297,6 +299,7 @@ class GcsClient:
             return False
         self.counters["status_valid"] += 1
         self.statuses[status.uav_id] = status
+        self.status_received_at_s[status.uav_id] = time.monotonic()
         return True
 
     def orphan_alarms(self) -> list[str]:
@@ -327,6 +330,11 @@ class GcsClient:
     async def states(self) -> list[UavState]:
         """Snapshot of the latest state of every known drone, sorted by id."""
         return [entry.state for entry in self.peer_table.entries(time.monotonic())]
+
+    def status_ages_s(self) -> dict[str, float]:
+        """How old each drone's latest status is now, s."""
+        now = time.monotonic()
+        return {uav_id: now - at for uav_id, at in self.status_received_at_s.items()}
 
     def entries(self) -> list[PeerEntry]:
         """Snapshot of the peer table (with ages and staleness) now."""
@@ -535,6 +543,18 @@ class GcsClient:
 # ---------------------------------------------------------------------- command line
 
 
+class GcsOrigin(BaseModel):
+    """The fleet's mission origin (the drones' ``origin``): the map's local frame."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    lat_deg: float = Field(ge=-90.0, le=90.0, allow_inf_nan=False, description="Latitude, deg.")
+    lon_deg: float = Field(ge=-180.0, le=180.0, allow_inf_nan=False,
+                           description="Longitude, degrees.")
+    alt_amsl_m: float = Field(default=0.0, allow_inf_nan=False,
+                              description="Altitude above mean sea level, m.")
+
+
 class GcsSettings(BaseModel):
     """The ``mapof-gcs --config`` file (YAML or JSON)."""
 
@@ -567,6 +587,17 @@ class GcsSettings(BaseModel):
         le=60.0,
         description="Without expect or --targets: how long a one-shot command listens for drones "
         "before it sends, s. Keep it above the drones' zenoh.reconnect_period_max_ms.",
+    )
+
+    origin: GcsOrigin | None = Field(
+        default=None,
+        description="The fleet's origin (the drones' origin) for the web map; each drone's "
+        "reported origin is checked against it. Unset: the first drone's is adopted.",
+    )
+    tile_url_template: str | None = Field(
+        default=None, max_length=500, pattern=r"^https?://[^\s\"'<>]+$",
+        description="Optional map tile layer under the web map, e.g. "
+        "http://127.0.0.1:8080/{z}/{x}/{y}.png (a tile server the operator runs); off by default.",
     )
 
     @field_validator("expect")
@@ -644,6 +675,24 @@ def build_parser() -> argparse.ArgumentParser:
         help="tell every drone to stop avoiding an orphan (a drone known to be on the ground)",
     )
     forget.add_argument("peer_id", help="the orphan drone's id")
+    web_parser = sub.add_parser(
+        "web", help="live fleet map in a browser (the gcs extra: pip install 'mapof-service[gcs]')"
+    )
+    web_parser.add_argument("--host", default="127.0.0.1",
+                            help="address to serve on (default 127.0.0.1; others need "
+                                 "--allow-remote and TLS)")
+    web_parser.add_argument("--port", type=int, default=8765,
+                            help="TCP port (default 8765; 0 picks a free one)")
+    web_parser.add_argument("--allow-remote", action="store_true",
+                            help="allow a non-loopback --host (requires --tls-cert/--tls-key)")
+    web_parser.add_argument("--allow-host", action="append", default=[], metavar="NAME",
+                            help="another Host name the browser uses (repeatable)")
+    web_parser.add_argument("--tls-cert", type=Path, help="PEM certificate (make-certs' gcs.pem)")
+    web_parser.add_argument("--tls-key", type=Path, help="PEM key (make-certs' gcs.key)")
+    web_parser.add_argument("--origin", nargs=3, type=float, metavar=("LAT", "LON", "ALT_AMSL"),
+                            help="the fleet origin (overrides the config's origin)")
+    web_parser.add_argument("--tiles", metavar="URL_TEMPLATE",
+                            help="tile layer, e.g. http://127.0.0.1:8080/{z}/{x}/{y}.png")
     certs = sub.add_parser("make-certs", help="generate a fleet CA, certificates and keys")
     from peers import certs as certs_module
 
@@ -686,6 +735,10 @@ def _load_settings(args: argparse.Namespace) -> GcsSettings:
         data["expect_timeout_s"] = args.expect_timeout_s
     if args.discovery_s is not None:
         data["discovery_s"] = args.discovery_s
+    if getattr(args, "origin", None):
+        data["origin"] = dict(zip(("lat_deg", "lon_deg", "alt_amsl_m"), args.origin, strict=True))
+    if getattr(args, "tiles", None):
+        data["tile_url_template"] = args.tiles
     return GcsSettings.model_validate(data)
 
 
@@ -773,17 +826,39 @@ def format_counters(statuses: dict[str, UavStatus]) -> list[str]:
     return lines
 
 
+def _status_columns(status: UavStatus | None, age_s: float | None) -> str:
+    """The status key's columns of one row: rx, ok, refused, peer_age_s, status_age_s."""
+    if status is None:
+        return f"{'-':>8}{'-':>8}{'-':>8}{'-':>11}{'-':>13}"
+    counters = status.counters
+    refused = sum(v for name, v in counters.items() if name.startswith("cmd_rejected_"))
+    peer_age = f"{max(status.peer_ages_s.values()):.2f}" if status.peer_ages_s else "-"
+    return (
+        f"{counters.get('state_received', 0):>8}{counters.get('table_accepted', 0):>8}"
+        f"{refused:>8}{peer_age:>11}{(f'{age_s:.2f}' if age_s is not None else '-'):>13}"
+    )
+
+
 def format_status(
     entries: Sequence[PeerEntry],
     alive: set[str],
     statuses: dict[str, UavStatus] | None = None,
     alarms: Sequence[str] = (),
+    status_ages_s: dict[str, float] | None = None,
 ) -> str:
-    """The status table as text (then the alarms and each drone's bus counters)."""
+    """The status table as text (then the alarms and each drone's bus counters).
+
+    From the status key: ``rx`` / ``ok`` (peer states received / accepted by the drone),
+    ``refused`` (commands it refused, every reason), ``peer_age_s`` (the oldest peer state it
+    holds), ``status_age_s`` (how old its last status is here).
+    """
     nearest = nearest_neighbour_m(entries)
+    statuses = statuses or {}
+    ages = status_ages_s or {}
     header = (
         f"{'id':<12}{'state':<12}{'lat_deg':>12}{'lon_deg':>12}{'alt_rel_m':>10}"
-        f"{'age_s':>8}{'batt_%':>8}{'nearest_m':>11}  link"
+        f"{'age_s':>8}{'batt_%':>8}{'nearest_m':>11}{'rx':>8}{'ok':>8}{'refused':>8}"
+        f"{'peer_age_s':>11}{'status_age_s':>13}  link"
     )
     lines = [header]
     for entry in entries:
@@ -800,7 +875,8 @@ def format_status(
         lines.append(
             f"{entry.uav_id:<12}{state.state.value:<12}{state.lat_deg:>12.6f}"
             f"{state.lon_deg:>12.6f}{state.alt_rel_m:>10.1f}{entry.age_s:>8.2f}{battery:>8}"
-            f"{(f'{near:.1f}' if math.isfinite(near) else '-'):>11}  {link}"
+            f"{(f'{near:.1f}' if math.isfinite(near) else '-'):>11}"
+            f"{_status_columns(statuses.get(entry.uav_id), ages.get(entry.uav_id))}  {link}"
         )
     known = {entry.uav_id for entry in entries}
     for uav_id in sorted(alive - known):
@@ -859,14 +935,14 @@ async def _run_status(
         )
         await client.alive_snapshot()
         print(format_status(client.entries(), client.alive_uavs, client.statuses,
-                            client.orphan_alarms()), flush=True)
+                            client.orphan_alarms(), client.status_ages_s()), flush=True)
         if missing:
             print(f"not seen: {', '.join(sorted(missing))}", flush=True)
             return 1
         return 0
     while True:
         table = format_status(client.entries(), client.alive_uavs, client.statuses,
-                              client.orphan_alarms())
+                              client.orphan_alarms(), client.status_ages_s())
         stamp = time.strftime("%H:%M:%S")
         sys.stdout.write(f"\x1b[H\x1b[2J{client.fleet} @ {stamp} (Ctrl-C to quit)\n{table}\n")
         sys.stdout.flush()
@@ -890,6 +966,8 @@ async def _run_async(args: argparse.Namespace, settings: GcsSettings) -> int:
     targets: Literal["all"] | list[str] = (
         "all" if args.targets == "all" else [t for t in args.targets.split(",") if t]
     )
+    if args.verb == "web":
+        return await _run_web(args, settings)
     # Only a running `status` supervises: one-shot commands hold no GCS token, so they
     # neither arm nor trip the drones' GCS-loss failsafe.
     supervising = args.verb == "status" and not args.once
@@ -910,6 +988,23 @@ async def _run_async(args: argparse.Namespace, settings: GcsSettings) -> int:
         )
         print(format_results(args.verb, results), flush=True)
         return 0 if results and all(result.accepted for result in results) else 1
+
+
+async def _run_web(args: argparse.Namespace, settings: GcsSettings) -> int:
+    try:
+        from peers import web
+    except ImportError as exc:  # aiohttp is in the gcs extra only
+        raise ValueError(f"mapof-gcs web needs the gcs extra (pip install "
+                         f"'mapof-service[gcs]'): {exc}") from exc
+    ssl_context = web.load_tls(args.tls_cert, args.tls_key)
+    async with _make_client(settings, needs_signer=True, supervising=True) as client:
+        web_map = web.WebMap(
+            client, origin=settings.origin, host=args.host, port=args.port,
+            allow_remote=args.allow_remote, ssl_context=ssl_context,
+            allowed_hosts=tuple(args.allow_host), tile_url_template=settings.tile_url_template,
+        )
+        await web.serve(web_map)
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:

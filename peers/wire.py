@@ -280,3 +280,25 @@ class UavStatus(_WireModel):
         default_factory=dict, max_length=MAX_STATUS_COUNTERS,
         description="Bus counters: received, accepted and each refusal (see wire-protocol.md).",
     )
+    origin_lat_deg: Latitude | None = Field(
+        default=None, description="The sender's mission origin (its local frame), latitude, deg."
+    )
+    origin_lon_deg: Longitude | None = Field(
+        default=None, description="The sender's mission origin, longitude, degrees."
+    )
+    origin_alt_amsl_m: FiniteFloat | None = Field(
+        default=None, description="The sender's mission origin, altitude AMSL, m."
+    )
+    r_m_m: FiniteFloat | None = Field(
+        default=None, ge=0.0, description="The law's security radius r_m, m (display)."
+    )
+    r_d_m: FiniteFloat | None = Field(
+        default=None, ge=0.0, description="The law's acting radius r_d, m (display)."
+    )
+    goal: LocalPoint | None = Field(
+        default=None, description="The goal being flown to, in the sender's local frame."
+    )
+    peer_ages_s: dict[Identifier, Annotated[float, Field(ge=0.0, allow_inf_nan=False)]] = Field(
+        default_factory=dict, max_length=64,
+        description="Age of each peer's last state as this drone sees it, s.",
+    )

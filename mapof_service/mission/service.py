@@ -102,6 +102,7 @@ class StatePublisher(Protocol):
         waypoint_index: int | None = None,
         waypoint_count: int | None = None,
         goal_distance_m: float | None = None,
+        display: dict[str, Any] | None = None,
     ) -> bool:
         """Publish the display-only status (rate limited by the bus)."""
         ...
@@ -695,10 +696,21 @@ class MissionService:
                 waypoint_index=waypoint_index,
                 waypoint_count=waypoint_count,
                 goal_distance_m=distance,
+                display=self._status_display(goal),
             )
         except Exception as exc:  # display only: never let it disturb the loop
             self.executor.count("status_error")
             log_event(_log, "status_failed", logging.WARNING, error=str(exc))
+
+    def _status_display(self, goal: Vec2 | None) -> dict[str, Any]:
+        """The status fields a map needs: origin (to check frames), r_m / r_d, the goal."""
+        origin = self.config.origin
+        return {
+            "origin_lat_deg": origin.lat_deg, "origin_lon_deg": origin.lon_deg,
+            "origin_alt_amsl_m": origin.alt_amsl_m,
+            "r_m_m": self.config.mapof.r_m, "r_d_m": self.config.mapof.r_d,
+            "goal": None if goal is None else {"x_m": goal.x, "y_m": goal.y},
+        }
 
     def _periodic(self, now_s: float) -> None:
         if self._hooks is not None:
