@@ -15,6 +15,7 @@ import sys
 EXTRAS: dict[str, tuple[str, str]] = {
     "sim": ("pymavlink", "the MAVLink vehicle simulator"),
     "plot": ("matplotlib", "plots"),
+    "gcs": ("aiohttp", "the web map"),
 }
 
 
