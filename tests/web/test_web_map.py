@@ -263,8 +263,11 @@ async def test_chromium_map_draws_the_fleet_and_commands_it(tmp_path: Path) -> N
                 await _check_positions(page, fleet)
                 await page.click("g.drone[data-uav-id=uav1]")
                 await asyncio.sleep(0.3)
-                SCREENSHOT.parent.mkdir(parents=True, exist_ok=True)
-                await page.screenshot(path=str(SCREENSHOT))
+                # docs/img/web-map.png is this shot: MAPOF_WRITE_SCREENSHOT=1 rewrites it.
+                shot = (SCREENSHOT if os.environ.get("MAPOF_WRITE_SCREENSHOT") == "1"
+                        else tmp_path / "web-map.png")
+                await page.screenshot(path=str(shot))
+                assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
                 await browser.close()
         finally:
             await web_map.close()
