@@ -8,9 +8,15 @@ its service is SIGKILLed while avoiding and started again. Measured per run, fro
 - ``adopted_s``: until the GCS sees the drone in ``holding`` (the hold command done);
 - the service's own phases from its timestamped log (``--log-time``, ms resolution): process
   start to first log line (interpreter + imports), FCU connected, ready, autopilot configured,
-  transition to ``holding``.
+  transition to ``holding``;
+- ``kill_speed_m_s`` and ``travel_after_kill_m``: the ground speed of the last tick the killed
+  service recorded, and the horizontal distance from there to the first tick of the adopted leg
+  (with ``--dead-s`` long enough for the copter to stop on its own first, this is how far it
+  went after the kill: velocity mode until ``GUID_TIMEOUT`` plus braking, position mode to its
+  last target).
 
-Usage: ``python benchmarks/bench_adoption.py [--runs 3] [--autopilot PATH --instance 6]``.
+Usage: ``python benchmarks/bench_adoption.py [--runs 3] [--output-mode velocity|position|goto]
+[--dead-s 1] [--autopilot PATH --instance 4]``.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import math
 import re
 import statistics
 import sys
@@ -33,6 +40,8 @@ sys.path.insert(0, str(REPO))
 from mapof_service.demo.fleet import DemoFleet, FleetOptions  # noqa: E402
 from mapof_service.demo.scenario import FleetScenario, default_scenario  # noqa: E402
 from mapof_service.demo.sitl import SitlOptions  # noqa: E402
+from mapof_service.demo.summary import flight_log_files  # noqa: E402
+from mapof_service.mission.recorder import read_records  # noqa: E402
 from peers.wire import CommandVerb, MissionState  # noqa: E402
 
 S = MissionState
@@ -72,7 +81,8 @@ def phases(log_path: Path, start_number: int, spawned_wall_s: float) -> dict[str
 async def run_once(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
     autopilot = (SitlOptions(binary=args.autopilot, instance_base=args.instance)
                  if args.autopilot else None)
-    options = FleetOptions(autopilot=autopilot, log_time=True, log_level="INFO")
+    options = FleetOptions(autopilot=autopilot, log_time=True, log_level="INFO",
+                           output_mode=args.output_mode)
     scenario = one_drone(default_scenario())
     async with DemoFleet(scenario, folder / "run", folder / "logs", options) as fleet:
         await fleet.wait_states(S.READY, options.ready_timeout_s)
@@ -91,9 +101,28 @@ async def run_once(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
         result = {"adopted_s": round(adopted_s, 3), "liveliness_token_s": round(token_s, 3),
                   **{k: round(v, 3) for k, v in phases(handle.log_path, handle.starts,
                                                        spawned_wall_s).items()}}
+        await asyncio.sleep(1.0)  # a few adopted ticks in the recorder
         await fleet.command(CommandVerb.LAND)
-        await fleet.wait_states(S.LANDED, 60.0)
-        return result
+        await fleet.wait_states(S.LANDED, 90.0)
+    result.update(travel_after_kill(folder / "logs"))
+    return result
+
+
+def travel_after_kill(log_dir: Path) -> dict[str, float]:
+    """Speed at the last tick before the kill and distance to the first adopted tick."""
+    files = flight_log_files(log_dir, "uav1")
+    if len(files) < 2:
+        return {}
+    before = [r for r in read_records(files[-2]) if r.get("type") == "tick"]
+    after = [r for r in read_records(files[-1]) if r.get("type") == "tick"]
+    if not before or not after:
+        return {}
+    last, first = before[-1], after[0]
+    return {
+        "kill_speed_m_s": round(math.hypot(last["vn_m_s"], last["ve_m_s"]), 3),
+        "travel_after_kill_m": round(
+            math.hypot(first["x_m"] - last["x_m"], first["y_m"] - last["y_m"]), 3),
+    }
 
 
 def main() -> int:
@@ -104,6 +133,8 @@ def main() -> int:
     parser.add_argument("--autopilot", type=Path, help="ArduCopter SITL binary (default: the "
                         "project's MAVLink simulator)")
     parser.add_argument("--instance", type=int, default=6, help="SITL instance number")
+    parser.add_argument("--output-mode", choices=["velocity", "position", "goto"],
+                        default="velocity")
     args = parser.parse_args()
     results = []
     for number in range(args.runs):
@@ -115,6 +146,11 @@ def main() -> int:
     vehicle = f"SITL {args.autopilot}" if args.autopilot else "MAVLink simulator"
     print(f"adoption after a restart ({vehicle}): median {statistics.median(adopted):.2f} s, "
           f"max {max(adopted):.2f} s over {len(adopted)} runs   (target ≤ 2 s)")
+    travel = [r["travel_after_kill_m"] for r in results if "travel_after_kill_m" in r]
+    if travel:
+        speeds = [r["kill_speed_m_s"] for r in results if "kill_speed_m_s" in r]
+        print(f"travel after the kill ({args.output_mode}, at {min(speeds):.2f}-{max(speeds):.2f}"
+              f" m/s, {args.dead_s:g} s dead): {min(travel):.2f}-{max(travel):.2f} m")
     for phase in ("first_log_line", "connected", "configured", "holding"):
         values = [r[phase] for r in results if phase in r]
         if values:
