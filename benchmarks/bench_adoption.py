@@ -79,8 +79,8 @@ def phases(log_path: Path, start_number: int, spawned_wall_s: float) -> dict[str
 
 
 async def run_once(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
-    autopilot = (SitlOptions(binary=args.autopilot, instance_base=args.instance)
-                 if args.autopilot else None)
+    autopilot = (SitlOptions(binary=args.autopilot, instance_base=args.instance,
+                             preload=args.preload) if args.autopilot else None)
     options = FleetOptions(autopilot=autopilot, log_time=True, log_level="INFO",
                            output_mode=args.output_mode)
     scenario = one_drone(default_scenario())
@@ -133,6 +133,8 @@ def main() -> int:
     parser.add_argument("--autopilot", type=Path, help="ArduCopter SITL binary (default: the "
                         "project's MAVLink simulator)")
     parser.add_argument("--instance", type=int, default=6, help="SITL instance number")
+    parser.add_argument("--preload", type=Path, help="LD_PRELOAD for SITL (a loopback-only "
+                        "bind shim: its RC-input socket binds 0.0.0.0 otherwise)")
     parser.add_argument("--output-mode", choices=["velocity", "position", "goto"],
                         default="velocity")
     args = parser.parse_args()
