@@ -295,6 +295,7 @@ class MapofPlusLaw:
         self._route_xy = np.zeros((0, 2))
         self._near = (np.zeros(0), np.zeros(0), np.zeros(0))
         self._segment = 0
+        self._on_route = False
         self._sides: dict[str, int] = {}
         self._peer_sides: dict[str, int] = {}
         self.set_static_obstacles(())
@@ -396,7 +397,9 @@ class MapofPlusLaw:
             aim = Vec2(px + away[0] * plus.lookahead_m, py + away[1] * plus.lookahead_m)
         else:
             hovering = [p for p in predicted if not p.cooperative]
-            avoided = self._avoid_static(position, target, hovering)
+            # On the route with no hovering peer, the way to the carrot is clear by construction.
+            skip = self._on_route and target != goal and not hovering
+            avoided = None if skip else self._avoid_static(position, target, hovering)
             if avoided is not None:
                 aim, region, cluster = avoided
                 mode = "avoid_static"
@@ -453,6 +456,7 @@ class MapofPlusLaw:
 
     def _carrot(self, position: Vec2, goal: Vec2) -> tuple[Vec2, bool]:
         route = self.route
+        self._on_route = False
         if route is None or route.goal != goal or len(route.points) < 2:
             return goal, False
         points = route.points
@@ -491,6 +495,10 @@ class MapofPlusLaw:
                 break
         # String pulling: aim at the furthest route point ahead in plain sight (the segment to it
         # clear of every circle inflated by half the route margin), if beyond the carrot.
+        # On the route (within half its margin) the carrot is in sight by construction.
+        self._on_route = distance <= 0.5 * self.plus.route_margin_m
+        if self._on_route:
+            return carrot, False
         first = self._segment + 1
         ahead = self._route_xy[first : first + _VISIBLE_AHEAD]
         visible = self._furthest_visible(position, ahead)

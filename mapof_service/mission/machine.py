@@ -32,6 +32,7 @@ from typing import ClassVar, Final
 
 from mapof_service.core.frames import LocalFrame, is_valid_fix
 from mapof_service.core.geometry import Obstacle, Vec2
+from mapof_service.core.goals import check_goal
 from mapof_service.core.law import REGION_ATTRACT, LawResult, MapofParams, mapof_law
 from mapof_service.core.law_plus import PlusCommand
 from mapof_service.mission.monitors import Progress, geofence_breach
@@ -104,6 +105,8 @@ class MachineConfig:
     shutdown_action: str
     action_timeout_s: float = 15.0
     """Upper bound on any single vehicle action, s."""
+    vehicle_radius_m: float = 0.0
+    """Our own radius, added to the obstacles' when a goal is checked, m."""
     mode_confirm_grace_s: float = 3.0
     """After an action, the mode from before it may still show this long (1 Hz heartbeats), s."""
     orphan_hold_after_s: float = 10.0
@@ -893,11 +896,27 @@ def _set_goal(m: MachineState, command: MissionCommand, now_s: float) -> Machine
     return _reset_progress(replace(m, goal=goal, altitude_m=altitude), now_s)
 
 
+def _goal_problem(m: MachineState, goal: Vec2) -> str | None:
+    """Why ``goal`` cannot be flown to (core.goals.check_goal), or None."""
+    cfg = m.config
+    own = cfg.vehicle_radius_m
+    verdict = check_goal(
+        goal,
+        [(o.x_m, o.y_m, o.radius_m + own) for o in m.static_obstacles],
+        cfg.mapof.r_m,
+        cfg.geofence_max_distance_m,
+    )
+    return None if verdict.valid else f"unreachable_goal: {verdict.reason}"
+
+
 def _on_set_goal(m: MachineState, e: Event, now_s: float) -> Outcome:
     assert isinstance(e, Command)
-    m = _set_goal(m, e.command, now_s)
-    assert m.goal is not None
-    return m, (Ack(True, f"goal set to ({m.goal.x:.1f}, {m.goal.y:.1f}) m"),)
+    new = _set_goal(m, e.command, now_s)
+    assert new.goal is not None
+    problem = _goal_problem(new, new.goal)
+    if problem is not None:
+        return _refuse(m, problem)
+    return new, (Ack(True, f"goal set to ({new.goal.x:.1f}, {new.goal.y:.1f}) m"),)
 
 
 def _on_set_obstacles(m: MachineState, e: Event, now_s: float) -> Outcome:
@@ -948,11 +967,15 @@ def _start(m: MachineState, e: Command, now_s: float) -> Outcome:
         return _refuse(m, "no_position: no valid GPS fix")
     if telemetry.arm_blocker is not None:  # refused now, not "accepted" then failing to arm
         return _refuse(m, f"cannot_arm: {telemetry.arm_blocker}")
+    before = m
     if command.goal_lat_deg is not None:
         m = _set_goal(m, command, now_s)
     if m.goal is None:
         return _refuse(m, "no_goal: neither the config nor the command gives a goal")
     goal = m.goal
+    problem = _goal_problem(m, goal)
+    if problem is not None:
+        return _refuse(before, problem)
     m = replace(m, takeoff_started_s=now_s, battery_rtl_done=False, gcs_action_done=False)
     m, effects = _begin(
         m,

@@ -178,6 +178,7 @@ def machine_config(config: ServiceConfig, frame: LocalFrame) -> MachineConfig:
         mode_confirm_grace_s=MODE_CONFIRM_GRACE_S,
         orphan_hold_after_s=config.orphan_hold_after_s,
         orphan_hold_distance_m=config.orphan_hold_distance_m,
+        vehicle_radius_m=control.vehicle_radius_m,
     )
 
 

@@ -117,10 +117,18 @@ async def test_low_battery_returns_to_launch(fleet: Fleet) -> None:
 
 
 async def test_geofence_breach_runs_configured_action(fleet: Fleet) -> None:
-    """Crossing the fence radius runs geofence_action (land here)."""
-    drone = await _flying(fleet, goal=(12.0, 0.0),
-                          failsafe={"geofence_max_distance_m": 2.0, "geofence_action": "land"})
-    await wait_state(drone, S.LANDING, 5)
+    """Flying outside the fence radius runs geofence_action (land here).
+
+    A goal beyond the fence is refused at start (core.goals), so the drone takes off outside
+    the fence towards a goal inside it.
+    """
+    drone = await fleet.launch(fleet.config(
+        "uav1", start=(2.5, 0.0), goal=(0.0, 0.0),
+        failsafe={"geofence_max_distance_m": 2.0, "geofence_action": "land"},
+    ))
+    await wait_state(drone, S.READY)
+    assert (await fleet.send(V.START, "uav1")).accepted
+    await wait_state(drone, S.LANDING, 8)
     assert "geofence" in drone.service.reason
     await wait_state(drone, S.LANDED, 5)
     assert 2.0 < math.hypot(*drone.position()) < 3.5

@@ -159,3 +159,22 @@ async def test_set_obstacles_replaces_static_obstacles(fleet: Fleet) -> None:
         await asyncio.sleep(0.02)
     assert drone.state == S.ARRIVED
     assert closest > 2.0, closest  # r_m (2) + obstacle radius (0.5) + own radius, minus slack
+
+
+async def test_goal_inside_a_security_circle_or_outside_the_fence_is_refused(
+    fleet: Fleet,
+) -> None:
+    """start and set_goal refuse a goal the law cannot settle on (core.goals), naming why."""
+    drone = await fleet.launch(fleet.config(
+        "uav1", goal=None, obstacles=[{"x_m": 5.0, "y_m": 0.0, "radius_m": 0.0}],
+        failsafe={"geofence_max_distance_m": 50.0},
+    ))
+    await wait_state(drone, S.READY)
+    inside = await fleet.send(V.START, "uav1", goal=geo_goal(5.5, 0.5))
+    assert not inside.accepted and inside.reason.startswith("unreachable_goal:"), inside
+    assert "obstacle 0" in inside.reason and drone.service.goal is None
+    far = await fleet.send(V.SET_GOAL, "uav1", goal=geo_goal(80.0, 0.0))
+    assert not far.accepted and "geofence" in far.reason, far
+    ok = await fleet.send(V.SET_GOAL, "uav1", goal=geo_goal(10.0, 0.0))
+    assert ok.accepted, ok
+    assert "arm" not in drone.vehicle.actions
