@@ -38,6 +38,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-plot", action="store_true", help="do not write the PNG")
     parser.add_argument(
+        "--web", action="store_true",
+        help="serve the live fleet map during the flight (prints its URL; the gcs extra)",
+    )
+    parser.add_argument("--web-port", type=int, default=0,
+                        help="with --web: port on 127.0.0.1 (default: a free one)")
+    parser.add_argument("--web-linger", type=float, default=0.0, metavar="S",
+                        help="with --web: keep the map up S seconds after the flight")
+    parser.add_argument(
         "--output-mode",
         choices=("velocity", "position", "goto"),
         default="velocity",
@@ -91,6 +99,8 @@ def run(args: argparse.Namespace) -> int:
 
     if not require_extra("sim", "demo") or (not args.no_plot and not require_extra("plot", "demo")):
         return 2
+    if args.web and not require_extra("gcs", "demo --web"):
+        return 2
     from mapof_service.core.law import PaperConditionWarning
     from mapof_service.demo.fleet import FleetOptions
     from mapof_service.demo.runner import format_outcome, run_demo
@@ -135,7 +145,8 @@ def run(args: argparse.Namespace) -> int:
             preload=preload,
         )
     options = FleetOptions(
-        ready_after_s=args.ready_after, output_mode=args.output_mode, autopilot=autopilot
+        ready_after_s=args.ready_after, output_mode=args.output_mode, autopilot=autopilot,
+        web_port=args.web_port if args.web else None, web_linger_s=args.web_linger,
     )
     outcome = asyncio.run(
         run_demo(scenario, args.out, options=options, plot=not args.no_plot, handle_signals=True)

@@ -93,6 +93,11 @@ class FleetOptions:
     """Fly real ArduCopter SITL instances instead of the built-in simulator."""
     log_time: bool = False
     """Timestamp the services' log lines (``run --log-time``; benchmarks read phase times)."""
+    web_port: int | None = None
+    """Serve the live web map on 127.0.0.1:<port> during the flight (0: a free port; ``None``:
+    no map). Needs the ``gcs`` extra (aiohttp)."""
+    web_linger_s: float = 0.0
+    """Keep the map served this long after the flight, s."""
 
     @property
     def ready_timeout_s(self) -> float:

@@ -188,7 +188,27 @@ async def run_demo(
 
     async def flight() -> bool:
         async with DemoFleet(scenario, run_dir, log_dir, options) as fleet:
-            return await fly_fleet(fleet, display, ready_timeout_s=options.ready_timeout_s)
+            if options.web_port is None:
+                return await fly_fleet(fleet, display, ready_timeout_s=options.ready_timeout_s)
+            from peers.gcs import GcsOrigin
+            from peers.web import WebMap
+
+            origin = scenario.origin
+            web_map = WebMap(
+                fleet.gcs, port=options.web_port,
+                origin=GcsOrigin(lat_deg=origin.lat_deg, lon_deg=origin.lon_deg,
+                                 alt_amsl_m=origin.alt_amsl_m),
+            )
+            await web_map.start()
+            display.message(f"fleet map: {web_map.url}")
+            try:
+                landed = await fly_fleet(fleet, display, ready_timeout_s=options.ready_timeout_s)
+                if options.web_linger_s > 0:
+                    display.message(f"map stays up {options.web_linger_s:.0f} s")
+                    await asyncio.sleep(options.web_linger_s)
+                return landed
+            finally:
+                await web_map.close()
 
     task = asyncio.create_task(flight(), name="demo-flight")
     signals = _cancel_on_signals(task) if handle_signals else []

@@ -199,7 +199,6 @@ function render() {
       class: "drone-body", transform: `rotate(${d.heading_deg})` }, g);
     el("text", { x: size + 3, y: -2, class: "label" }, g).textContent =
       `${d.uav_id} ${d.state} ${fmt(d.alt_rel_m, 1)} m ${fmt(d.speed_m_s, 1)} m/s`;
-    g.addEventListener("click", (event) => { event.stopPropagation(); selectDrone(d.uav_id); });
   }
   renderTable(); renderCounters(); renderLog();
 }
@@ -285,9 +284,12 @@ document.addEventListener("DOMContentLoaded", () => {
   });
   $("map").addEventListener("click", (event) => {
     if (!view) return;
+    // The layer is redrawn every frame: find the clicked drone by delegation, not per element.
+    const drone = event.target.closest && event.target.closest("g.drone");
+    const mode = document.querySelector("input[name=mode]:checked").value;
+    if (drone && mode === "select") { selectDrone(drone.dataset.uavId); return; }
     const box = $("map").getBoundingClientRect();
     const [x, y] = fromPx(event.clientX - box.left, event.clientY - box.top);
-    const mode = document.querySelector("input[name=mode]:checked").value;
     if (mode === "goal") {
       const who = targets();
       if (who === "all") { window.alert("select one drone for a goal"); return; }

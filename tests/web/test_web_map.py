@@ -16,7 +16,7 @@ import pytest
 from mapof_service.vehicle.protocol import FlightMode
 from peers.gcs import GcsClient, GcsOrigin
 from peers.web import WebMap
-from peers.wire import MissionState
+from peers.wire import MissionState, UavStatus
 from tests.mission.conftest import FRAME, ORIGIN, Fleet, open_fleet, wait_for, wait_state
 
 if TYPE_CHECKING:
@@ -130,6 +130,31 @@ async def test_a_browser_that_does_not_read_only_loses_frames(offline_map: WebMa
         assert client.sent <= sent_before + 1
         stalled.set()
         await ws.receive(timeout=5)
+
+
+async def test_a_drone_with_another_origin_is_alerted_and_gets_no_goal(
+    offline_map: WebMap,
+) -> None:
+    """A status whose origin is not the map's raises an alert, and goals to it are refused."""
+    from peers.web import LocalGoal, PageCommand
+
+    status = UavStatus(
+        fleet="test", uav_id="uav9", boot_id="b1", seq=0, state=MissionState.READY,
+        origin_lat_deg=ORIGIN["lat_deg"] + 0.001, origin_lon_deg=ORIGIN["lon_deg"],
+        origin_alt_amsl_m=ORIGIN["alt_amsl_m"],
+    )
+    assert offline_map.client.handle_status("mapof/test/uav/uav9/status",
+                                            status.model_dump_json().encode())
+    mismatch = offline_map.origin_mismatch_m(status)
+    assert mismatch is not None and 110 < mismatch < 112  # 0.001° of latitude
+    offline_map._check_statuses()
+    results = await offline_map.run_command(PageCommand(
+        type="command", request_id=7, verb="goal", targets=["uav9"],
+        goal=LocalGoal(x_m=1.0, y_m=1.0, alt_rel_m=3.0)))
+    assert results == []  # never sent
+    texts = [entry["text"] for entry in offline_map._log]
+    assert any("uav9: origin differs from the map's by 111" in t for t in texts), texts
+    assert any("goal → uav9: not sent: uav9's origin differs" in t for t in texts), texts
 
 
 async def _drawn(page: Page) -> dict[str, dict[str, float | str]]:
@@ -261,8 +286,10 @@ async def test_chromium_map_draws_the_fleet_and_commands_it(tmp_path: Path) -> N
                 await _log_line(page, "uav2 accepted [holding]")
                 await asyncio.sleep(2.0)  # braked to rest
                 await _check_positions(page, fleet)
-                await page.click("g.drone[data-uav-id=uav1]")
-                await asyncio.sleep(0.3)
+                x1, y1 = fleet.drones["uav1"].position()
+                await _click_at(page, x1, y1)  # select uav1 by clicking it
+                await page.wait_for_selector("#table tr.selected")
+                assert (await page.inner_text("#table tr.selected")).startswith("uav1")
                 # docs/img/web-map.png is this shot: MAPOF_WRITE_SCREENSHOT=1 rewrites it.
                 shot = (SCREENSHOT if os.environ.get("MAPOF_WRITE_SCREENSHOT") == "1"
                         else tmp_path / "web-map.png")
