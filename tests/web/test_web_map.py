@@ -107,6 +107,43 @@ async def test_off_loopback_needs_the_flag_and_tls(offline_map: WebMap) -> None:
         WebMap(offline_map.client, origin=None, host="0.0.0.0", allow_remote=True)
 
 
+async def test_tls_from_make_certs_serves_https_and_the_token_is_still_required(
+    offline_map: WebMap, tmp_path: Path
+) -> None:
+    """With make-certs' gcs.pem/gcs.key the map is HTTPS (CA-verified); no token is still 403."""
+    import ssl
+
+    from peers.certs import generate
+    from peers.web import load_tls
+
+    generate(tmp_path / "fleet", fleet="test", gcs_id="gcs", drone_ids=["uav1"])
+    context = load_tls(tmp_path / "fleet" / "gcs.pem", tmp_path / "fleet" / "gcs.key")
+    assert context is not None
+    tls_map = WebMap(offline_map.client, origin=GcsOrigin(**ORIGIN), port=0,
+                     ssl_context=context)
+    await tls_map.start()
+    try:
+        assert tls_map.url.startswith("https://127.0.0.1:")
+        trust = ssl.create_default_context(cafile=str(tmp_path / "fleet" / "ca.pem"))
+        base = f"https://127.0.0.1:{tls_map.port}"
+        connector = aiohttp.TCPConnector(ssl=trust)
+        async with aiohttp.ClientSession(connector=connector) as https:
+            async with https.get(tls_map.url) as page:
+                assert page.status == 200
+                assert "Secure" in page.headers["Set-Cookie"]
+            async with https.ws_connect(f"{base}/ws?token={tls_map.token}",
+                                        headers={"Origin": base}) as ws:
+                assert json.loads((await ws.receive(timeout=5)).data)["type"] == "hello"
+        async with aiohttp.ClientSession(
+            connector=aiohttp.TCPConnector(ssl=trust)
+        ) as fresh, fresh.get(f"{base}/") as no_token:
+            assert no_token.status == 403
+        with pytest.raises(ValueError, match="go together"):
+            load_tls(tmp_path / "fleet" / "gcs.pem", None)
+    finally:
+        await tls_map.close()
+
+
 async def test_a_browser_that_does_not_read_only_loses_frames(offline_map: WebMap) -> None:
     """Frames to a browser that does not take them are coalesced and counted, never queued."""
     base = f"http://127.0.0.1:{offline_map.port}"
