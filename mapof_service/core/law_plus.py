@@ -23,8 +23,9 @@ ablation (docs/mapof-law.md, "mapof_plus"):
 ``reciprocal``
     Both drones apply the same rule: pass on the right (each turns its relative velocity to the
     right edge of the other's collision cone, and takes half the change); a drone whose direction
-    to the other is undefined breaks the tie by id. Without it each drone picks the nearer side
-    and takes all the change.
+    to the other is undefined breaks the tie by id. A peer that does not cooperate is passed on
+    the nearer side with all of the change (a hovering one is a disc of the static layer).
+    Without the switch each drone picks the nearer side and takes all the change.
 ``safety_filter``
     The last line: the commanded velocity is the one nearest the nominal velocity that satisfies,
     for every peer and static obstacle near enough to matter, a half-plane constraint
@@ -396,7 +397,9 @@ class MapofPlusLaw:
             away = _unit(px - ox, py - oy, goal[1] - oy, ox - goal[0])
             aim = Vec2(px + away[0] * plus.lookahead_m, py + away[1] * plus.lookahead_m)
         else:
-            hovering = [p for p in predicted if not p.cooperative]
+            hovering = [
+                p for p in predicted if not p.cooperative and p.speed_m_s <= plus.hover_speed_m_s
+            ]
             # On the route with no hovering peer, the way to the carrot is clear by construction.
             skip = self._on_route and target != goal and not hovering
             avoided = None if skip else self._avoid_static(position, target, hovering)
@@ -659,8 +662,10 @@ class MapofPlusLaw:
         for _ in range(2):
             worst: tuple[float, float, float, str] | None = None
             for peer in peers:
-                if peer.uav_id == skip or not peer.cooperative:
-                    continue
+                if peer.uav_id == skip or (
+                    not peer.cooperative and peer.speed_m_s <= plus.hover_speed_m_s
+                ):
+                    continue  # a hovering peer is a disc of the static layer
                 rx, ry = peer.x - px, peer.y - py
                 distance = math.hypot(rx, ry)
                 reach = peer.separation_m + plus.peer_conflict_margin_m
