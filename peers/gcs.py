@@ -997,6 +997,7 @@ async def _run_web(args: argparse.Namespace, settings: GcsSettings) -> int:
         raise ValueError(f"mapof-gcs web needs the gcs extra (pip install "
                          f"'mapof-service[gcs]'): {exc}") from exc
     ssl_context = web.load_tls(args.tls_cert, args.tls_key)
+    web.check_bind(args.host, allow_remote=args.allow_remote, tls=ssl_context is not None)
     async with _make_client(settings, needs_signer=True, supervising=True) as client:
         web_map = web.WebMap(
             client, origin=settings.origin, host=args.host, port=args.port,

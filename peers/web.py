@@ -127,6 +127,20 @@ def is_loopback_host(host: str) -> bool:
         return False
 
 
+def check_bind(host: str, *, allow_remote: bool, tls: bool) -> None:
+    """Refuse a non-loopback ``host`` unless ``allow_remote`` and TLS (ValueError naming it)."""
+    if is_loopback_host(host):
+        return
+    if not allow_remote:
+        raise ValueError(
+            f"web host {host!r} is not loopback: pass --allow-remote (with --tls-cert "
+            "and --tls-key) to serve the map off this machine"
+        )
+    if not tls:
+        raise ValueError(f"web host {host!r} is not loopback: TLS is required "
+                         "(--tls-cert/--tls-key, e.g. make-certs' gcs.pem/gcs.key)")
+
+
 class WebMap:
     """The web view's server: state bridge, command relay and the checks on every request."""
 
@@ -143,15 +157,7 @@ class WebMap:
         tile_url_template: str | None = None,
         token: str | None = None,
     ) -> None:
-        if not is_loopback_host(host):
-            if not allow_remote:
-                raise ValueError(
-                    f"web host {host!r} is not loopback: pass --allow-remote (with --tls-cert "
-                    "and --tls-key) to serve the map off this machine"
-                )
-            if ssl_context is None:
-                raise ValueError(f"web host {host!r} is not loopback: TLS is required "
-                                 "(--tls-cert/--tls-key, e.g. make-certs' gcs.pem/gcs.key)")
+        check_bind(host, allow_remote=allow_remote, tls=ssl_context is not None)
         self.client = client
         self.host = host
         self.port = port

@@ -333,5 +333,10 @@ async def test_chromium_map_draws_the_fleet_and_commands_it(tmp_path: Path) -> N
                 await page.screenshot(path=str(shot))
                 assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
                 await browser.close()
+            # The browser is gone: the server holds the GCS token, the drones notice nothing.
+            await asyncio.sleep(1.5)  # > gcs_lost_grace_s (0.5 s)
+            for drone in drones:
+                assert drone.state is MissionState.HOLDING, drone.service.reason
+                assert drone.vehicle.mode is FlightMode.BRAKE
         finally:
             await web_map.close()
