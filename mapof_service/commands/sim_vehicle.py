@@ -31,6 +31,12 @@ _LOG = logging.getLogger(__name__)
 CONTROL_HELP = """\
 commands (prefix with 'K:' to address instance K only, e.g. '1:mode LAND'):
   silence SECONDS           send nothing and ignore input for SECONDS
+  downlink SECONDS          vehicle->companion only: send nothing (input still arrives)
+  uplink SECONDS            companion->vehicle only: ignore input (telemetry still flows)
+  loss SECONDS DOWN UP      drop messages at random (probabilities, e.g. 0.3 0.3; seeded)
+  latency SECONDS DELAY     delay every message both ways by DELAY s (e.g. 0.5)
+  reboot DOWN ground|air    FCU reboot: link dead DOWN s, back disarmed on the ground / airborne
+  gps-loss SECONDS          no GPS fix: the EKF failsafe follows (FS_EKF_ACTION, LAND default)
   ack-delay SECONDS         delay every COMMAND_ACK
   drop-acks on|off          drop every COMMAND_ACK (commands still execute)
   refuse MODES|all|none     refuse mode changes into MODES (comma-separated names)
@@ -39,6 +45,17 @@ commands (prefix with 'K:' to address instance K only, e.g. '1:mode LAND'):
   status                    print one status line per instance
   help                      this text
   quit                      stop all simulators and exit"""
+
+
+#: Control-line faults and how many arguments each takes.
+CONTROL_FAULT_ARITY = {
+    "downlink": 1,
+    "uplink": 1,
+    "gps-loss": 1,
+    "loss": 3,
+    "latency": 2,
+    "reboot": 2,
+}
 
 
 def _floats(text: str, count: int, option: str) -> list[float]:
@@ -159,6 +176,54 @@ def configure(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="AT:SECONDS",
         help="silence the link at AT s for SECONDS",
+    )
+    faults.add_argument(
+        "--downlink-silence",
+        type=_fault_parser("downlink-silence", 1),
+        action="append",
+        default=[],
+        metavar="AT:SECONDS",
+        help="vehicle->companion silent at AT s for SECONDS (uplink still arrives)",
+    )
+    faults.add_argument(
+        "--uplink-silence",
+        type=_fault_parser("uplink-silence", 1),
+        action="append",
+        default=[],
+        metavar="AT:SECONDS",
+        help="companion->vehicle dropped at AT s for SECONDS (telemetry still flows)",
+    )
+    faults.add_argument(
+        "--loss",
+        type=_fault_parser("loss", 3),
+        action="append",
+        default=[],
+        metavar="AT:SECONDS:DOWN:UP",
+        help="random loss at AT s for SECONDS, probabilities per direction (seeded by --seed)",
+    )
+    faults.add_argument(
+        "--latency",
+        type=_fault_parser("latency", 2),
+        action="append",
+        default=[],
+        metavar="AT:SECONDS:DELAY",
+        help="latency spike at AT s for SECONDS: every message DELAY s late, both ways",
+    )
+    faults.add_argument(
+        "--reboot",
+        type=_fault_parser("reboot", 2),
+        action="append",
+        default=[],
+        metavar="AT:DOWN:ground|air",
+        help="FCU reboot at AT s: link dead DOWN s, back disarmed on the ground or airborne",
+    )
+    faults.add_argument(
+        "--gps-loss",
+        type=_fault_parser("gps-loss", 1),
+        action="append",
+        default=[],
+        metavar="AT:SECONDS",
+        help="GPS lost at AT s for SECONDS (EKF failsafe: LAND by default, FS_EKF_ACTION)",
     )
     faults.add_argument(
         "--force-mode",
@@ -290,6 +355,9 @@ def apply_control(simulators: Sequence[CopterSimulator], line: str, out: TextIO)
         elif verb == "silence" and len(params) == 1:
             for simulator in targets:
                 simulator.silence_link(float(params[0]))
+        elif verb in CONTROL_FAULT_ARITY and len(params) == CONTROL_FAULT_ARITY[verb]:
+            for simulator in targets:
+                _apply_fault_kind(simulator, verb, params)
         elif verb == "ack-delay" and len(params) == 1:
             for simulator in targets:
                 simulator.set_ack_delay(float(params[0]))
@@ -314,10 +382,60 @@ def apply_control(simulators: Sequence[CopterSimulator], line: str, out: TextIO)
     return True
 
 
+def _reboot_airborne(text: str) -> bool:
+    lowered = text.strip().lower()
+    if lowered not in ("ground", "air"):
+        raise ValueError(f"reboot: expected 'ground' or 'air', got {text!r}")
+    return lowered == "air"
+
+
+def _apply_fault_kind(simulator: CopterSimulator, kind: str, args: Sequence[str]) -> None:
+    """Inject one one-way/loss/latency/reboot/GPS fault (control-line or scheduled spelling)."""
+    if kind in ("downlink", "downlink-silence"):
+        simulator.silence_downlink(float(args[0]))
+    elif kind in ("uplink", "uplink-silence"):
+        simulator.silence_uplink(float(args[0]))
+    elif kind == "loss":
+        simulator.set_loss(
+            float(args[0]),
+            downlink=float(args[1]),
+            uplink=float(args[2]),
+            seed=simulator.config.seed,
+        )
+    elif kind == "latency":
+        simulator.latency_spike(float(args[0]), float(args[1]))
+    elif kind == "reboot":
+        simulator.reboot(float(args[0]), airborne=_reboot_airborne(args[1]))
+    elif kind == "gps-loss":
+        simulator.gps_loss(float(args[0]))
+    else:
+        raise ValueError(f"unknown fault {kind!r}")
+
+
+def _check_fault(fault: ScheduledFault) -> None:
+    """Raise ValueError naming the bad argument of a scheduled one-way/loss/reboot fault."""
+    if fault.kind not in ONE_WAY_FAULTS:
+        return
+    numeric = fault.args[:1] if fault.kind == "reboot" else fault.args
+    for text in numeric:
+        value = float(text)
+        if not (value >= 0.0 and value != float("inf")):
+            raise ValueError(f"{text!r} must be a finite number >= 0")
+    if fault.kind == "loss" and not all(0.0 <= float(p) <= 1.0 for p in fault.args[1:]):
+        raise ValueError("loss probabilities must be in [0, 1]")
+    if fault.kind == "reboot":
+        _reboot_airborne(fault.args[1])
+
+
+ONE_WAY_FAULTS = ("downlink-silence", "uplink-silence", "loss", "latency", "reboot", "gps-loss")
+
+
 def _apply_fault(simulators: Sequence[CopterSimulator], fault: ScheduledFault) -> None:
     _LOG.warning("injecting %s %s at %.1f s", fault.kind, ":".join(fault.args), fault.at_s)
     for simulator in simulators:
-        if fault.kind == "silence":
+        if fault.kind in ONE_WAY_FAULTS:
+            _apply_fault_kind(simulator, fault.kind, fault.args)
+        elif fault.kind == "silence":
             simulator.silence_link(float(fault.args[0]))
         elif fault.kind == "force-mode":
             simulator.force_mode(fault.args[0])
@@ -342,7 +460,24 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as error:  # pydantic's ValidationError is a ValueError
         print(f"sim-vehicle: {error}", file=sys.stderr)
         return 2
-    faults = sorted(args.silence + args.force_mode + args.gps_glitch, key=lambda f: f.at_s)
+    faults = sorted(
+        args.silence
+        + args.force_mode
+        + args.gps_glitch
+        + args.downlink_silence
+        + args.uplink_silence
+        + args.loss
+        + args.latency
+        + args.reboot
+        + args.gps_loss,
+        key=lambda f: f.at_s,
+    )
+    try:
+        for fault in faults:  # bad values exit 2 now, not when the fault is due
+            _check_fault(fault)
+    except ValueError as error:
+        print(f"sim-vehicle: --{fault.kind} {':'.join(fault.args)}: {error}", file=sys.stderr)
+        return 2
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:

@@ -42,7 +42,6 @@ from mapof_service.mission.machine import (
     ZeroSetpoint,
 )
 from mapof_service.mission.recorder import FlightRecorder
-from mapof_service.mission.shaping import zero_velocity
 from mapof_service.mission.watchdog import StallWatchdog
 from mapof_service.vehicle.protocol import GotoSetpoint, Setpoint, Vehicle, VehicleError
 from peers.wire import MissionState
@@ -54,7 +53,6 @@ S = MissionState
 #: Bound on one setpoint send (a goto's ack, an offboard (re)start), s.
 SETPOINT_SEND_TIMEOUT_S = 5.0
 #: Bound on the zero setpoint sent when the link is lost, s.
-ZERO_SETPOINT_TIMEOUT_S = 2.0
 
 
 class SetpointSender:
@@ -113,12 +111,17 @@ class SetpointSender:
     async def _drain(self) -> None:
         while (item := self._next) is not None:
             self._next = None
-            if self._clock() >= item.expires_s:
+            now_s = self._clock()
+            if now_s >= item.expires_s:
                 self._count("setpoint_expired_unsent")
                 continue
             try:
                 async with asyncio.timeout(SETPOINT_SEND_TIMEOUT_S):
-                    await self._vehicle.send_setpoint(item.setpoint)
+                    # The same expiry binds the vehicle: its deadman stops the copter unless a
+                    # newer setpoint arrives before ``expires_s`` (issue 9).
+                    await self._vehicle.send_setpoint(
+                        item.setpoint, valid_for_s=item.expires_s - now_s
+                    )
                 self.sent += 1
             except (VehicleError, TimeoutError) as exc:
                 self._count("setpoint_error")
@@ -312,19 +315,12 @@ class EffectExecutor:
             await vehicle.rtl()
 
     def _zero_setpoint(self, effect: ZeroSetpoint) -> None:
-        # MAVSDK re-sends the last setpoint; replace it with a stop (fails harmlessly if unlinked).
+        # MAVSDK re-sends the last setpoint: end it through the vehicle's deadman (zero at once,
+        # BRAKE later, on its own thread). Unlike send_setpoint(zero) it has no liveness gate,
+        # which failed with LINK_DOWN under the very rule that declared the loss (issue 9).
+        del effect
         self.setpoints.cancel()
-        if self._tg is None:
-            return
-
-        async def zero() -> None:
-            try:
-                async with asyncio.timeout(ZERO_SETPOINT_TIMEOUT_S):
-                    await self.vehicle.send_setpoint(zero_velocity(effect.heading_deg))
-            except (VehicleError, TimeoutError) as exc:
-                log_event(_log, "zero_setpoint_failed", logging.WARNING, error=str(exc))
-
-        self._tg.create_task(zero(), name="zero-setpoint")
+        self.vehicle.expire_setpoint()
 
     async def _final_action(self, effect: FinalAction) -> None:
         call = self.vehicle.hold if effect.kind is ActionKind.HOLD else self.vehicle.land

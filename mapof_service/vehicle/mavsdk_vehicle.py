@@ -51,6 +51,11 @@ from mapof_service.vehicle.autopilot_params import (
     ParamName,
     pick_listed,
 )
+from mapof_service.vehicle.deadman import (
+    DEFAULT_SETPOINT_VALID_FOR_S,
+    SetpointDeadman,
+    check_valid_for_s,
+)
 from mapof_service.vehicle.ekf_status import (
     MAVLINK_MSG_ID_EKF_STATUS_REPORT,
     EkfStatusParseError,
@@ -102,6 +107,8 @@ _STATUS_TEXT_LEVELS = {
 _REFUSAL_RESULTS = frozenset({"COMMAND_DENIED", "FAILED", "DENIED", "TEMPORARILY_REJECTED"})
 #: How long a refused command waits for the autopilot's STATUSTEXT explaining it.
 _REASON_WAIT_S = 0.3
+#: How long the deadman waits for a HEARTBEAT (1 Hz on ArduPilot) before it stops the stream, s.
+DEADMAN_MODE_WAIT_S = 1.5
 #: Param results after which the next (older-generation) name is tried.
 _PARAM_ABSENT_RESULTS = frozenset({"DOES_NOT_EXIST", "TIMEOUT"})
 #: An EKF_STATUS_REPORT older than this no longer counts (it is requested at 2 Hz), s.
@@ -300,6 +307,10 @@ class MavsdkVehicleCounters:
     """SYSTEM_TIME values (``subscribe_unix_epoch_time``) that were not a number (dropped)."""
     bad_ekf_reports: int = 0
     """EKF_STATUS_REPORTs whose flags could not be read (dropped)."""
+    setpoint_expiries: int = 0
+    """Setpoints whose validity lapsed: the deadman zeroed and stopped the stream (BRAKE)."""
+    setpoints_refused_expired: int = 0
+    """Setpoints refused because an expiry latched and ``set_guided()`` was not called since."""
 
 
 @dataclass
@@ -323,6 +334,7 @@ class _State:
     battery_percent: float | None = None
     connected: bool = False
     heartbeat_stamp_s: float = math.nan
+    heartbeat_count: int = 0
     global_position_ok: bool = False
     home_position_ok: bool = False
     armable: bool = False
@@ -363,6 +375,7 @@ class MavsdkVehicle:
         telemetry_timeout_s: float = 1.0,
         position_rate_hz: float = 20.0,
         executor_workers: int = 32,
+        setpoint_valid_for_s: float = DEFAULT_SETPOINT_VALID_FOR_S,
         link_opener: LinkOpener | None = None,
         clock: Callable[[], float] = time.monotonic,
         original_params_path: Path | None = None,
@@ -378,7 +391,8 @@ class MavsdkVehicle:
         mode change or arm waits to be seen in a HEARTBEAT. ``heartbeat_timeout_s`` /
         ``telemetry_timeout_s``: older autopilot heartbeats / positions mean the link is down.
         ``position_rate_hz``: GLOBAL_POSITION_INT rate requested at start-up.
-        ``executor_workers``: threads for waiting calls. ``link_opener``: replaces
+        ``executor_workers``: threads for waiting calls. ``setpoint_valid_for_s``: the validity
+        of a setpoint sent without its own ``valid_for_s`` (the deadman). ``link_opener``: replaces
         ``open_mavsdk_link`` (unit tests). ``clock``: monotonic seconds for stamps and ages.
         ``original_params_path``: JSON file persisting the parameters' values from before the
         service changed them (``None`` = memory only). ``param_list_timeout_s``: our bound on
@@ -402,6 +416,7 @@ class MavsdkVehicle:
             raise ValueError(f"companion_component_id={companion_component_id!r} must be in 1..255")
         if executor_workers < 2:
             raise ValueError(f"executor_workers={executor_workers!r} must be >= 2")
+        self.setpoint_valid_for_s = check_valid_for_s(setpoint_valid_for_s)
         self.url = url
         self.system_id = system_id
         self.companion_component_id = companion_component_id
@@ -431,6 +446,22 @@ class MavsdkVehicle:
         self._sync_lock = threading.Lock()
         self._kinematics_lock = threading.Lock()
         self._kinematics_subscriptions: list[tuple[Any, str, Any]] = []
+        # Below the event loop: ends a setpoint whose validity lapsed (its own thread).
+        self._deadman = SetpointDeadman(
+            self._on_setpoint_expired, clock=clock, name="mavsdk-deadman"
+        )
+        # HEARTBEAT count when we last commanded a mode (hold, land, rtl, stop, set_mode): a
+        # HEARTBEAT not newer than that may show the mode from before the command.
+        self._mode_command_hb = 0
+        # Clear while the deadman acts: its stop can block MAVSDK's command queue (no ack on a
+        # dead link) and a resume must not race it.
+        self._deadman_idle = threading.Event()
+        self._deadman_idle.set()
+        # Set by an expiry: setpoints are refused until set_guided() (the caller noticed).
+        self._setpoint_expired = False
+        # Bumped by every action of the caller that decides the mode (set_guided, hold, land,
+        # rtl, emergency hold, close): a deadman stop decided before one of them is stale.
+        self._command_generation = 0
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -462,6 +493,9 @@ class MavsdkVehicle:
             raise
         self._link = link
         self._state = _State(connected=bool(link.is_connected()))
+        self._setpoint_expired = False
+        self._mode_command_hb = 0
+        self._deadman.start()
         self._start_streams(link)
         _log.info("connected to autopilot system_id=%d on %s", link.system_id, self.url)
         await self._request_rates()
@@ -649,6 +683,7 @@ class MavsdkVehicle:
         link = self._link
         if link is None:
             return
+        self._deadman.disarm()
         try:
             if link.offboard_sync.is_active():
                 self._zero_velocity(link)
@@ -657,6 +692,7 @@ class MavsdkVehicle:
         await self._restore_at_close()
         self._closing = True
         self._param_list = None
+        await asyncio.to_thread(self._deadman.stop, self.command_timeout_s)
         tasks = list(self._tasks)
         for task in tasks:
             task.cancel()
@@ -797,6 +833,7 @@ class MavsdkVehicle:
             return
         s = self._state
         s.heartbeat_stamp_s = self._clock()
+        s.heartbeat_count += 1
         mode = mavsdk_modes.mode_from_custom_mode(custom_mode)
         if mode is not s.heartbeat_mode:
             _log.info("flight mode %s -> %s (custom_mode %d)", s.heartbeat_mode, mode, custom_mode)
@@ -892,6 +929,7 @@ class MavsdkVehicle:
             fcu_unix_time_s=fcu_time[0] if fcu_time else None,
             fcu_unix_time_stamp_s=fcu_time[1] if fcu_time else None,
             arm_blocker=self._arm_blocker(),
+            setpoint_expiries=self.counters.setpoint_expiries,
         )
 
     def _ekf_blocker(self) -> str | None:
@@ -1020,6 +1058,9 @@ class MavsdkVehicle:
             error = type(error)(error.action, error.result, detail)
         raise error from cause
 
+    def _note_mode_command(self) -> None:
+        self._mode_command_hb = self._state.heartbeat_count
+
     def _heading_or_zero(self) -> float:
         heading = self._state.heading_deg
         return heading if math.isfinite(heading) else 0.0
@@ -1036,9 +1077,21 @@ class MavsdkVehicle:
     # ------------------------------------------------------------------ modes and arming
 
     async def set_guided(self) -> None:
-        """Switch to GUIDED with DO_SET_MODE (allowed while disarmed) and wait to see it."""
+        """Switch to GUIDED with DO_SET_MODE (allowed while disarmed) and wait to see it.
+
+        Also the caller's acknowledgement of a setpoint expiry: setpoints flow again after it.
+        """
         link = self._require_alive("set_guided")
-        if self._state.heartbeat_mode is FlightMode.GUIDED:
+        self._command_generation += 1
+        if not self._deadman_idle.is_set():
+            # The deadman's stop is still in MAVSDK's queue: let it land before GUIDED, or
+            # offboard.start would wait behind it on the tick path.
+            await asyncio.to_thread(self._deadman_idle.wait, 2 * self.command_timeout_s)
+        self._setpoint_expired = False
+        s = self._state
+        if s.heartbeat_mode is FlightMode.GUIDED and s.heartbeat_count > self._mode_command_hb + 1:
+            # GUIDED, shown by the second HEARTBEAT (1 Hz) after our last mode command: that
+            # command (hold, land … possibly cancelled before its ack) has landed by then.
             return
         await self._set_mode(link, FlightMode.GUIDED)
 
@@ -1051,9 +1104,13 @@ class MavsdkVehicle:
             target_system=link.system_id,
             target_component=AUTOPILOT_COMPONENT_ID,
         )
+        self._note_mode_command()
         await self._send_command_long(action, fields)
+        acked_at = self._state.heartbeat_count
+        # A HEARTBEAT sent after the ack: an older one may still show the mode from before.
         if not await self._wait_for(
-            lambda: self._state.heartbeat_mode is mode, self.mode_confirm_timeout_s
+            lambda: self._state.heartbeat_count > acked_at and self._state.heartbeat_mode is mode,
+            self.mode_confirm_timeout_s,
         ):
             raise VehicleTimeout(
                 action, "NOT_CONFIRMED", f"accepted, but heartbeats still show {self._mode()}"
@@ -1122,12 +1179,22 @@ class MavsdkVehicle:
 
     # ------------------------------------------------------------------ setpoints
 
-    async def send_setpoint(self, setpoint: Setpoint) -> None:
-        """Send one setpoint (GUIDED only; the adapter never takes GUIDED back by itself).
+    async def send_setpoint(self, setpoint: Setpoint, *, valid_for_s: float | None = None) -> None:
+        """Send one setpoint valid for ``valid_for_s`` s (GUIDED only; never takes GUIDED back).
 
         Velocity and position setpoints go into MAVSDK's offboard stream (no round trip);
-        offboard is (re)started when MAVSDK's watchdog dropped it. A goto costs one ack.
+        offboard is (re)started when MAVSDK's watchdog dropped it. A goto costs one ack. The
+        deadman ends the setpoint when ``valid_for_s`` (default ``setpoint_valid_for_s``) lapses
+        without a newer one; after that, setpoints are refused until ``set_guided()``.
         """
+        valid = self.setpoint_valid_for_s if valid_for_s is None else check_valid_for_s(valid_for_s)
+        if self._setpoint_expired:
+            self.counters.setpoints_refused_expired += 1
+            raise VehicleRefused(
+                "send_setpoint",
+                "SETPOINT_EXPIRED",
+                "the last setpoint expired and the stream was stopped; set_guided() first",
+            )
         link = self._require_alive("send_setpoint")
         mode = self._mode()
         if mode is not FlightMode.GUIDED:
@@ -1135,7 +1202,7 @@ class MavsdkVehicle:
                 "send_setpoint", f"MODE_{mode}", "setpoints are only sent in GUIDED"
             )
         if isinstance(setpoint, GotoSetpoint):
-            await self._goto(link, setpoint)
+            await self._goto(link, setpoint, valid)
             return
         values = [getattr(setpoint, f) for f in setpoint.__dataclass_fields__]
         if not all(_finite(v) for v in values):
@@ -1166,12 +1233,24 @@ class MavsdkVehicle:
             send(message)  # queues the message; no round trip
         except MavsdkError as exc:
             raise map_mavsdk_error(action, exc) from exc
-        if not was_streaming:
-            self.counters.offboard_restarts += 1
-            _log.info("offboard stream (re)started (%d)", self.counters.offboard_restarts)
+        if was_streaming:
+            self._deadman.arm(valid)
+            return
+        self.counters.offboard_restarts += 1
+        _log.info("offboard stream (re)started (%d)", self.counters.offboard_restarts)
+        # A (re)starting setpoint takes effect with GUIDED, i.e. with start()'s round trip (which
+        # can wait behind another mode command): valid from the ack; the backstop bounds a start
+        # that hangs.
+        self._deadman.arm(valid + self.command_timeout_s)
+        try:
             await self._call("offboard.start", link.offboard.start)
+        except BaseException:
+            self._deadman.expire_now()  # not started: do not leave the setpoint streaming
+            raise
+        if not self._setpoint_expired:
+            self._deadman.arm(valid)
 
-    async def _goto(self, link: MavsdkLink, setpoint: GotoSetpoint) -> None:
+    async def _goto(self, link: MavsdkLink, setpoint: GotoSetpoint, valid_for_s: float) -> None:
         if not all(_finite(v) for v in (setpoint.lat_deg, setpoint.lon_deg, setpoint.alt_amsl_m)):
             raise ValueError(f"goto setpoint has a non-finite field: {setpoint!r}")
         home = self._state.home
@@ -1184,7 +1263,13 @@ class MavsdkVehicle:
             )
         if link.offboard_sync.is_active():
             # A streamed setpoint would fight DO_REPOSITION: stop it (BRAKE); goto re-enters GUIDED.
+            self._note_mode_command()
             await self._call("offboard.stop", link.offboard.stop)
+        # A DO_REPOSITION target is not streamed: ArduPilot holds it like a position target, no
+        # re-sending to stop (bounded by the service's clamp, as after a kill). The deadman
+        # guards streams only; a goto replaces the stream, so nothing is left to expire.
+        del valid_for_s
+        self._deadman.disarm()
         await self._call(
             "goto_location",
             link.action.goto_location,
@@ -1199,28 +1284,38 @@ class MavsdkVehicle:
     async def hold(self) -> None:
         """Zero the streamed setpoint, then BRAKE (``offboard.stop`` when streaming, else hold)."""
         link = self._require_link("hold")
+        self._deadman.disarm()
+        self._command_generation += 1
         try:
             self._zero_velocity(link)
         except VehicleError as exc:
             _log.warning("hold: zeroing the streamed setpoint failed: %s", exc)
         if link.offboard_sync.is_active():
             try:
+                self._note_mode_command()
                 await self._call("offboard.stop", link.offboard.stop)
                 return
             except VehicleError as exc:
                 _log.warning("hold: offboard.stop failed (%s); trying action.hold", exc)
+        self._note_mode_command()
         await self._call("hold", link.action.hold)
 
     async def land(self) -> None:
         """Land at the current position (NAV_LAND; the copter disarms itself after touchdown)."""
         link = self._require_link("land")
+        self._deadman.disarm()
+        self._command_generation += 1
         self._zero_stream_if_active(link, "land")
+        self._note_mode_command()
         await self._call("land", link.action.land)
 
     async def rtl(self) -> None:
         """Return to launch at the configured RTL altitude."""
         link = self._require_link("rtl")
+        self._deadman.disarm()
+        self._command_generation += 1
         self._zero_stream_if_active(link, "rtl")
+        self._note_mode_command()
         await self._call("return_to_launch", link.action.return_to_launch)
 
     def _zero_stream_if_active(self, link: MavsdkLink, action: str) -> None:
@@ -1230,12 +1325,80 @@ class MavsdkVehicle:
         except VehicleError as exc:
             _log.warning("%s: zeroing the streamed setpoint failed: %s", action, exc)
 
+    def expire_setpoint(self) -> None:
+        """End the streamed setpoint now (the deadman thread zeroes and stops it; no gate)."""
+        if self._deadman.expire_now():
+            _log.warning("setpoint expired on request: the deadman zeroes and stops the stream")
+
+    def _on_setpoint_expired(self, age_s: float) -> None:
+        """Deadman thread: the setpoint in force lapsed. Zero it now, then stop the stream.
+
+        The zero goes out at once, with no liveness gate (MAVSDK then re-sends zeros, so the
+        copter decelerates to a hover even if nothing else gets through). The stop (BRAKE)
+        follows after ``DEADMAN_MODE_WAIT_S`` unless, by then, the caller decided the mode
+        itself (hold, land, rtl, set_guided: a live service reacts to ``setpoint_expiries``) or
+        a HEARTBEAT showed another mode (a pilot's switch just before: ArduPilot reports modes
+        at 1 Hz, and it must not be overridden). No HEARTBEAT at all (a dead downlink) and no
+        caller: BRAKE, blind.
+        """
+        self._deadman_idle.clear()
+        try:
+            self._expire_and_stop(age_s)
+        finally:
+            self._deadman_idle.set()
+
+    def _expire_and_stop(self, age_s: float) -> None:
+        self._setpoint_expired = True
+        generation = self._command_generation
+        self.counters.setpoint_expiries += 1
+        _log.warning(
+            "event=setpoint_expired age_s=%.3f expiries=%d: zeroing and stopping the stream",
+            age_s,
+            self.counters.setpoint_expiries,
+        )
+        link = self._link
+        if link is None:
+            return
+        heartbeats_before = self._state.heartbeat_count
+        try:
+            link.offboard_sync.set_velocity_ned(
+                VelocityNedYaw(0.0, 0.0, 0.0, self._heading_or_zero())
+            )
+        except MavsdkError as exc:
+            _log.error("setpoint expiry: zero velocity failed: %s", exc)
+        deadline = time.monotonic() + DEADMAN_MODE_WAIT_S
+        while time.monotonic() < deadline:
+            if self._closing or generation != self._command_generation:
+                return  # closed, or the caller already decided the mode itself
+            if self._state.heartbeat_count != heartbeats_before and (
+                self._state.heartbeat_mode is not FlightMode.GUIDED
+            ):
+                _log.warning(
+                    "setpoint expiry: zeroed; mode %s left alone (not ours to change)",
+                    self._state.heartbeat_mode,
+                )
+                return
+            time.sleep(0.02)
+        if self._closing or generation != self._command_generation:
+            return
+        _log.warning("setpoint expiry: nobody took over within %.1f s: BRAKE", DEADMAN_MODE_WAIT_S)
+        try:
+            self._zero_and_stop_sync()
+        except VehicleError as exc:
+            _log.error("setpoint expiry: the stop could not be commanded: %s", exc)
+
     def emergency_hold_sync(self) -> None:
         """Zero the streamed setpoint and command BRAKE, from any thread, without the event loop.
 
         Uses the synchronous plugins (blocks the calling thread for up to one MAVSDK command
         timeout, ~2 s per attempt). Raises ``VehicleError`` if the hold could not be commanded.
         """
+        self._deadman.disarm()
+        self._command_generation += 1
+        self._zero_and_stop_sync()
+
+    def _zero_and_stop_sync(self) -> None:
+        """The sync stop path of the deadman and the stall watchdog: no event loop, no gate."""
         with self._sync_lock:
             link = self._link
             if link is None:
@@ -1248,11 +1411,13 @@ class MavsdkVehicle:
             try:
                 if link.offboard_sync.is_active():
                     try:
+                        self._note_mode_command()
                         link.offboard_sync.stop()
                         _log.warning("emergency hold: offboard stopped (BRAKE)")
                         return
                     except MavsdkError as exc:
                         _log.error("emergency hold: offboard.stop failed (%s); trying hold", exc)
+                self._note_mode_command()
                 link.action_sync.hold()
                 _log.warning("emergency hold: BRAKE commanded")
             except MavsdkError as exc:

@@ -85,6 +85,10 @@ class Telemetry:
     arm_blocker: str | None = None
     """Why the autopilot would refuse to arm in GUIDED now (e.g. its EKF has no absolute
     position yet); ``None`` when the adapter sees nothing against arming."""
+    setpoint_expiries: int = 0
+    """How many times the adapter's deadman found the streamed setpoint expired (no newer one
+    within its ``valid_for_s``) and zeroed and stopped it (BRAKE). A rise the service did not ask
+    for (``expire_setpoint``) means its loop stopped commanding while flying."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -202,7 +206,7 @@ class Vehicle(Protocol):
         ...
 
     async def set_guided(self) -> None:
-        """Switch to GUIDED (allowed while disarmed)."""
+        """Switch to GUIDED (allowed while disarmed); re-allows setpoints after an expiry."""
         ...
 
     async def arm(self) -> None:
@@ -213,8 +217,25 @@ class Vehicle(Protocol):
         """Command a takeoff to ``altitude_rel_m`` (armed, GUIDED, landed); returns on the ack."""
         ...
 
-    async def send_setpoint(self, setpoint: Setpoint) -> None:
-        """Send one setpoint; velocity/position setpoints cost no ack round trip."""
+    async def send_setpoint(self, setpoint: Setpoint, *, valid_for_s: float | None = None) -> None:
+        """Send one setpoint, valid for ``valid_for_s`` seconds from now.
+
+        Velocity/position setpoints cost no round trip, a goto one ack.
+        ``valid_for_s`` (s, > 0; ``None``: the adapter's default, 0.3 s) is the setpoint's
+        expiry: unless a newer setpoint arrives first, the adapter's deadman (its own thread, not
+        the event loop) zeroes the streamed setpoint and stops the stream (BRAKE) when it lapses,
+        whatever the link, the loop or the caller do. A goto is not streamed (the autopilot holds
+        its target, as after a kill): it ends the stream and nothing is left to expire. After an
+        expiry setpoints are refused (``VehicleRefused``, ``SETPOINT_EXPIRED``) until
+        ``set_guided()`` is called again.
+        """
+        ...
+
+    def expire_setpoint(self) -> None:
+        """End the streamed setpoint now: the deadman's zero-and-stop, with no liveness gate.
+
+        Returns at once (the stop runs on the deadman thread); a no-op when nothing streams.
+        """
         ...
 
     async def hold(self) -> None:

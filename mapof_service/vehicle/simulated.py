@@ -16,6 +16,11 @@ Fault injection for tests: ``set_link_alive(False)`` (telemetry freezes, command
 ``refuse(action)`` (the next call of that action is denied), ``stall_next_setpoint(seconds)``
 (``send_setpoint`` blocks the calling thread, i.e. starves the event loop), ``set_battery(...)``,
 ``block_arming(reason)`` (the autopilot cannot arm, e.g. no EKF position: ``arm_blocker``).
+
+The setpoint deadman has the MAVSDK adapter's semantics, checked on the physics thread (never the
+event loop): a setpoint not followed by a newer one within its ``valid_for_s`` is zeroed and the
+vehicle BRAKEs (if the link is up; a cut link leaves it to ``GUID_TIMEOUT``), counted in
+``Telemetry.setpoint_expiries``; setpoints are then refused until ``set_guided()``.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from dataclasses import dataclass
 
 from mapof_service.core.dynamics import second_order_step
 from mapof_service.core.frames import LocalFrame
+from mapof_service.vehicle.deadman import DEFAULT_SETPOINT_VALID_FOR_S, check_valid_for_s
 from mapof_service.vehicle.protocol import (
     NO_ARM_MODES,
     FlightMode,
@@ -103,6 +109,11 @@ class SimulatedVehicle:
         self._position_target: tuple[float, float] | None = None
         self._hold_point: tuple[float, float] | None = None
         self._rtl_phase = ""
+        # The deadman: monotonic deadline of the setpoint in force; the expiry latch.
+        self._setpoint_deadline_s: float | None = None
+        self._setpoint_expired = False
+        self.setpoint_expiries = 0
+        """Setpoints that expired (the deadman zeroed them and commanded BRAKE)."""
         # Autopilot parameters (configure_autopilot).
         self.params: dict[str, float] = {}
         self._speed_m_s = self._physics.default_speed_m_s
@@ -212,6 +223,7 @@ class SimulatedVehicle:
             home_lon_deg=home_lon,
             home_alt_amsl_m=self._alt0,
             arm_blocker=arm_blocker,
+            setpoint_expiries=self.setpoint_expiries,
         )
 
     async def configure_autopilot(
@@ -243,9 +255,10 @@ class SimulatedVehicle:
         return MotionLimits()
 
     async def set_guided(self) -> None:
-        """Switch to GUIDED."""
+        """Switch to GUIDED (and re-allow setpoints after an expiry)."""
         self._command("set_guided")
         with self._lock:
+            self._setpoint_expired = False
             self._set_mode_locked(FlightMode.GUIDED)
         await asyncio.sleep(0)
 
@@ -277,11 +290,16 @@ class SimulatedVehicle:
             self._hold_point = (self._x, self._y)
         await asyncio.sleep(0)
 
-    async def send_setpoint(self, setpoint: Setpoint) -> None:
-        """Apply a GUIDED target (ignored outside GUIDED, as ArduCopter does)."""
+    async def send_setpoint(self, setpoint: Setpoint, *, valid_for_s: float | None = None) -> None:
+        """Apply a GUIDED target valid for ``valid_for_s`` s (ignored outside GUIDED)."""
+        valid = (
+            DEFAULT_SETPOINT_VALID_FOR_S if valid_for_s is None else check_valid_for_s(valid_for_s)
+        )
         if self._stall_s > 0:
             stall, self._stall_s = self._stall_s, 0.0
             time.sleep(stall)  # noqa: ASYNC251 -- deliberately blocks the loop: the stall under test
+        if self._setpoint_expired:
+            raise VehicleRefused("send_setpoint", "SETPOINT_EXPIRED", "set_guided() first")
         if not self._link_alive:
             raise LinkLost("send_setpoint", "NO_LINK")
         self.setpoints_sent += 1
@@ -289,6 +307,9 @@ class SimulatedVehicle:
         with self._lock:
             if self._mode != FlightMode.GUIDED:
                 return
+            # Streamed setpoints expire; a goto target is held by the autopilot (not re-sent).
+            streamed = not isinstance(setpoint, GotoSetpoint)
+            self._setpoint_deadline_s = time.monotonic() + valid if streamed else None
             self._yaw_deg = setpoint.yaw_deg
             if isinstance(setpoint, VelocitySetpoint):
                 self._velocity_target = (setpoint.north_m_s, setpoint.east_m_s, time.monotonic())
@@ -317,6 +338,12 @@ class SimulatedVehicle:
         with self._lock:
             self._set_mode_locked(FlightMode.RTL)
         await asyncio.sleep(0)
+
+    def expire_setpoint(self) -> None:
+        """End the setpoint in force now (the physics thread zeroes it and BRAKEs)."""
+        with self._lock:
+            if self._setpoint_deadline_s is not None:
+                self._setpoint_deadline_s = -math.inf
 
     def emergency_hold_sync(self) -> None:
         """Zero the target and BRAKE, from any thread."""
@@ -349,6 +376,7 @@ class SimulatedVehicle:
 
     def _set_mode_locked(self, mode: FlightMode) -> None:
         self._mode = mode
+        self._setpoint_deadline_s = None
         self._velocity_target = None
         self._position_target = None
         self._hold_point = (self._x, self._y)
@@ -378,9 +406,21 @@ class SimulatedVehicle:
             vx, vy = vx * self._speed_m_s / speed, vy * self._speed_m_s / speed
         return (vx, vy)
 
+    def _expire_setpoint_locked(self, now: float) -> None:
+        deadline = self._setpoint_deadline_s
+        if deadline is None or now < deadline:
+            return
+        self._setpoint_deadline_s = None
+        self._setpoint_expired = True
+        self.setpoint_expiries += 1
+        self.actions.append("setpoint_expired")
+        if self._link_alive:  # the zero and the BRAKE reach the autopilot only over a link
+            self._set_mode_locked(FlightMode.BRAKE)
+
     def _step(self, dt: float) -> None:
         p = self._physics
         now = time.monotonic()
+        self._expire_setpoint_locked(now)
         want_vx = want_vy = 0.0
         if self._in_air:
             if self._mode == FlightMode.GUIDED:

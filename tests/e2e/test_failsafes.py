@@ -159,11 +159,19 @@ async def test_link_silence_holds_until_gcs_resume(fleet: DemoFleet) -> None:
 
 
 async def test_pilot_mode_change_stands_down(fleet: DemoFleet) -> None:
-    """A pilot/failsafe switch out of GUIDED → STOOD_DOWN reported, GUIDED never retaken."""
+    """A pilot's LOITER: STOOD_DOWN, said in the log; brakes within v²/2a; GUIDED not retaken."""
     await ensure_avoiding(fleet, "uav2")
     sim = fleet.drones["uav2"].simulator
+    at_switch = sim.snapshot()
     sim.force_mode("LOITER")
     await fleet.wait_states(S.STOOD_DOWN, 5, uav_ids=["uav2"])
+    await until(lambda: sim.snapshot().horizontal_speed_m_s < 0.05, 5, "LOITER braked")
+    travel_m = horizontal_m(at_switch, sim.snapshot())
+    bound_m = MAX_SPEED_M_S**2 / (2 * MAX_ACCEL_M_S2)  # docs/service.md: the FCU brakes at once
+    print(f"pilot LOITER: {travel_m:.2f} m flown after the switch (bound {bound_m:.2f} m)")
+    assert travel_m <= bound_m + 0.3
+    log = fleet.drones["uav2"].log_path.read_text(encoding="utf-8")
+    assert "to_state=stood_down" in log and "standing down" in log
     await holds_for(
         lambda: state_of(fleet, "uav2") is S.STOOD_DOWN and sim.snapshot().mode == "LOITER",
         2.0,

@@ -57,7 +57,8 @@ async def test_velocity_target_reaches_steady_state_then_times_out() -> None:
     vehicle = await _airborne()
     try:
         for _ in range(10):
-            await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.5, 0.0, 0.0))
+            # Valid longer than GUID_TIMEOUT: the autopilot's own timeout is under test here.
+            await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.5, 0.0, 0.0), valid_for_s=10.0)
             await asyncio.sleep(0.1)
         _, _, vx, vy, _ = vehicle.local_state()
         assert (vx, vy) == pytest.approx((0.5, 1.0), abs=0.05)
@@ -73,7 +74,7 @@ async def test_position_target_is_flown_at_the_speed_parameter() -> None:
     vehicle = await _airborne()
     try:
         lat, lon = FRAME.to_geodetic(3.0, 0.0)
-        await vehicle.send_setpoint(PositionSetpoint(lat, lon, 1.0, 0.0))
+        await vehicle.send_setpoint(PositionSetpoint(lat, lon, 1.0, 0.0), valid_for_s=10.0)
         top_speed = 0.0
         for _ in range(150):
             x, y, vx, vy, _ = vehicle.local_state()

@@ -403,7 +403,10 @@ async def test_goto_and_emergency_hold_from_a_thread() -> None:
         lat, lon = offset(vehicle, 10.0, 0.0)
         home_amsl = vehicle.telemetry().home_alt_amsl_m
         assert home_amsl is not None
-        await vehicle.send_setpoint(GotoSetpoint(lat, lon, home_amsl + 3.0, 0.0))
+        # One goto, valid long enough to be flown (the deadman is not under test here).
+        await vehicle.send_setpoint(
+            GotoSetpoint(lat, lon, home_amsl + 3.0, 0.0), valid_for_s=30.0
+        )
         await eventually(
             lambda: sim.snapshot().east_m - sim.config.start_east_m > 3.0, 15.0, "moving east"
         )

@@ -12,6 +12,7 @@ GPS glitch physically moves the vehicle, as on a real copter.
 
 from __future__ import annotations
 
+import collections
 import enum
 import math
 import random
@@ -60,6 +61,15 @@ ARM_FORCE_MAGIC = 21196.0
 
 LAND_DETECT_S = 1.0
 """Seconds on the ground, not climbing, before the land detector reports landed (ArduCopter)."""
+
+DEAD_RECKON_DECLARE_S = 1.0
+"""GPS silence after which the EKF has no position any more (EKF3 ``deadReckonDeclare_ms``)."""
+EKF_CHECK_PERIOD_S = 0.1
+"""ArduCopter's ``ekf_check`` runs at 10 Hz."""
+EKF_CHECK_ITERATIONS_MAX = 10
+"""Failed checks in a row before the EKF failsafe (1 s, ArduCopter ``ekf_check.cpp``)."""
+#: Modes that need a position (``requires_GPS()``): the EKF failsafe acts only in these.
+GPS_MODES_NAMES = ("GUIDED", "LOITER", "RTL", "AUTO", "POSHOLD", "BRAKE", "SMART_RTL")
 
 
 class CopterMode(enum.IntEnum):
@@ -160,6 +170,36 @@ class GuidedTarget:
     """Simulation time the target was last set, s."""
 
 
+@dataclass(frozen=True, slots=True)
+class SimEvent:
+    """One entry of the autopilot's own log, stamped with its tick count and simulation time.
+
+    ``kind``: ``"setpoint"`` (a GUIDED target received: ``target`` kind, ``accepted``, NED
+    velocity ``vn``/``ve``/``vd`` m/s and the ``east``/``north``/``up`` target m) or ``"mode"``
+    (``mode`` entered, ``previous`` mode, ``source``: command / forced / failsafe / reboot).
+    """
+
+    tick: int
+    """Simulation steps done when it happened (``1 / rate_hz`` s each)."""
+    time_s: float
+    """Simulation time, s."""
+    kind: str
+    data: dict[str, float | str | bool]
+
+    @property
+    def is_zero_velocity(self) -> bool:
+        """A velocity setpoint of (0, 0, 0): a stop."""
+        return (
+            self.kind == "setpoint"
+            and self.data.get("target") == "velocity"
+            and all(abs(float(self.data.get(k, 1.0))) < 1e-6 for k in ("vn", "ve", "vd"))
+        )
+
+
+#: How many events the autopilot keeps (about 10 min of 20 Hz setpoints).
+EVENT_LOG_LENGTH = 12_000
+
+
 @dataclass(slots=True)
 class Home:
     """Home and EKF origin in the simulator frame (east/north metres, ground altitude AMSL)."""
@@ -212,6 +252,10 @@ class SimulatedAutopilot:
         self.statustexts: list[tuple[int, str]] = []
         """STATUSTEXTs to send (severity, text); the wire side drains it."""
         self.counters: dict[str, int] = {}
+        self.tick = 0
+        """Simulation steps done."""
+        self.events: collections.deque[SimEvent] = collections.deque(maxlen=EVENT_LOG_LENGTH)
+        """The autopilot's own log: received setpoints and mode changes (see ``SimEvent``)."""
         self._rng = random.Random(config.seed)
         self._gust = GustState()
         self._gps_error = (0.0, 0.0)
@@ -230,11 +274,22 @@ class SimulatedAutopilot:
         self._ground_since_s: float | None = None
         self._gcs_failsafe = False
         self._battery_failsafe = False
+        self._boot_s = 0.0
+        self._gps_lost_since_s: float | None = None
+        self._gps_back_s = -math.inf
+        self._ekf_fail_count = 0
+        self._ekf_bad = False
+        self._ekf_failsafe = False
+        self._ekf_check_s = 0.0
 
     # ----------------------------------------------------------------- derived quantities
     def count(self, name: str) -> None:
         """Increment the named event counter."""
         self.counters[name] = self.counters.get(name, 0) + 1
+
+    def log_event(self, kind: str, **data: float | str | bool) -> None:
+        """Append a ``SimEvent`` stamped with the current tick and time."""
+        self.events.append(SimEvent(self.tick, self.time_s, kind, data))
 
     def say(self, severity: int, text: str) -> None:
         """Queue a STATUSTEXT."""
@@ -299,7 +354,47 @@ class SimulatedAutopilot:
             self._gcs_failsafe = False
             self.say(SEVERITY_INFO, "GCS Failsafe Cleared")
 
+    def _ekf_check(self) -> None:
+        """ArduCopter's ``ekf_check`` (10 Hz): 10 failed checks in a row → EKF failsafe."""
+        if not self.gps_lost:
+            self._gps_lost_since_s = None
+        if self.time_s - self._ekf_check_s < EKF_CHECK_PERIOD_S or not self.has_position:
+            return
+        self._ekf_check_s = self.time_s
+        if not self.ekf_position_ok:
+            if self._ekf_bad:
+                return
+            self._ekf_fail_count += 1
+            if self._ekf_fail_count >= EKF_CHECK_ITERATIONS_MAX:
+                self._ekf_bad = True
+                self.say(SEVERITY_CRITICAL, "EKF variance")
+                self._ekf_failsafe_event()
+            return
+        if self._ekf_fail_count > 0:
+            self._ekf_fail_count -= 1
+            if self._ekf_bad and self._ekf_fail_count == 0:
+                self._ekf_bad = False
+                if self._ekf_failsafe:
+                    self._ekf_failsafe = False
+                    self.say(SEVERITY_CRITICAL, "EKF Failsafe Cleared")
+
+    def _ekf_failsafe_event(self) -> None:
+        """``failsafe_ekf_event``: LAND (FS_EKF_ACTION 1, 3) or ALT_HOLD (2) in a GPS mode."""
+        if not self.armed:
+            return
+        self._ekf_failsafe = True
+        self.count("ekf_failsafes")
+        action = int(self.params.value("fs_ekf_action"))
+        needs_gps = self.mode.name in GPS_MODES_NAMES
+        if action == 0 or self.mode == CopterMode.LAND or (not needs_gps and action != 3):
+            self.say(SEVERITY_CRITICAL, "EKF Failsafe")
+            return
+        target = CopterMode.ALT_HOLD if action == 2 else CopterMode.LAND
+        self._enter(target, "failsafe")
+        self.say(SEVERITY_CRITICAL, f"EKF Failsafe: changed to {target.name} Mode")
+
     def _check_failsafes(self) -> None:
+        self._ekf_check()
         flying = self.armed and not self.landed
         enable = int(self.params.value("fs_gcs_enable"))
         last = self._last_gcs_heartbeat_s
@@ -332,6 +427,71 @@ class SimulatedAutopilot:
             self.say(SEVERITY_CRITICAL, "Battery 1 is low: failsafe LAND")
 
     # ----------------------------------------------------------------- fault injection
+    @property
+    def time_since_boot_s(self) -> float:
+        """Simulation time since the last (re)boot, s."""
+        return self.time_s - self._boot_s
+
+    @property
+    def gps_lost(self) -> bool:
+        """The GPS reports no fix now (an injected loss)."""
+        return self.time_s < self._gps_back_s
+
+    @property
+    def ekf_position_ok(self) -> bool:
+        """The EKF has a position: GPS fixes arrived within ``DEAD_RECKON_DECLARE_S``."""
+        since = self._gps_lost_since_s
+        return not (
+            self.gps_lost and since is not None and self.time_s - since > DEAD_RECKON_DECLARE_S
+        )
+
+    def lose_gps(self, duration_s: float) -> None:
+        """No GPS fix for ``duration_s`` s (the EKF dead-reckons, then its failsafe acts)."""
+        if not (math.isfinite(duration_s) and duration_s >= 0.0):
+            raise ValueError(f"gps loss duration_s must be finite and >= 0, got {duration_s!r}")
+        if not self.gps_lost:
+            self._gps_lost_since_s = self.time_s
+        self._gps_back_s = self.time_s + duration_s
+        self.count("gps_losses")
+        self.say(SEVERITY_WARNING, "GPS 1: no fix")
+
+    def reboot(self, *, airborne: bool) -> None:
+        """The FCU restarts: boot mode STABILIZE, targets and failsafes gone, readiness again.
+
+        ``airborne``: still flying and armed (hovering, sticks centred); else disarmed on the
+        ground where it was.
+        """
+        self.count("reboots")
+        self.log_event(
+            "mode", mode=CopterMode.STABILIZE.name, previous=self.mode.name, source="reboot"
+        )
+        self.mode = CopterMode.STABILIZE
+        self.guided = None
+        self.takeoff_up_m = None
+        self.speed_override_m_s = None
+        self._hold = None
+        self._hold_up_m = self.state.up_m
+        self._gcs_failsafe = self._battery_failsafe = False
+        self._last_gcs_heartbeat_s = None
+        self._ekf_fail_count, self._ekf_bad, self._ekf_failsafe = 0, False, False
+        self._boot_s = self.time_s
+        self.ready = False
+        self.prearm_reported = False
+        self.has_position = False
+        if not airborne:
+            self.armed = False
+            self.landed = True
+            self.state = replace(
+                self.state,
+                up_m=0.0,
+                velocity_east_m_s=0.0,
+                velocity_north_m_s=0.0,
+                velocity_up_m_s=0.0,
+            )
+        else:
+            self.armed = True
+            self.landed = False
+
     def gps_glitch(self, offset_east_m: float, offset_north_m: float, duration_s: float) -> None:
         """Shift the position estimate by the offset for ``duration_s`` seconds."""
         for name, value in (
@@ -348,7 +508,9 @@ class SimulatedAutopilot:
         self.count("gps_glitches")
 
     # ----------------------------------------------------------------- modes
-    def set_mode(self, mode: CopterMode, *, reason: str | None = None) -> int:
+    def set_mode(
+        self, mode: CopterMode, *, reason: str | None = None, source: str = "command"
+    ) -> int:
         """Enter ``mode`` if ArduCopter would; returns a MAV_RESULT."""
         if mode not in SUPPORTED_MODES:
             self.say(SEVERITY_WARNING, f"Flight mode change failed: {mode.name} not simulated")
@@ -356,15 +518,19 @@ class SimulatedAutopilot:
         if mode in POSITION_MODES and not self.has_position:
             self.say(SEVERITY_WARNING, "Flight mode change failed")
             return MAV_RESULT_FAILED
+        if mode.name in GPS_MODES_NAMES and self.has_position and not self.ekf_position_ok:
+            self.say(SEVERITY_WARNING, f"Flight mode change failed: {mode.name} needs position")
+            return MAV_RESULT_FAILED
         if mode == self.mode:
             return MAV_RESULT_ACCEPTED
-        self._enter(mode)
+        self._enter(mode, source)
         if reason:
             self.say(SEVERITY_CRITICAL, reason)
         return MAV_RESULT_ACCEPTED
 
-    def _enter(self, mode: CopterMode) -> None:
+    def _enter(self, mode: CopterMode, source: str = "failsafe") -> None:
         estimate = self.estimate
+        self.log_event("mode", mode=mode.name, previous=self.mode.name, source=source)
         self.mode = mode
         self._hold = None
         self._stop_in_guided = False
@@ -439,7 +605,19 @@ class SimulatedAutopilot:
 
     def set_guided_target(self, target: GuidedTarget) -> bool:
         """Follow ``target`` if in GUIDED (else it is ignored and counted, like ArduCopter)."""
-        if self.mode != CopterMode.GUIDED:
+        accepted = self.mode == CopterMode.GUIDED
+        self.log_event(
+            "setpoint",
+            target=target.kind,
+            accepted=accepted,
+            vn=target.velocity_north_m_s,
+            ve=target.velocity_east_m_s,
+            vd=-target.velocity_up_m_s,
+            east=target.east_m,
+            north=target.north_m,
+            up=target.up_m,
+        )
+        if not accepted:
             self.count("setpoints_ignored_not_guided")
             return False
         # Like ArduCopter's GUIDED, any new target ends the takeoff sub-mode (its own height
@@ -501,7 +679,7 @@ class SimulatedAutopilot:
         ``position_ok()`` needs for arming in GUIDED). A GPS glitch sets the glitching bit.
         """
         flags = EKF_ATTITUDE | EKF_VELOCITY_VERT | EKF_POS_VERT_ABS
-        if self.ready:
+        if self.ready and self.ekf_position_ok:  # a GPS loss ends it after dead reckoning
             flags |= (
                 EKF_VELOCITY_HORIZ
                 | EKF_POS_HORIZ_REL
@@ -518,12 +696,13 @@ class SimulatedAutopilot:
     # ----------------------------------------------------------------- stepping
     def step(self, dt_s: float) -> None:
         """Advance the whole vehicle by ``dt_s`` seconds."""
+        self.tick += 1
         self.time_s += dt_s
-        if not self.has_position and self.time_s >= self.config.position_time_s:
+        if not self.has_position and self.time_since_boot_s >= self.config.position_time_s:
             self._acquire_position()
-        if not self.prearm_reported and self.time_s >= self.config.armable_time_s:
+        if not self.prearm_reported and self.time_since_boot_s >= self.config.armable_time_s:
             self.prearm_reported = True
-        if not self.ready and self.time_s >= self.config.ready_after_s:
+        if not self.ready and self.time_since_boot_s >= self.config.ready_after_s:
             self._become_ready()
         self._step_environment(dt_s)
 

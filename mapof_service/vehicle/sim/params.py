@@ -72,6 +72,7 @@ KEYS: dict[str, KeySpec] = {
     "arming_check": KeySpec(1, 0, 2**31 - 1),
     "fs_gcs_enable": KeySpec(0, 0, 7),
     "fs_gcs_timeout_s": KeySpec(5.0, 2.0, 120.0),
+    "fs_ekf_action": KeySpec(1, 0, 3),
 }
 
 SPECS: tuple[ParamSpec, ...] = (
@@ -79,6 +80,7 @@ SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("DISARM_DELAY", "disarm_delay_s", 1, MAV_PARAM_TYPE_INT8, "all"),
     ParamSpec("FS_GCS_ENABLE", "fs_gcs_enable", 1, MAV_PARAM_TYPE_INT8, "all"),
     ParamSpec("FS_GCS_TIMEOUT", "fs_gcs_timeout_s", 1, MAV_PARAM_TYPE_REAL32, "all"),
+    ParamSpec("FS_EKF_ACTION", "fs_ekf_action", 1, MAV_PARAM_TYPE_INT8, "all"),
     ParamSpec("GUID_TIMEOUT", "guided_timeout_s", 1, MAV_PARAM_TYPE_REAL32, "all"),
     ParamSpec("LAND_ALT_LOW", "land_alt_low_m", 100, MAV_PARAM_TYPE_INT16, "all"),
     ParamSpec("LAND_SPEED", "land_speed_m_s", 100, MAV_PARAM_TYPE_INT16, "all"),

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import random
 import select
 import socket
 import threading
@@ -32,6 +33,7 @@ from mapof_service.vehicle.sim.autopilot import (
     SEVERITY_WARNING,
     CopterMode,
     GuidedTarget,
+    SimEvent,
     SimulatedAutopilot,
     parse_mode,
 )
@@ -167,6 +169,9 @@ class SimulatorSnapshot:
     """A GPS glitch is active."""
     counters: dict[str, int]
     """Event counters (commands, acks, ignored setpoints, refusals, …), a copy."""
+    active_faults: tuple[str, ...] = ()
+    """Link and sensor faults in force now (``downlink_silent``, ``uplink_silent``, ``loss``,
+    ``latency``, ``rebooting``, ``gps_lost``)."""
 
     @property
     def horizontal_speed_m_s(self) -> float:
@@ -215,6 +220,17 @@ class CopterSimulator:
         self._reset_intervals()
         self._silent_until_s = -math.inf
         self._ack_delay_s = config.ack_delay_s
+        self._downlink_silent_until_s = -math.inf
+        self._uplink_silent_until_s = -math.inf
+        self._loss_until_s = -math.inf
+        self._loss_down = 0.0
+        self._loss_up = 0.0
+        self._loss_rng = random.Random(config.seed)
+        self._latency_until_s = -math.inf
+        self._latency_s = 0.0
+        self._delayed_tx: list[tuple[float, bytes]] = []
+        self._delayed_rx: list[tuple[float, bytes]] = []
+        self._rebooting_until_s = -math.inf
         self._drop_acks = False
         self._refused_modes: frozenset[CopterMode] = frozenset()
         self._refuse_all_modes = False
@@ -324,7 +340,31 @@ class CopterSimulator:
                 link_silenced=ap.time_s < self._silent_until_s,
                 gps_glitch_active=ap.glitch_active,
                 counters=dict(ap.counters),
+                active_faults=self._active_faults(),
             )
+
+    def _active_faults(self) -> tuple[str, ...]:
+        now = self._autopilot.time_s
+        faults = (
+            ("downlink_silent", now < self._downlink_silent_until_s),
+            ("uplink_silent", now < self._uplink_silent_until_s),
+            ("loss", now < self._loss_until_s),
+            ("latency", now < self._latency_until_s),
+            ("rebooting", now < self._rebooting_until_s),
+            ("gps_lost", self._autopilot.gps_lost),
+        )
+        return tuple(name for name, active in faults if active)
+
+    def events(self, since_tick: int = 0) -> list[SimEvent]:
+        """The autopilot's own log (received setpoints, mode changes) from ``since_tick`` on."""
+        with self._lock:
+            return [e for e in self._autopilot.events if e.tick >= since_tick]
+
+    @property
+    def tick(self) -> int:
+        """Simulation steps done so far (``1 / rate_hz`` s each)."""
+        with self._lock:
+            return self._autopilot.tick
 
     def stream_rates_hz(self) -> dict[str, float]:
         """Current telemetry stream rates, Hz, by MAVLink message name (streamed ones only)."""
@@ -348,6 +388,95 @@ class CopterSimulator:
             self._silent_until_s = self._autopilot.time_s + duration_s
             self._autopilot.count("link_silences")
         _LOG.warning("sim %d: link silenced for %.1f s", self.config.system_id, duration_s)
+
+    def silence_downlink(self, duration_s: float) -> None:
+        """Vehicle→companion only: send nothing for ``duration_s`` s; input still arrives."""
+        _require_non_negative("duration_s", duration_s)
+        with self._lock:
+            self._downlink_silent_until_s = self._autopilot.time_s + duration_s
+            self._autopilot.count("downlink_silences")
+        _LOG.warning("sim %d: downlink silenced for %.1f s", self.config.system_id, duration_s)
+
+    def silence_uplink(self, duration_s: float) -> None:
+        """Companion→vehicle only: drop all input for ``duration_s`` s; telemetry still flows."""
+        _require_non_negative("duration_s", duration_s)
+        with self._lock:
+            self._uplink_silent_until_s = self._autopilot.time_s + duration_s
+            self._autopilot.count("uplink_silences")
+        _LOG.warning("sim %d: uplink silenced for %.1f s", self.config.system_id, duration_s)
+
+    def set_loss(
+        self, duration_s: float, *, downlink: float = 0.3, uplink: float = 0.3, seed: int = 0
+    ) -> None:
+        """Drop each message at random (probability per direction) for ``duration_s`` s.
+
+        The draws come from ``random.Random(seed)``: the same seed drops the same messages of
+        the same sequence.
+        """
+        _require_non_negative("duration_s", duration_s)
+        for name, p in (("downlink", downlink), ("uplink", uplink)):
+            if not (math.isfinite(p) and 0.0 <= p <= 1.0):
+                raise ValueError(f"{name} loss must be a probability in [0, 1], got {p!r}")
+        with self._lock:
+            self._loss_until_s = self._autopilot.time_s + duration_s
+            self._loss_down, self._loss_up = downlink, uplink
+            self._loss_rng = random.Random(seed)
+            self._autopilot.count("loss_faults")
+        _LOG.warning(
+            "sim %d: %.0f %% / %.0f %% loss (down/up) for %.1f s",
+            self.config.system_id,
+            downlink * 100,
+            uplink * 100,
+            duration_s,
+        )
+
+    def latency_spike(self, duration_s: float, latency_s: float = 0.5) -> None:
+        """Delay every message both ways by ``latency_s`` for ``duration_s`` s (order kept)."""
+        _require_non_negative("duration_s", duration_s)
+        _require_non_negative("latency_s", latency_s)
+        with self._lock:
+            self._latency_until_s = self._autopilot.time_s + duration_s
+            self._latency_s = latency_s
+            self._autopilot.count("latency_spikes")
+        _LOG.warning(
+            "sim %d: %.0f ms latency for %.1f s",
+            self.config.system_id,
+            latency_s * 1e3,
+            duration_s,
+        )
+
+    def reboot(self, down_s: float = 3.0, *, airborne: bool = False) -> None:
+        """Reboot the FCU now: the link is dead for ``down_s`` s, then it boots again.
+
+        ``airborne=False``: it comes back disarmed on the ground where it was (it fell);
+        ``airborne=True``: still flying, armed, in STABILIZE (the boot mode). Either way the
+        stream rates are back to their defaults (SET_MESSAGE_INTERVAL is forgotten), GUIDED
+        targets are gone and the position estimate needs ``ready_after_s`` again.
+        """
+        _require_non_negative("down_s", down_s)
+        with self._lock:
+            ap = self._autopilot
+            self._silent_until_s = ap.time_s + down_s
+            self._rebooting_until_s = ap.time_s + down_s
+            ap.reboot(airborne=airborne)
+            self._reset_intervals()
+            self._pending_acks.clear()
+            self._pending_once.clear()
+            self._delayed_tx.clear()
+            self._delayed_rx.clear()
+            self._parser = self._new_parser()
+        _LOG.warning(
+            "sim %d: FCU reboot (%s), link down for %.1f s",
+            self.config.system_id,
+            "airborne" if airborne else "disarmed on the ground",
+            down_s,
+        )
+
+    def gps_loss(self, duration_s: float) -> None:
+        """Lose GPS for ``duration_s`` s: the EKF failsafe follows as on ArduCopter."""
+        with self._lock:
+            self._autopilot.lose_gps(duration_s)
+        _LOG.warning("sim %d: GPS lost for %.1f s", self.config.system_id, duration_s)
 
     def set_ack_delay(self, seconds: float) -> None:
         """Send every COMMAND_ACK ``seconds`` late (the command itself acts at once)."""
@@ -384,7 +513,7 @@ class CopterSimulator:
         """
         target = parse_mode(mode)
         with self._lock:
-            result = self._autopilot.set_mode(target, reason=reason)
+            result = self._autopilot.set_mode(target, reason=reason, source="forced")
             if result != MAV_RESULT_ACCEPTED:
                 raise ValueError(f"cannot force mode {target.name}: result {result}")
             self._autopilot.count("forced_mode_changes")
@@ -482,19 +611,49 @@ class CopterSimulator:
 
     def _parse(self, data: bytes) -> None:
         with self._lock:
-            if self._autopilot.time_s < self._silent_until_s:
+            now = self._autopilot.time_s
+            if now < self._silent_until_s or now < self._uplink_silent_until_s:
                 self._autopilot.count("rx_dropped_silenced")
                 return
-            for message in self._parser.parse_buffer(data) or []:
-                try:
-                    self._handle(message)
-                except Exception:  # a malformed message must never stop the vehicle
-                    self._autopilot.count("rx_handler_errors")
-                    _LOG.exception("sim %d: error handling %s", self.config.system_id, message)
+            if now < self._latency_until_s:
+                self._delayed_rx.append((now + self._latency_s, data))
+                return
+            if self._delayed_rx:  # after a spike: behind the held-back ones, no extra delay
+                self._delayed_rx.append((now, data))
+                return
+            self._parse_now(data)
+
+    def _parse_now(self, data: bytes) -> None:
+        now = self._autopilot.time_s
+        for message in self._parser.parse_buffer(data) or []:
+            if now < self._loss_until_s and self._loss_rng.random() < self._loss_up:
+                self._autopilot.count("rx_dropped_loss")
+                continue
+            try:
+                self._handle(message)
+            except Exception:  # a malformed message must never stop the vehicle
+                self._autopilot.count("rx_handler_errors")
+                _LOG.exception("sim %d: error handling %s", self.config.system_id, message)
 
     def _send_datagram(self, data: bytes) -> None:
-        if self._autopilot.time_s < self._silent_until_s:
+        now = self._autopilot.time_s
+        if now < self._silent_until_s:
             return
+        if now < self._downlink_silent_until_s:
+            self._autopilot.count("tx_dropped_silenced")
+            return
+        if now < self._loss_until_s and self._loss_rng.random() < self._loss_down:
+            self._autopilot.count("tx_dropped_loss")
+            return
+        if now < self._latency_until_s:
+            self._delayed_tx.append((now + self._latency_s, data))
+            return
+        if self._delayed_tx:  # after a spike: behind the held-back ones, no extra delay
+            self._delayed_tx.append((now, data))
+            return
+        self._transmit(data)
+
+    def _transmit(self, data: bytes) -> None:
         if self.config.transport == "tcp":
             self._send_stream(data)
             return
@@ -589,6 +748,14 @@ class CopterSimulator:
             self._pending_acks = [entry for entry in self._pending_acks if entry[0] > now]
             for _, ack in due:
                 self._send(ack)
+        self._release_delayed(now)
+
+    def _release_delayed(self, now: float) -> None:
+        """Deliver the messages a latency spike held back, in order, once they are due."""
+        while self._delayed_tx and self._delayed_tx[0][0] <= now:
+            self._transmit(self._delayed_tx.pop(0)[1])
+        while self._delayed_rx and self._delayed_rx[0][0] <= now:
+            self._parse_now(self._delayed_rx.pop(0)[1])
 
     # ================================================================= telemetry
     def _geodetic(self, east_m: float, north_m: float, up_m: float) -> tuple[float, float, float]:
@@ -621,7 +788,7 @@ class CopterSimulator:
         return float(east), float(north), float(up)
 
     def _time_boot_ms(self) -> int:
-        return int(self._autopilot.time_s * 1000.0) & 0xFFFFFFFF
+        return int(self._autopilot.time_since_boot_s * 1000.0) & 0xFFFFFFFF
 
     def _time_unix_usec(self) -> int:
         """SYSTEM_TIME.time_unix_usec: host time + ``fcu_clock_offset_s``; 0 until ready.
@@ -656,8 +823,10 @@ class CopterSimulator:
         elif message_id == MSG_SYS_STATUS:
             present = _SENSORS_ALWAYS | _SENSORS_POSITION
             health = _SENSORS_ALWAYS
-            if ap.has_position:
-                health |= _SENSOR_GPS | _SENSOR_AHRS
+            if ap.has_position and not ap.gps_lost:
+                health |= _SENSOR_GPS
+            if ap.has_position and ap.ekf_position_ok:
+                health |= _SENSOR_AHRS
             if ap.prearm_reported:
                 health |= _SENSOR_PREARM
             self._send(
@@ -678,7 +847,7 @@ class CopterSimulator:
                 )
             )
         elif message_id == MSG_EKF_STATUS_REPORT:
-            position_variance = 0.05 if ap.ready else 1.0
+            position_variance = 0.05 if ap.ready and ap.ekf_position_ok else 1.0
             self._send(
                 mav.ekf_status_report_encode(
                     ap.ekf_status_flags, 0.02, position_variance, 0.02, 0.02, 0.0
@@ -722,7 +891,7 @@ class CopterSimulator:
                 )
             )
         elif message_id == MSG_GPS_RAW_INT:
-            if ap.has_position:
+            if ap.has_position and not ap.gps_lost:
                 lat, lon, alt = self._geodetic(estimate.east_m, estimate.north_m, estimate.up_m)
                 fix, sats = 3, 14
                 lat_e7, lon_e7, alt_mm = round(lat * 1e7), round(lon * 1e7), round(alt * 1000)
