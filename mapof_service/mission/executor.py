@@ -52,7 +52,6 @@ S = MissionState
 
 #: Bound on one setpoint send (a goto's ack, an offboard (re)start), s.
 SETPOINT_SEND_TIMEOUT_S = 5.0
-#: Bound on the zero setpoint sent when the link is lost, s.
 
 
 class SetpointSender:
