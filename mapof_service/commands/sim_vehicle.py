@@ -58,6 +58,47 @@ CONTROL_FAULT_ARITY = {
 }
 
 
+#: The scheduled one-way/loss/latency/reboot/GPS faults: option, argument count, metavar, help.
+SCHEDULED_ONE_WAY_FAULTS = (
+    (
+        "downlink-silence",
+        1,
+        "AT:SECONDS",
+        "vehicle->companion silent at AT s for SECONDS (uplink still arrives)",
+    ),
+    (
+        "uplink-silence",
+        1,
+        "AT:SECONDS",
+        "companion->vehicle dropped at AT s for SECONDS (telemetry still flows)",
+    ),
+    (
+        "loss",
+        3,
+        "AT:SECONDS:DOWN:UP",
+        "random loss at AT s for SECONDS, probabilities per direction (seeded by --seed)",
+    ),
+    (
+        "latency",
+        2,
+        "AT:SECONDS:DELAY",
+        "latency spike at AT s for SECONDS: every message DELAY s late, both ways",
+    ),
+    (
+        "reboot",
+        2,
+        "AT:DOWN:ground|air",
+        "FCU reboot at AT s: link dead DOWN s, back disarmed on the ground or airborne",
+    ),
+    (
+        "gps-loss",
+        1,
+        "AT:SECONDS",
+        "GPS lost at AT s for SECONDS (EKF failsafe: LAND by default, FS_EKF_ACTION)",
+    ),
+)
+
+
 def _floats(text: str, count: int, option: str) -> list[float]:
     parts = text.split(",") if "," in text else text.split(":")
     if len(parts) != count:
@@ -177,54 +218,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
         metavar="AT:SECONDS",
         help="silence the link at AT s for SECONDS",
     )
-    faults.add_argument(
-        "--downlink-silence",
-        type=_fault_parser("downlink-silence", 1),
-        action="append",
-        default=[],
-        metavar="AT:SECONDS",
-        help="vehicle->companion silent at AT s for SECONDS (uplink still arrives)",
-    )
-    faults.add_argument(
-        "--uplink-silence",
-        type=_fault_parser("uplink-silence", 1),
-        action="append",
-        default=[],
-        metavar="AT:SECONDS",
-        help="companion->vehicle dropped at AT s for SECONDS (telemetry still flows)",
-    )
-    faults.add_argument(
-        "--loss",
-        type=_fault_parser("loss", 3),
-        action="append",
-        default=[],
-        metavar="AT:SECONDS:DOWN:UP",
-        help="random loss at AT s for SECONDS, probabilities per direction (seeded by --seed)",
-    )
-    faults.add_argument(
-        "--latency",
-        type=_fault_parser("latency", 2),
-        action="append",
-        default=[],
-        metavar="AT:SECONDS:DELAY",
-        help="latency spike at AT s for SECONDS: every message DELAY s late, both ways",
-    )
-    faults.add_argument(
-        "--reboot",
-        type=_fault_parser("reboot", 2),
-        action="append",
-        default=[],
-        metavar="AT:DOWN:ground|air",
-        help="FCU reboot at AT s: link dead DOWN s, back disarmed on the ground or airborne",
-    )
-    faults.add_argument(
-        "--gps-loss",
-        type=_fault_parser("gps-loss", 1),
-        action="append",
-        default=[],
-        metavar="AT:SECONDS",
-        help="GPS lost at AT s for SECONDS (EKF failsafe: LAND by default, FS_EKF_ACTION)",
-    )
+    for name, arity, metavar, text in SCHEDULED_ONE_WAY_FAULTS:
+        faults.add_argument(
+            f"--{name}",
+            type=_fault_parser(name, arity),
+            action="append",
+            default=[],
+            metavar=metavar,
+            help=text,
+        )
     faults.add_argument(
         "--force-mode",
         type=_fault_parser("force-mode", 1),
@@ -427,7 +429,7 @@ def _check_fault(fault: ScheduledFault) -> None:
         _reboot_airborne(fault.args[1])
 
 
-ONE_WAY_FAULTS = ("downlink-silence", "uplink-silence", "loss", "latency", "reboot", "gps-loss")
+ONE_WAY_FAULTS = tuple(name for name, *_ in SCHEDULED_ONE_WAY_FAULTS)
 
 
 def _apply_fault(simulators: Sequence[CopterSimulator], fault: ScheduledFault) -> None:
@@ -476,7 +478,10 @@ def run(args: argparse.Namespace) -> int:
         for fault in faults:  # bad values exit 2 now, not when the fault is due
             _check_fault(fault)
     except ValueError as error:
-        print(f"sim-vehicle: --{fault.kind} {':'.join(fault.args)}: {error}", file=sys.stderr)
+        print(
+            f"sim-vehicle: --{fault.kind} {fault.at_s:g}:{':'.join(fault.args)}: {error}",
+            file=sys.stderr,
+        )
         return 2
     stop = threading.Event()
 

@@ -35,6 +35,9 @@ pytestmark = pytest.mark.timeout(90)
 #: simulator's 100 Hz that is 50 ticks.
 MAX_STOP_TICKS = 50
 
+Mocked = tuple[Fakes, MavsdkVehicle]
+"""The mocked MAVSDK and the vehicle on it."""
+
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
     """Poll ``predicate`` (10 ms) until it holds; fail naming ``what`` after ``timeout_s``."""
@@ -135,6 +138,15 @@ def test_bad_validity_is_refused(bad: float) -> None:
 # ---------------------------------------------------------------- MavsdkVehicle, mocked MAVSDK
 
 
+@pytest.fixture
+async def mocked() -> AsyncIterator[Mocked]:
+    """A MavsdkVehicle on mocked MAVSDK, connected, GUIDED in the air (closed afterwards)."""
+    fakes = make_fakes()
+    vehicle = await _vehicle(fakes)
+    yield fakes, vehicle
+    await vehicle.close()
+
+
 async def _vehicle(fakes: Fakes) -> MavsdkVehicle:
     async def opener(*_args: object) -> object:
         return fakes.link
@@ -160,96 +172,76 @@ def _sync_calls(fakes: Fakes) -> list[str]:
     ]
 
 
-async def test_expiry_zeroes_at_once_then_stops_when_nobody_takes_over() -> None:
+async def test_expiry_zeroes_at_once_then_stops_when_nobody_takes_over(mocked: Mocked) -> None:
     """Expired: zero velocity at once; no caller action and GUIDED → offboard stop after 1.5 s."""
-    fakes = make_fakes()
-    vehicle = await _vehicle(fakes)
-    try:
-        await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0), valid_for_s=0.3)
-        fakes.manager.reset_mock()
-        fakes.clock.now_s += 0.31
-        await eventually(lambda: vehicle.counters.setpoint_expiries == 1, 2.0, "the expiry")
-        await eventually(lambda: _sync_calls(fakes) != [], 2.0, "the zero")
-        zero = fakes.offboard_sync.set_velocity_ned.call_args.args[0]
-        assert (zero.north_m_s, zero.east_m_s, zero.down_m_s, zero.yaw_deg) == (0, 0, 0, 90.0)
-        assert _sync_calls(fakes) == ["offboard_sync.set_velocity_ned"]  # no stop at once
-        fakes.heartbeat(FlightMode.GUIDED)
-        await settle()
-        await eventually(lambda: "offboard_sync.stop" in _sync_calls(fakes), 3.0, "the stop")
-        assert vehicle.telemetry().setpoint_expiries == 1
-        with pytest.raises(VehicleRefused) as refused:
-            await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0))
-        assert refused.value.result == "SETPOINT_EXPIRED"
-        await vehicle.set_guided()  # the caller took notice: setpoints flow again
-        await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
-    finally:
-        await vehicle.close()
+    fakes, vehicle = mocked
+    await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0), valid_for_s=0.3)
+    fakes.manager.reset_mock()
+    fakes.clock.now_s += 0.31
+    await eventually(lambda: vehicle.counters.setpoint_expiries == 1, 2.0, "the expiry")
+    await eventually(lambda: _sync_calls(fakes) != [], 2.0, "the zero")
+    zero = fakes.offboard_sync.set_velocity_ned.call_args.args[0]
+    assert (zero.north_m_s, zero.east_m_s, zero.down_m_s, zero.yaw_deg) == (0, 0, 0, 90.0)
+    assert _sync_calls(fakes) == ["offboard_sync.set_velocity_ned"]  # no stop at once
+    fakes.heartbeat(FlightMode.GUIDED)
+    await settle()
+    await eventually(lambda: "offboard_sync.stop" in _sync_calls(fakes), 3.0, "the stop")
+    assert vehicle.telemetry().setpoint_expiries == 1
+    with pytest.raises(VehicleRefused) as refused:
+        await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0))
+    assert refused.value.result == "SETPOINT_EXPIRED"
+    await vehicle.set_guided()  # the caller took notice: setpoints flow again
+    await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
 
 
-async def test_expiry_leaves_a_pilots_mode_alone() -> None:
+async def test_expiry_leaves_a_pilots_mode_alone(mocked: Mocked) -> None:
     """A heartbeat showing LOITER after the expiry: the stream is zeroed, no BRAKE is sent."""
-    fakes = make_fakes()
-    vehicle = await _vehicle(fakes)
-    try:
-        await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0), valid_for_s=0.3)
-        fakes.manager.reset_mock()
-        fakes.clock.now_s += 0.31
-        await eventually(lambda: _sync_calls(fakes) != [], 2.0, "the zero")
-        fakes.heartbeat(FlightMode.LOITER)
-        await settle()
-        await asyncio.sleep(0.2)
-        assert _sync_calls(fakes) == ["offboard_sync.set_velocity_ned"]
-        fakes.action_sync.hold.assert_not_called()
-    finally:
-        await vehicle.close()
+    fakes, vehicle = mocked
+    await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0), valid_for_s=0.3)
+    fakes.manager.reset_mock()
+    fakes.clock.now_s += 0.31
+    await eventually(lambda: _sync_calls(fakes) != [], 2.0, "the zero")
+    fakes.heartbeat(FlightMode.LOITER)
+    await settle()
+    await asyncio.sleep(0.2)
+    assert _sync_calls(fakes) == ["offboard_sync.set_velocity_ned"]
+    fakes.action_sync.hold.assert_not_called()
 
 
-async def test_expire_setpoint_has_no_liveness_gate() -> None:
+async def test_expire_setpoint_has_no_liveness_gate(mocked: Mocked) -> None:
     """Link declared down (telemetry old): expire_setpoint() still zeroes and, blind, stops."""
-    fakes = make_fakes()
-    vehicle = await _vehicle(fakes)
-    try:
-        await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0), valid_for_s=30.0)
-        fakes.clock.now_s += 5.0  # no position, no heartbeat for 5 s: the link is "down"
-        assert not vehicle.telemetry().link_alive
-        fakes.manager.reset_mock()
-        vehicle.expire_setpoint()
-        # No heartbeat comes (a dead downlink): after DEADMAN_MODE_WAIT_S it stops blind.
-        await eventually(lambda: "offboard_sync.stop" in _sync_calls(fakes), 4.0, "a blind stop")
-        calls = _sync_calls(fakes)
-        assert calls[0] == "offboard_sync.set_velocity_ned" and calls[-1] == "offboard_sync.stop"
-    finally:
-        await vehicle.close()
+    fakes, vehicle = mocked
+    await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0), valid_for_s=30.0)
+    fakes.clock.now_s += 5.0  # no position, no heartbeat for 5 s: the link is "down"
+    assert not vehicle.telemetry().link_alive
+    fakes.manager.reset_mock()
+    vehicle.expire_setpoint()
+    # No heartbeat comes (a dead downlink): after DEADMAN_MODE_WAIT_S it stops blind.
+    await eventually(lambda: "offboard_sync.stop" in _sync_calls(fakes), 4.0, "a blind stop")
+    calls = _sync_calls(fakes)
+    assert calls[0] == "offboard_sync.set_velocity_ned" and calls[-1] == "offboard_sync.stop"
 
 
-async def test_a_caller_hold_after_the_expiry_replaces_the_deadman_stop() -> None:
+async def test_a_caller_hold_after_the_expiry_replaces_the_deadman_stop(mocked: Mocked) -> None:
     """Expired, then the live caller holds itself: the deadman sends no second stop."""
-    fakes = make_fakes()
-    vehicle = await _vehicle(fakes)
-    try:
-        await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0), valid_for_s=0.3)
-        fakes.clock.now_s += 0.31
-        await eventually(lambda: vehicle.counters.setpoint_expiries == 1, 2.0, "the expiry")
-        await vehicle.hold()
-        fakes.manager.reset_mock()
-        await asyncio.sleep(1.8)  # past DEADMAN_MODE_WAIT_S
-        assert "offboard_sync.stop" not in _sync_calls(fakes)
-    finally:
-        await vehicle.close()
+    fakes, vehicle = mocked
+    await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0), valid_for_s=0.3)
+    fakes.clock.now_s += 0.31
+    await eventually(lambda: vehicle.counters.setpoint_expiries == 1, 2.0, "the expiry")
+    await vehicle.hold()
+    fakes.manager.reset_mock()
+    await asyncio.sleep(1.8)  # past DEADMAN_MODE_WAIT_S
+    assert "offboard_sync.stop" not in _sync_calls(fakes)
 
 
-async def test_hold_disarms_the_deadman() -> None:
+async def test_hold_disarms_the_deadman(mocked: Mocked) -> None:
     """After the adapter's own hold() nothing is in force: no expiry, no second stop."""
-    fakes = make_fakes()
-    vehicle = await _vehicle(fakes)
-    try:
-        await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0), valid_for_s=0.3)
-        await vehicle.hold()
-        fakes.clock.now_s += 5.0
-        await asyncio.sleep(0.25)
-        assert vehicle.counters.setpoint_expiries == 0
-    finally:
-        await vehicle.close()
+    fakes, vehicle = mocked
+    await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0), valid_for_s=0.3)
+    await vehicle.hold()
+    fakes.clock.now_s += 5.0
+    await asyncio.sleep(0.25)
+    assert vehicle.counters.setpoint_expiries == 0
 
 
 # ---------------------------------------------------------------- the in-process simulated vehicle
