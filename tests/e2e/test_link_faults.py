@@ -55,8 +55,9 @@ with warnings.catch_warnings():
         origin=GeoOrigin(lat_deg=47.397742, lon_deg=8.545594, alt_amsl_m=488.0),
         altitude_m=3.0,
         max_speed_m_s=MAX_SPEED_M_S,
+        # r_d 11: the speed bound (2·v·(L+τ) + v²/a ≤ r_d − r_m, τ = 1 s) allows 2 m/s.
         mapof=MapofParams(
-            k_eta=1.0, k_g=2.0, k_zeta=2.0, r_m=3.0, r_d=6.0, temp_target_distance_m=8.0
+            k_eta=1.0, k_g=2.0, k_zeta=2.0, r_m=3.0, r_d=11.0, temp_target_distance_m=15.0
         ),
         drones=[
             DroneSpec(uav_id="uav1", start=(-60.0, 0.0), goal=(60.0, 0.0)),
