@@ -125,7 +125,8 @@ function drawTiles() {
       const [u0, v0] = px((lonOf(tx) - o.lon_deg) * sc.m_per_deg_east, (latOf(ty) - o.lat_deg) * sc.m_per_deg_north);
       const [u1, v1] = px((lonOf(tx + 1) - o.lon_deg) * sc.m_per_deg_east, (latOf(ty + 1) - o.lat_deg) * sc.m_per_deg_north);
       const href = hello.tile_url_template.replace("{z}", z).replace("{x}", tx).replace("{y}", ty);
-      el("image", { href, x: u0, y: v0, width: u1 - u0, height: v1 - v0, opacity: 0.6 }, layer);
+      el("image", { href, x: u0, y: v0, width: u1 - u0 + 0.5, height: v1 - v0 + 0.5, opacity: 0.6,
+        preserveAspectRatio: "none" }, layer);
     }
   }
 }

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import asyncio
+import base64
 import json
+import math
 import os
 import shutil
 from collections.abc import AsyncIterator
@@ -15,6 +17,7 @@ import pytest
 
 from mapof_service.vehicle.protocol import FlightMode
 from peers.gcs import GcsClient, GcsOrigin
+from peers.testing import free_tcp_port
 from peers.web import WebMap
 from peers.wire import MissionState, UavStatus
 from tests.mission.conftest import FRAME, ORIGIN, Fleet, open_fleet, wait_for, wait_state
@@ -44,7 +47,7 @@ def _browser_or_skip() -> str:
 @pytest.fixture
 async def offline_map() -> AsyncIterator[WebMap]:
     """A WebMap on a GcsClient with no drones (for the request checks)."""
-    from peers.testing import free_tcp_port, loopback_zenoh_config
+    from peers.testing import loopback_zenoh_config
 
     client = GcsClient(loopback_zenoh_config(free_tcp_port()), fleet="test", gcs_id="gcs",
                        signer=None, supervising=False)
@@ -219,6 +222,30 @@ async def _check_positions(page: Page, fleet: Fleet) -> None:
         assert abs(float(drawn[uav_id]["y"]) - truth_y) < 0.1, (uav_id, drawn, truth_y)
 
 
+_TILE_PNG = base64.b64decode(
+    "iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAIAAACQd1PeAAAADElEQVR4nGN48eEBAAV8Arl9qM5WAAAAAElFTkSuQmCC")
+
+
+async def _tile_server() -> tuple[aiohttp.web.AppRunner, int, list[tuple[int, int, int]]]:
+    """A loopback tile server (pale 1-pixel PNGs) recording the (z, x, y) asked for."""
+    from aiohttp import web
+
+    requested: list[tuple[int, int, int]] = []
+
+    async def tile(request: web.Request) -> web.Response:
+        info = request.match_info
+        requested.append((int(info["z"]), int(info["x"]), int(info["y"])))
+        return web.Response(body=_TILE_PNG, content_type="image/png")
+
+    app = web.Application()
+    app.router.add_get("/{z}/{x}/{y}.png", tile)
+    runner = web.AppRunner(app)
+    await runner.setup()
+    port = free_tcp_port()
+    await web.TCPSite(runner, "127.0.0.1", port).start()
+    return runner, port, requested
+
+
 async def _click_at(page: Page, x_m: float, y_m: float) -> None:
     """Click the map where the local point (x_m, y_m) is drawn."""
     point = await page.evaluate("([x, y]) => window.mapofClientPoint(x, y)", [x_m, y_m])
@@ -255,7 +282,9 @@ async def test_chromium_map_draws_the_fleet_and_commands_it(tmp_path: Path) -> N
         for drone in drones:
             await wait_state(drone, MissionState.READY, 15)
         await wait_for(lambda: set(gcs.statuses) == {"uav1", "uav2"}, 10, "statuses")
-        web_map = WebMap(gcs, origin=GcsOrigin(**ORIGIN), port=0)
+        tiles, tile_port, tile_requests = await _tile_server()
+        web_map = WebMap(gcs, origin=GcsOrigin(**ORIGIN), port=0, tile_url_template=(
+            f"http://127.0.0.1:{tile_port}/{{z}}/{{x}}/{{y}}.png"))
         await web_map.start()
         try:
             async with async_playwright() as runner:
@@ -267,6 +296,15 @@ async def test_chromium_map_draws_the_fleet_and_commands_it(tmp_path: Path) -> N
                 await page.wait_for_function(
                     "document.querySelectorAll('g.drone').length === 2")
                 await _check_positions(page, fleet)
+                # The configured tile layer is drawn, and the origin's own tile is among them.
+                await page.wait_for_selector("#tiles image")
+                z = tile_requests[0][0]
+                n = 2**z
+                origin_x = int((ORIGIN["lon_deg"] + 180) / 360 * n)
+                lat = math.radians(ORIGIN["lat_deg"])
+                origin_y = int((1 - math.asinh(math.tan(lat)) / math.pi) / 2 * n)
+                assert 14 <= z <= 22, tile_requests
+                assert (z, origin_x, origin_y) in tile_requests, (origin_x, origin_y, tile_requests)
 
                 # A refused command shows its reason: resume on the ground.
                 await page.click("button[data-verb=resume]")
@@ -340,3 +378,4 @@ async def test_chromium_map_draws_the_fleet_and_commands_it(tmp_path: Path) -> N
                 assert drone.vehicle.mode is FlightMode.BRAKE
         finally:
             await web_map.close()
+            await tiles.cleanup()
