@@ -6,10 +6,15 @@ the wire faults are observed through the real mavsdk 4.1 (one direction dead, th
 
 from __future__ import annotations
 
+import io
+
 import pytest
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectError
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
+from mapof_service.cli import build_parser, main
+from mapof_service.commands.sim_vehicle import apply_control
+from mapof_service.vehicle.sim import CopterSimulator, SimulatorConfig
 from mapof_service.vehicle.sim.autopilot import (
     MAV_RESULT_ACCEPTED,
     MAV_RESULT_FAILED,
@@ -17,7 +22,7 @@ from mapof_service.vehicle.sim.autopilot import (
     GuidedTarget,
 )
 from mapof_service.vehicle.sim.eventlog import first_stop
-from mapof_service.vehicle.sim.testing import connected_mavsdk, running_simulator
+from mapof_service.vehicle.sim.testing import connected_mavsdk, free_udp_port, running_simulator
 from tests.vehicle.test_sim_autopilot import advance, flying, texts
 from tests.vehicle.test_sim_mavsdk import LOITER, set_mode, wait_for, wait_ready, wait_snapshot
 
@@ -141,3 +146,54 @@ async def test_reboot_drops_the_link_and_resets_stream_rates() -> None:
         snap = sim.snapshot()
         assert not snap.armed and snap.landed and snap.mode == "STABILIZE"
         assert snap.counters["reboots"] == 1 and sim.stream_rates_hz() == defaults
+
+
+# ---------------------------------------------------------------- sim-vehicle flags and lines
+
+
+def test_cli_schedules_the_one_way_faults_and_refuses_bad_ones(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """--downlink-silence … --gps-loss parse as scheduled faults; a bad value exits 2, named."""
+    args = build_parser().parse_args(
+        [
+            "sim-vehicle",
+            "--downlink-silence",
+            "5:12",
+            "--loss",
+            "3:8:0.3:0.3",
+            "--latency",
+            "4:3:0.5",
+            "--reboot",
+            "9:3:air",
+            "--gps-loss",
+            "7:60",
+            "--uplink-silence",
+            "2:4",
+        ]
+    )
+    assert args.downlink_silence[0].args == ("12",) and args.reboot[0].args == ("3", "air")
+    assert args.loss[0].args == ("8", "0.3", "0.3") and args.gps_loss[0].at_s == 7.0
+    assert main(["sim-vehicle", "--reboot", "1:2:sky", "--duration", "0.1"]) == 2
+    assert "--reboot 1:2:sky: reboot: expected 'ground' or 'air'" in capsys.readouterr().err
+    assert main(["sim-vehicle", "--loss", "1:2:1.5:0", "--duration", "0.1"]) == 2
+    assert "loss probabilities must be in [0, 1]" in capsys.readouterr().err
+
+
+def test_control_lines_inject_the_one_way_faults() -> None:
+    """downlink/uplink/loss/latency/gps-loss/reboot control lines reach the fault API."""
+    sim = CopterSimulator(SimulatorConfig(udp_port=free_udp_port()))
+    out = io.StringIO()
+    for line in ("downlink 5", "uplink 5", "loss 5 0.3 0.3", "latency 5 0.5", "gps-loss 5"):
+        assert apply_control([sim], line, out)
+    assert set(sim.snapshot().active_faults) == {
+        "downlink_silent",
+        "uplink_silent",
+        "loss",
+        "latency",
+        "gps_lost",
+    }
+    assert apply_control([sim], "reboot 3 sky", out)
+    assert "expected 'ground' or 'air'" in out.getvalue()
+    assert apply_control([sim], "reboot 3 ground", out)
+    assert "rebooting" in sim.snapshot().active_faults
