@@ -298,6 +298,10 @@ class UavStatus(_WireModel):
     goal: LocalPoint | None = Field(
         default=None, description="The goal being flown to, in the sender's local frame."
     )
+    route: list[LocalPoint] = Field(
+        default_factory=list, max_length=64,
+        description="The route being flown (mapof_plus), sender's local frame (display).",
+    )
     peer_ages_s: dict[Identifier, Annotated[float, Field(ge=0.0, allow_inf_nan=False)]] = Field(
         default_factory=dict, max_length=64,
         description="Age of each peer's last state as this drone sees it, s.",

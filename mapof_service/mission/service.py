@@ -19,7 +19,7 @@ import logging
 import math
 import time
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -706,16 +706,21 @@ class MissionService:
                 waypoint_index=waypoint_index,
                 waypoint_count=waypoint_count,
                 goal_distance_m=distance,
-                display=self._status_display(goal),
+                display=self._status_display(goal, plus.route if plus is not None else ()),
             )
         except Exception as exc:  # display only: never let it disturb the loop
             self.executor.count("status_error")
             log_event(_log, "status_failed", logging.WARNING, error=str(exc))
 
-    def _status_display(self, goal: Vec2 | None) -> dict[str, Any]:
-        """The status fields a map needs: origin (to check frames), r_m / r_d, the goal."""
+    def _status_display(self, goal: Vec2 | None, route: Sequence[Vec2] = ()) -> dict[str, Any]:
+        """The status fields a map needs: origin (to check frames), r_m / r_d, goal, route."""
         origin = self.config.origin
+        step = max(1, math.ceil(len(route) / 64))  # at most 64 points, the last one kept
+        points = list(route[::step])[:63]
+        if route and points[-1] != route[-1]:
+            points.append(route[-1])
         return {
+            "route": [{"x_m": p.x, "y_m": p.y} for p in points],
             "origin_lat_deg": origin.lat_deg, "origin_lon_deg": origin.lon_deg,
             "origin_alt_amsl_m": origin.alt_amsl_m,
             "r_m_m": self.config.mapof.r_m, "r_d_m": self.config.mapof.r_d,

@@ -176,8 +176,9 @@ function render() {
       if (Array.isArray(st[key])) st[key].forEach((w, i) => {
         if (w && typeof w.x_m === "number") {
           const [u, v] = px(w.x_m, w.y_m);
-          el("rect", { x: u - 3, y: v - 3, width: 6, height: 6, class: "goal", "data-waypoint-of": d.uav_id }, goals);
-          el("text", { x: u + 5, y: v + 4, class: "label" }, goals).textContent = `${i + 1}`;
+          el("rect", { x: u - 3, y: v - 3, width: 6, height: 6, class: "goal", "data-waypoint-of": d.uav_id,
+            "data-x-m": w.x_m, "data-y-m": w.y_m }, goals);
+          if (st[key].length <= 12) el("text", { x: u + 5, y: v + 4, class: "label" }, goals).textContent = `${i + 1}`;
         }
       });
     }

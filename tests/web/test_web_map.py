@@ -349,6 +349,12 @@ async def test_chromium_map_draws_the_fleet_and_commands_it(tmp_path: Path) -> N
                         lambda d=drone: d.state is MissionState.AVOIDING, 20,  # type: ignore[misc]
                         f"{drone.config.uav_id} flying")
                 assert dialogs and "START" in dialogs[0], dialogs
+                # mapof_plus's route (status key) is drawn as waypoints, ending at the goal.
+                await page.wait_for_selector("rect[data-waypoint-of=uav1]")
+                last = await page.evaluate("""() => { const w = [...document.querySelectorAll(
+                    'rect[data-waypoint-of=uav1]')].pop(); return [Number(w.dataset.xM),
+                    Number(w.dataset.yM)]; }""")
+                assert abs(last[0] - goal.x) < 0.05 and abs(last[1] - goal.y) < 0.05, last
                 await asyncio.sleep(3.0)
 
                 await page.click("button[data-verb=hold]")
