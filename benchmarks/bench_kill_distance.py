@@ -2,7 +2,8 @@
 
 A child process stands in for the service (``MavsdkVehicle``: configure ``WP_SPD`` 2 m/s and
 ``GUID_TIMEOUT`` 1 s, take off, stream 20 Hz setpoints north: velocity 2 m/s, or a position
-target 4 m ahead = v_max 2 m/s × lookahead 2 s) and is SIGKILLed mid-stream; the parent watches
+target 4 m ahead = v_max 2 m/s × lookahead 2 s, as set_position_global or as a goto) and is
+SIGKILLed mid-stream; the parent watches
 the copter on its own link and reports the horizontal travel from the kill until it stands still.
 
 * ``--target sim``: the project's MAVLink simulator in this process (its true position);
@@ -34,7 +35,7 @@ CHILD = r"""
 import asyncio, sys
 import pymap3d
 from mapof_service.vehicle.mavsdk_vehicle import MavsdkVehicle
-from mapof_service.vehicle.protocol import PositionSetpoint, VelocitySetpoint
+from mapof_service.vehicle.protocol import GotoSetpoint, PositionSetpoint, VelocitySetpoint
 
 async def main(url: str, sysid: int, mode: str, altitude: float) -> None:
     v = MavsdkVehicle(url, system_id=sysid)
@@ -56,7 +57,12 @@ async def main(url: str, sysid: int, mode: str, altitude: float) -> None:
             setpoint = VelocitySetpoint(2.0, 0.0, 0.0, heading)
         else:
             lat, lon, _ = pymap3d.enu2geodetic(0.0, 4.0, 0.0, t.lat_deg, t.lon_deg, 0.0)
-            setpoint = PositionSetpoint(float(lat), float(lon), altitude, heading)
+            if mode == "goto":
+                setpoint = GotoSetpoint(
+                    float(lat), float(lon), t.home_alt_amsl_m + altitude, heading
+                )
+            else:
+                setpoint = PositionSetpoint(float(lat), float(lon), altitude, heading)
         await v.send_setpoint(setpoint, valid_for_s=1.0)
         if tick == 100:
             print("STREAMING", flush=True)
@@ -203,6 +209,6 @@ if __name__ == "__main__":
     parser.add_argument("--target", choices=("sim", "sitl"), default="sim")
     parser.add_argument("--runs", type=int, default=2)
     parser.add_argument("--instance", type=int, default=6, help="SITL instance (ports 14550+10N)")
-    parser.add_argument("--modes", default="velocity,position")
+    parser.add_argument("--modes", default="velocity,position", help="velocity,position,goto")
     args = parser.parse_args()
     asyncio.run(main(args.target, args.runs, args.instance, args.modes.split(",")))
