@@ -65,6 +65,9 @@ _log = logging.getLogger(__name__)
 
 #: How often start-up checks whether the vehicle reports being in the air, s.
 AIRBORNE_POLL_S = 0.05
+#: Time after connecting within which the autopilot's landed state has arrived, s (ArduPilot's
+#: EXTENDED_SYS_STATE, requested at 2 Hz; MAVSDK asks for 1 Hz itself).
+IN_AIR_REPORT_S = 1.5
 
 S = MissionState
 
@@ -375,7 +378,9 @@ class MissionService:
             if await self._configure_autopilot():
                 self._feed(AutopilotConfigured())
         else:
-            self._feed(Connected(False, await self._configure_autopilot()))
+            configured = await self._configure_autopilot()
+            # Looked at again after the round trips: airborne now means adopt, never READY.
+            self._feed(Connected(self.vehicle.telemetry().in_air, configured))
         if self._hooks is not None:
             self._hooks.on_ready()
 
@@ -384,13 +389,23 @@ class MissionService:
 
         A restart in flight adopts the copter with a hold, which needs no readiness: the health
         flags come with ArduPilot's 1 Hz HEARTBEAT/SYS_STATUS and would delay it by up to 1 s.
+        "On the ground" is only believed once the landed state has had ``IN_AIR_REPORT_S``
+        since the connection to arrive (EXTENDED_SYS_STATE comes at 1-2 Hz; before it the
+        adapter reports ``in_air`` False): an autopilot that is ready at once (a restart over an
+        airborne copter) must not be taken for one standing on the ground.
         """
+        loop = asyncio.get_running_loop()
+        landed_state_due_s = loop.time() + IN_AIR_REPORT_S
         ready = asyncio.create_task(self.vehicle.wait_ready(timeout_s), name="wait-ready")
         try:
-            while not ready.done():
+            while not ready.done() or loop.time() < landed_state_due_s:
                 if self.vehicle.telemetry().in_air:
                     return
-                await asyncio.wait({ready}, timeout=AIRBORNE_POLL_S)
+                if ready.done():
+                    ready.result()  # a failed wait raises now
+                    await asyncio.sleep(AIRBORNE_POLL_S)
+                else:
+                    await asyncio.wait({ready}, timeout=AIRBORNE_POLL_S)
             ready.result()
         finally:
             if not ready.done():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 import time
 
-from mapof_service.vehicle.protocol import FlightMode
+from mapof_service.vehicle.protocol import FlightMode, Telemetry
 from mapof_service.vehicle.simulated import SimulatedVehicle
 from peers.wire import CommandVerb as V
 from peers.wire import MissionState as S
@@ -48,3 +48,32 @@ async def test_on_the_ground_ready_only_after_the_parameters(fleet: Fleet) -> No
     drone = await fleet.launch(fleet.config("uav1"), prepare=_slow_configure)
     await wait_state(drone, S.READY, SLOW_CONFIGURE_S + 5)
     assert drone.vehicle.params["WP_SPD"] > 0
+
+
+async def test_an_airborne_copter_whose_landed_state_comes_late_is_adopted_not_ready(
+    fleet: Fleet,
+) -> None:
+    """Ready at once, in_air reported only 0.8 s later (EXTENDED_SYS_STATE): adopted, not READY."""
+    import dataclasses
+
+    def prepare(vehicle: SimulatedVehicle) -> None:
+        vehicle.place_in_air(3.0, 1.0, 2.0, FlightMode.GUIDED)
+        original = vehicle.telemetry
+        reported_from_s = time.monotonic() + 0.8
+
+        def late_landed_state() -> Telemetry:
+            telemetry = original()
+            if time.monotonic() < reported_from_s:
+                return dataclasses.replace(telemetry, in_air=False)  # not reported yet
+            return telemetry
+
+        vehicle.telemetry = late_landed_state  # type: ignore[method-assign]
+
+    drone = await fleet.launch(fleet.config("uav1"), prepare=prepare)
+    seen: set[S] = set()
+    deadline = time.monotonic() + 5.0
+    while drone.state != S.HOLDING and time.monotonic() < deadline:
+        seen.add(drone.state)
+        await asyncio.sleep(0.01)
+    assert drone.state == S.HOLDING and S.READY not in seen, seen
+    await wait_for(lambda: drone.vehicle.mode == FlightMode.BRAKE, 2, "the hold in BRAKE")
