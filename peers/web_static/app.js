@@ -211,7 +211,11 @@ function renderTable() {
     const st = d.status || {};
     const row = document.createElement("tr");
     if (d.uav_id === selected) row.className = "selected";
-    const progress = st.waypoint_count ? `${(st.waypoint_index || 0) + 1}/${st.waypoint_count}` : "-";
+    // Any <name>_index / <name>_count pair of the status key (route waypoints, a mission's
+    // items), the route's last.
+    const pairs = Object.keys(st).filter((k) => k.endsWith("_index") && st[k] !== null &&
+      st[k.replace(/_index$/, "_count")]).sort((a, b) => (a === "waypoint_index") - (b === "waypoint_index"));
+    const progress = pairs.length ? `${st[pairs[0]] + 1}/${st[pairs[0].replace(/_index$/, "_count")]}` : "-";
     const link = d.lost ? "lost" : d.stale ? `stale ${fmt(d.link_age_s, 1)}` : fmt(d.link_age_s, 2);
     for (const text of [d.uav_id, d.state, fmt(d.alt_rel_m, 1), fmt(d.speed_m_s, 1), link,
       st.region ?? "-", progress]) {
