@@ -520,10 +520,16 @@ class WebMap:
             self.add_log("refused", f"{label}: not sent: {exc}", request_id=request.request_id)
             return []
         self.counters["commands_sent"] += 1
-        results = await self.client.send(
-            _PAGE_VERBS[verb], targets, goal=goal, obstacles=obstacles,
-            timeout_s=COMMAND_TIMEOUT_S,
-        )
+        try:
+            results = await self.client.send(
+                _PAGE_VERBS[verb], targets, goal=goal, obstacles=obstacles,
+                timeout_s=COMMAND_TIMEOUT_S,
+            )
+        except Exception as exc:  # zenoh, the counter file, ...: shown, never lost in a task
+            _log.exception("web: %s failed", label)
+            self.add_log("error", f"{label}: not sent: {type(exc).__name__}: {exc}",
+                         request_id=request.request_id)
+            return []
         if not results:
             self.add_log("refused", f"{label}: no drone found to command",
                          request_id=request.request_id)

@@ -197,6 +197,23 @@ async def test_a_drone_with_another_origin_is_alerted_and_gets_no_goal(
     assert any("goal → uav9: not sent: uav9's origin differs" in t for t in texts), texts
 
 
+async def test_a_command_that_fails_to_send_is_logged_not_lost(
+    offline_map: WebMap, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An exception while sending (e.g. the counter file) ends in an error line on the page."""
+    from peers.web import PageCommand
+
+    async def broken_send(*args: object, **kwargs: object) -> list[object]:
+        raise OSError("counter file not writable")
+
+    monkeypatch.setattr(offline_map.client, "send", broken_send)
+    results = await offline_map.run_command(PageCommand(
+        type="command", request_id=3, verb="hold", targets="all"))
+    assert results == []
+    [entry] = [e for e in offline_map._log if e["kind"] == "error"]
+    assert "hold → all: not sent: OSError: counter file not writable" in entry["text"]
+
+
 async def _drawn(page: Page) -> dict[str, dict[str, float | str]]:
     drawn: dict[str, dict[str, float | str]] = await page.evaluate(
         """() => Object.fromEntries([...document.querySelectorAll('g.drone')].map(g => [
