@@ -351,12 +351,14 @@ def shape_pos_vel_accel_xy(
     accel_limit_m_s2: float,
     jerk_limit_m_s3: float,
     dt_s: float,
+    limit_total: bool = False,
 ) -> tuple[float, float]:
     """ArduPilot's ``shape_pos_vel_accel_xy`` (no feed-forward accel): the next acceleration.
 
     The velocity that closes the position error comes from a square-root controller with gain
     ``jerk / (2·accel)`` and second-order limit ``accel / 2``, clipped to ``speed_limit``, plus
-    ``velocity_input``; :func:`shape_vel_accel_xy` then shapes the acceleration towards it.
+    ``velocity_input`` (the sum clipped again with ``limit_total``, as ArduPilot's argument of
+    that name does); :func:`shape_vel_accel_xy` then shapes the acceleration towards it.
     """
     gain = 0.5 * jerk_limit_m_s3 / accel_limit_m_s2
     want_x, want_y = _sqrt_controller_xy(
@@ -368,6 +370,8 @@ def shape_pos_vel_accel_xy(
     )
     want_x, want_y = _clip_vector(want_x, want_y, speed_limit_m_s)
     want = (want_x + velocity_input[0], want_y + velocity_input[1])
+    if limit_total:
+        want = _clip_vector(want[0], want[1], speed_limit_m_s)
     return shape_vel_accel_xy(want, velocity, accel, accel_limit_m_s2, jerk_limit_m_s3, dt_s)
 
 
@@ -459,7 +463,7 @@ def desired_horizontal_velocity(
     if command.horizontal == "position_velocity":
         want_east += command.velocity_east_m_s
         want_north += command.velocity_north_m_s
-    return want_east, want_north
+    return _clip_vector(want_east, want_north, speed_limit)
 
 
 def _horizontal_accel(
@@ -497,6 +501,10 @@ def _horizontal_accel(
         limits.accel_limit_m_s2,
         jerk,
         dt_s,
+        # ArduCopter's GUIDED does not limit position + velocity targets' total speed
+        # (limit_output false); the simulator does, like its velocity targets: the speed limit
+        # stays a hard bound of what the service can command.
+        limit_total=True,
     )
 
 

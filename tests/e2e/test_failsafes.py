@@ -18,6 +18,7 @@ import pytest_asyncio
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
 from mapof_service.config import GeoOrigin
+from mapof_service.core.copter import CopterLimits, stopping_distance_m
 from mapof_service.core.law import MapofParams, PaperConditionWarning
 from mapof_service.demo.fleet import DemoFleet, FleetOptions
 from mapof_service.demo.scenario import DroneSpec, FleetScenario
@@ -193,8 +194,10 @@ async def test_killed_service_copter_stops_and_restart_adopts_in_hold(fleet: Dem
     await until(lambda: sim.snapshot().horizontal_speed_m_s < 0.05, 8, "copter stopped")
     stopped = sim.snapshot()
     # docs/service.md "How far the copter goes after a kill" (velocity output mode):
-    # v_max·GUID_TIMEOUT + v_max²/(2·a_max) = 2.8 m here.
-    bound_m = MAX_SPEED_M_S * GUIDED_TIMEOUT_S + MAX_SPEED_M_S**2 / (2 * MAX_ACCEL_M_S2)
+    # v_max·GUID_TIMEOUT + the shaped stop v·τ + v²/(2a) (core/copter.py; SITL: 3.47-3.51 m).
+    bound_m = MAX_SPEED_M_S * GUIDED_TIMEOUT_S + stopping_distance_m(
+        MAX_SPEED_M_S, CopterLimits(accel_limit_m_s2=MAX_ACCEL_M_S2)
+    )
     travel_m = horizontal_m(at_kill, stopped)
     print(f"after SIGKILL at {at_kill.horizontal_speed_m_s:.2f} m/s: {travel_m:.2f} m travelled")
     assert travel_m <= bound_m + 0.2, (travel_m, bound_m)

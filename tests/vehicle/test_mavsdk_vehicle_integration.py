@@ -23,6 +23,7 @@ from typing import Any
 import pymap3d
 import pytest
 
+from mapof_service.core.copter import CopterLimits, stopping_distance_m
 from mapof_service.vehicle.autopilot_params import ParamName
 from mapof_service.vehicle.clock import FcuWallClock
 from mapof_service.vehicle.mavsdk_vehicle import MavsdkVehicle
@@ -466,11 +467,17 @@ asyncio.run(main(sys.argv[1], sys.argv[2]))
 """
 
 
-@pytest.mark.parametrize(("mode", "max_travel_m"), [("velocity", 3.3), ("position", 4.5)])
+# Velocity: GUID_TIMEOUT (1 s, set by configure_autopilot) ends the target, then GUIDED's shaped
+# stop: travel ≤ v·T + stopping_distance_m(v) = 2·1 + 1.59 = 3.59 m (+0.5 m margin; SITL flew
+# 3.47-3.51 m, docs/simulator.md); ArduCopter's default 3 s gives 7.6 m.
+_VELOCITY_KILL_TRAVEL_M = 2.0 * 1.0 + stopping_distance_m(2.0, CopterLimits()) + 0.5
+
+
+@pytest.mark.parametrize(
+    ("mode", "max_travel_m"), [("velocity", _VELOCITY_KILL_TRAVEL_M), ("position", 4.5)]
+)
 async def test_after_sigkill_the_autopilot_stops_by_itself(mode: str, max_travel_m: float) -> None:
     """After a SIGKILL mid-stream the copter stops by itself within the per-mode bound."""
-    # Velocity: GUID_TIMEOUT (1 s, set by configure_autopilot) ends the target: travel ≤
-    # v·T + v²/(2a) = 2·1 + 4/5 = 2.8 m (+0.5 m margin); ArduCopter's default 3 s gives 6.8 m.
     # Position: the last target (≤ 4 m ahead) is flown to and held, GUIDED, for ever.
     repo = _REPO
     async with running_simulator(ready_after_s=1.0) as sim:
@@ -525,8 +532,10 @@ async def test_close_zeroes_the_stream_and_a_restart_adopts_in_hold() -> None:
         await first.close()  # the zero velocity goes out before MAVSDK is destroyed
         at_close = sim.snapshot()
         await eventually(lambda: sim.snapshot().horizontal_speed_m_s < 0.05, 10.0, "stopped")
-        # Braking from 2 m/s at 2.5 m/s² takes 0.8 m: a zeroed target, not GUID_TIMEOUT's 1 s more.
-        assert horizontal_m(sim.snapshot(), at_close) < 1.5
+        # A zeroed target's shaped stop from 2 m/s: v·τ + v²/(2a) = 1.59 m (core/copter.py),
+        # not GUID_TIMEOUT's 2 m more.
+        stop_m = stopping_distance_m(2.0, CopterLimits())
+        assert horizontal_m(sim.snapshot(), at_close) < stop_m + 0.3
         second = MavsdkVehicle(sim.mavsdk_url)
         await second.connect(timeout_s=10.0)
         try:

@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from mapof_service.core.copter import stopping_distance_m
 from mapof_service.vehicle.ekf_status import EKF_CONST_POS_MODE, EKF_POS_HORIZ_ABS
 from mapof_service.vehicle.sim import SimulatorConfig
 from mapof_service.vehicle.sim.autopilot import (
@@ -154,8 +155,8 @@ def test_velocity_timeout_then_hold_but_position_never_times_out() -> None:
     autopilot = flying()
     autopilot.set_guided_target(GuidedTarget(kind="velocity", velocity_north_m_s=2.0))
     advance(autopilot, 2.9)
-    assert autopilot.state.velocity_north_m_s == pytest.approx(2.0, abs=1e-6)
-    advance(autopilot, 2.0)
+    assert autopilot.state.velocity_north_m_s == pytest.approx(2.0, abs=0.03)
+    advance(autopilot, 8.0)  # GUIDED's shaped zero-velocity stop (core/copter.py), then hold
     assert autopilot.state.horizontal_speed_m_s < 0.01
     stop_north = autopilot.state.north_m
     advance(autopilot, 5.0)
@@ -213,12 +214,12 @@ def test_rtl_from_above_rtl_alt_returns_at_current_altitude() -> None:
 
 def test_land_descends_at_land_speed_then_disarms() -> None:
     """LAND descends at WPNAV_SPEED_DN above LAND_ALT_LOW and LAND_SPEED below, then disarms."""
-    autopilot = flying(12.0)
+    autopilot = flying(20.0)
     autopilot.set_mode(CopterMode.LAND)
-    advance(autopilot, 1.0)
-    assert autopilot.state.velocity_up_m_s == pytest.approx(-1.5, abs=0.01)
-    advance(autopilot, 3.0)
-    assert autopilot.state.velocity_up_m_s == pytest.approx(-0.5, abs=0.01)
+    advance(autopilot, 3.0)  # the descent rate is reached through the jerk-limited shaping
+    assert autopilot.state.velocity_up_m_s == pytest.approx(-1.5, abs=0.02)
+    advance(autopilot, 8.0)
+    assert autopilot.state.velocity_up_m_s == pytest.approx(-0.5, abs=0.02)
     advance(autopilot, 30.0)
     assert not autopilot.armed and autopilot.landed and autopilot.state.up_m == 0.0
 
@@ -249,15 +250,18 @@ def test_auto_disarm_after_disarm_delay_and_zero_disables_it() -> None:
 
 
 def test_brake_stops_and_holds() -> None:
-    """BRAKE from 5 m/s stops within v²/2a and holds there."""
+    """BRAKE from 5 m/s stops after the model's BRAKE stopping distance and holds there."""
     autopilot = flying()
-    autopilot.set_guided_target(GuidedTarget(kind="velocity", velocity_east_m_s=5.0))
-    advance(autopilot, 2.5)
+    for _ in range(3):  # re-sent within GUID_TIMEOUT
+        autopilot.set_guided_target(GuidedTarget(kind="velocity", velocity_east_m_s=5.0))
+        advance(autopilot, 2.0)
+    assert autopilot.state.velocity_east_m_s == pytest.approx(5.0, abs=0.02)
     start_east = autopilot.state.east_m
     autopilot.set_mode(CopterMode.BRAKE)
-    advance(autopilot, 5.0)
+    advance(autopilot, 15.0)
     assert autopilot.state.horizontal_speed_m_s < 0.01
-    assert autopilot.state.east_m - start_east == pytest.approx(25.0 / 5.0, abs=0.2)
+    expected = stopping_distance_m(5.0, autopilot.limits(), mode="brake")
+    assert autopilot.state.east_m - start_east == pytest.approx(expected, abs=0.3)
 
 
 def test_battery_drains_only_while_armed_and_failsafe_lands() -> None:

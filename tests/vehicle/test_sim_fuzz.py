@@ -42,7 +42,10 @@ def assert_sane(sim: CopterSimulator) -> None:
     for value in (snap.east_m, snap.north_m, snap.up_m, snap.velocity_east_m_s, snap.heading_deg):
         assert math.isfinite(value)
     assert snap.up_m >= 0.0
-    assert snap.horizontal_speed_m_s <= sim._autopilot.params.value("speed_m_s") + 1e-6
+    # The calibrated model's tracking loop may pass a freshly lowered limit by a few per cent
+    # for a moment (ArduCopter's jerk-limited shaping cannot stop the change at once).
+    limit = sim._autopilot.params.value("speed_m_s")
+    assert snap.horizontal_speed_m_s <= 1.05 * limit + 0.05
     assert "rx_handler_errors" not in snap.counters  # no handler raised
 
 

@@ -91,13 +91,13 @@ class SimulatorConfig(BaseModel):
         2.5, gt=0.0, description="Initial WPNAV_ACCEL / WP_ACC, m/s² (ArduCopter default 2.5)."
     )
     jerk_limit_m_s3: float | None = Field(
-        None,
+        5.0,
         gt=0.0,
         description=(
-            "Horizontal jerk limit of ArduCopter's input shaping (PSC_JERK_XY / PSC_JERK_NE), "
-            "m/s³: the SITL-calibrated model of core/copter.py (ArduCopter default 5). None = the "
-            "pre-calibration model (acceleration limit only), until the speed bound uses the "
-            "calibrated response lag (issue 8 §2)."
+            "Initial horizontal jerk limit of ArduCopter's input shaping (PSC_JERK_XY / "
+            "PSC_JERK_NE), m/s³: the SITL-calibrated model of core/copter.py (ArduCopter default "
+            "5; docs/simulator.md, calibration). None = the pre-calibration model (acceleration "
+            "limit only, responds faster than ArduCopter)."
         ),
     )
     gps_cep_m: float = Field(
