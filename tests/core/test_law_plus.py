@@ -252,3 +252,16 @@ def test_realised_separation_holds_under_an_unmodelled_lag(
         vehicle="copter", control_period_s=0.05, command_delay_s=delay_s,
     )
     assert result.min_separation_m >= PARAMS.r_m - 0.05
+
+
+def test_a_moving_obstacle_that_does_not_avoid_is_passed_clear() -> None:
+    """A UAV flying straight at the drone (F1 alone, not cooperating) is dodged, ≥ r_m apart."""
+    drones = [
+        FleetDrone(Vec2(-12.0, 0.0), Vec2(12.0, 0.0), "uav1"),
+        FleetDrone(Vec2(12.0, 0.3), Vec2(-12.0, 0.3), "intruder", avoids=False),
+    ]
+    result = simulate_fleet(
+        drones, [], PARAMS, DYNAMICS, vehicle="copter", control_period_s=0.05
+    )
+    assert result.runs[0].reached
+    assert result.min_separation_m >= PARAMS.r_m
