@@ -156,6 +156,8 @@ class MachineState:
     gcs_action_done: bool = False
     battery_rtl_done: bool = False
     stale_peers: frozenset[str] = frozenset()
+    setpoint_expiries_seen: int = 0
+    """``Telemetry.setpoint_expiries`` at the last tick (a rise is a ``SetpointExpired``)."""
     orphan_holds_done: frozenset[str] = frozenset()
     """Orphans this drone already held for (once each while they stay orphans)."""
 
@@ -316,7 +318,6 @@ class LinkLost(Event):
 
     key: ClassVar[str] = "link_lost"
     age_s: float = math.nan
-    heading_deg: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -325,7 +326,6 @@ class DownlinkSilent(Event):
 
     key: ClassVar[str] = "downlink_silent"
     age_s: float = math.nan
-    heading_deg: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -341,6 +341,18 @@ class Stall(Event):
     """The stall watchdog fired (it already commanded the hold from its own thread)."""
 
     key: ClassVar[str] = "stall"
+
+
+@dataclass(frozen=True, slots=True)
+class SetpointExpired(Event):
+    """The adapter's deadman ended a setpoint: no newer one arrived within its validity.
+
+    The deadman (its own thread) has zeroed the stream and stops it (BRAKE); the adapter refuses
+    setpoints until the next GUIDED switch. Seen as a rise of ``Telemetry.setpoint_expiries``.
+    """
+
+    key: ClassVar[str] = "setpoint_expired"
+    expiries: int = 1
 
 
 @dataclass(frozen=True, slots=True)
@@ -475,9 +487,10 @@ class SendSetpoint(Effect):
 
 @dataclass(frozen=True, slots=True)
 class ZeroSetpoint(Effect):
-    """Replace the setpoint the adapter re-sends with a stop (no liveness gate)."""
+    """End the streamed setpoint now: the adapter's deadman zeroes it and stops the stream.
 
-    heading_deg: float
+    No liveness gate (``Vehicle.expire_setpoint``): it is sent because the link looks lost.
+    """
 
 
 @dataclass(frozen=True, slots=True)
@@ -716,7 +729,7 @@ def _on_link_lost(m: MachineState, e: Event, now_s: float) -> Outcome:
     assert isinstance(e, LinkLost | DownlinkSilent)
     what = "fcu link lost" if isinstance(e, LinkLost) else "fcu link lost (downlink silent)"
     m, effects = _stop_commanding(m, S.FAILSAFE, f"{what}: setpoint zeroed, not commanding")
-    return m, (ZeroSetpoint(e.heading_deg), *effects)
+    return m, (ZeroSetpoint(), *effects)
 
 
 def _on_link_back(m: MachineState, e: Event, now_s: float) -> Outcome:
@@ -730,6 +743,16 @@ def _on_stall(m: MachineState, e: Event, now_s: float) -> Outcome:
     # The watchdog thread already commanded the hold; the state follows it, no action.
     m, effects = _begin(m, S.HOLDING, "loop stall: the watchdog commanded hold", None)
     return m, (Count("loop_stall"), *effects)
+
+
+def _on_setpoint_expired(m: MachineState, e: Event, now_s: float) -> Outcome:
+    # The deadman stopped the copter already; hold makes it ours again (and says why).
+    m, effects = _do(
+        m,
+        "hold",
+        "setpoint expired: no newer one in time, the adapter's deadman stopped the copter",
+    )
+    return m, (Count("setpoint_expired"), *effects)
 
 
 def _on_mode_changed(m: MachineState, e: Event, now_s: float) -> Outcome:
@@ -1041,6 +1064,8 @@ TABLE: Final[tuple[Rule, ...]] = (
          "in the air hold (never resumes by itself); on the ground READY"),
     Rule("stall", _FLYING, frozenset({S.HOLDING}), _on_stall,
          "the watchdog thread already commanded BRAKE"),
+    Rule("setpoint_expired", frozenset({S.AVOIDING}), frozenset({S.HOLDING}),
+         _on_setpoint_expired, "the adapter's deadman stopped the copter: hold"),
     Rule("mode_changed", frozenset(EXPECTED_MODES), frozenset({S.STOOD_DOWN}), _on_mode_changed,
          "a pilot or the autopilot took over: never takes GUIDED back itself"),
     Rule("takeoff_reached", frozenset({S.TAKEOFF}), frozenset({S.AVOIDING}), _on_takeoff_reached,
@@ -1200,6 +1225,7 @@ def _tick(m: MachineState, tick: Tick, now_s: float) -> Outcome:
         else:
             run.emit(Count("loop_stall"),
                      _log("loop_stall_seen", WARNING, state=run.m.mission.value))
+    _detect_setpoint_expiry(run, telemetry)
     if fresh:
         _detect_mode(run, telemetry)
         _detect_progress(run, telemetry)
@@ -1231,11 +1257,17 @@ def _detect_link(run: _Run, fresh: bool, telemetry: Telemetry) -> None:
         _log("fcu_link_lost", ERROR, state=m.mission.value, age_s=age_s,
              heartbeats=telemetry.link_alive),
     )
-    heading = telemetry.heading_deg if math.isfinite(telemetry.heading_deg) else 0.0
-    lost: Event = (
-        DownlinkSilent(age_s, heading) if telemetry.link_alive else LinkLost(age_s, heading)
-    )
-    run.dispatch(lost)
+    run.dispatch(DownlinkSilent(age_s) if telemetry.link_alive else LinkLost(age_s))
+
+
+def _detect_setpoint_expiry(run: _Run, telemetry: Telemetry) -> None:
+    m = run.m
+    expiries = telemetry.setpoint_expiries
+    if expiries == m.setpoint_expiries_seen:
+        return
+    run.m = replace(m, setpoint_expiries_seen=expiries)
+    run.emit(_log("setpoint_expired", WARNING, state=m.mission.value, expiries=expiries))
+    run.dispatch(SetpointExpired(expiries))
 
 
 def _detect_mode(run: _Run, telemetry: Telemetry) -> None:

@@ -232,7 +232,6 @@ class MissionService:
         )
         self.stats = LoopStats(window=max(20, int(config.control.rate_hz * 20)))
         self.watchdog = StallWatchdog(config.failsafe.stall_timeout_s, vehicle.emergency_hold_sync)
-        self._setpoint_expiries_seen = 0
         self.recorder = (
             FlightRecorder(config.recorder.folder, config.uav_id)
             if config.recorder.enabled
@@ -524,14 +523,6 @@ class MissionService:
         stall_fired = self.watchdog.fired
         if stall_fired:
             self.watchdog.acknowledge()
-        if telemetry.setpoint_expiries != self._setpoint_expiries_seen:
-            # The vehicle's deadman ended a setpoint (no newer one in time): a stall of the
-            # setpoint path. In avoiding it holds like the watchdog's stall (statemachine: a
-            # SetpointExpired event of its own would name it better).
-            self._setpoint_expiries_seen = telemetry.setpoint_expiries
-            log_event(_log, "setpoint_expired", logging.WARNING, state=self.state.value,
-                      expiries=telemetry.setpoint_expiries)
-            stall_fired = stall_fired or self.state == S.AVOIDING
         self._feed(
             Tick(
                 telemetry,

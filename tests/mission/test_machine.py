@@ -49,6 +49,7 @@ from mapof_service.mission.machine import (
     PeerStale,
     RunAction,
     SendSetpoint,
+    SetpointExpired,
     Shutdown,
     Stall,
     Stuck,
@@ -194,7 +195,7 @@ def reach(state: MissionState, config: machine.MachineConfig = CONFIG) -> Machin
         S.RETURNING: [cmd(V.RTL, T0)],
         S.LANDED: [cmd(V.LAND, T0), Touchdown()],
         S.STOOD_DOWN: [ActionDone(m.epoch, FlightMode.GUIDED), ModeChanged(FlightMode.LOITER)],
-        S.FAILSAFE: [LinkLost(0.5, 90.0)],
+        S.FAILSAFE: [LinkLost(0.5)],
     }
     m = _run(m, *events[state])
     assert m.mission == state, (state, m.mission, m.reason)
@@ -210,10 +211,11 @@ def event_for(key: str, m: MachineState, now_s: float = T0) -> Event:
         "connected": lambda: Connected(in_air=False, autopilot_configured=True),
         "connect_failed": lambda: ConnectFailed("no heartbeat"),
         "autopilot_configured": AutopilotConfigured,
-        "link_lost": lambda: LinkLost(0.5, 90.0),
-        "downlink_silent": lambda: DownlinkSilent(0.5, 90.0),
+        "link_lost": lambda: LinkLost(0.5),
+        "downlink_silent": lambda: DownlinkSilent(0.5),
         "link_back": lambda: LinkBack(in_air=True),
         "stall": Stall,
+        "setpoint_expired": lambda: SetpointExpired(1),
         "mode_changed": lambda: ModeChanged(FlightMode.LOITER),
         "takeoff_reached": lambda: TakeoffReached(2.0),
         "takeoff_timeout": lambda: TakeoffTimedOut(0.4),
@@ -296,6 +298,7 @@ EXPECTED: dict[str, dict[MissionState, Outcome]] = {
     "downlink_silent": _each({S.TAKEOFF, S.AVOIDING}, (S.FAILSAFE, ("zero",))),
     "link_back": {S.FAILSAFE: (S.HOLDING, HOLD)},
     "stall": _each({S.TAKEOFF, S.AVOIDING}, (S.HOLDING, ())),  # the watchdog held already
+    "setpoint_expired": {S.AVOIDING: (S.HOLDING, HOLD)},  # the deadman stopped it; hold
     "mode_changed": _each({S.TAKEOFF, S.AVOIDING, S.ARRIVED, S.HOLDING, S.LANDING, S.RETURNING},
                           (S.STOOD_DOWN, ())),
     "takeoff_reached": {S.TAKEOFF: (S.AVOIDING, ("run:guided",))},
@@ -465,6 +468,21 @@ def test_tick_detects_pilot_mode_change_after_the_grace() -> None:
     assert m.mission == S.STOOD_DOWN and "LOITER" in m.reason
 
 
+def test_tick_sees_a_deadman_expiry() -> None:
+    """A rise of the adapter's expiry count: in avoiding hold; in failsafe (our own) only a log."""
+    m, _ = _tick(_avoiding_streaming(), T0)
+    tel = replace(telemetry(T0 + 0.05), setpoint_expiries=1)
+    m, effects = machine.step(m, Tick(tel, FRAME.to_local(tel.lat_deg, tel.lon_deg), ()),
+                              T0 + 0.05)
+    assert m.mission == S.HOLDING and m.reason.startswith("setpoint expired")
+    assert tokens(effects) == HOLD
+    m = reach(S.FAILSAFE)
+    tel = replace(telemetry(T0, fresh=False), setpoint_expiries=1)
+    new, effects = machine.step(m, Tick(tel, None, ()), T0)
+    assert new.mission == S.FAILSAFE and tokens(effects) == ()
+    assert any(isinstance(e, machine.Log) and e.event == "setpoint_expired" for e in effects)
+
+
 def test_tick_stall_gcs_battery_takeoff_and_touchdown() -> None:
     """A tick raises stall, GCS loss after its grace, low battery, takeoff done and touchdown."""
     m, _ = _tick(_avoiding_streaming(), T0, stall_fired=True)
@@ -497,9 +515,9 @@ def test_tick_arrival_stuck_and_geofence() -> None:
 
 # ------------------------------------------------------------- random sequences (hypothesis)
 
-FAULTS = {"link_lost", "downlink_silent", "stall", "mode_changed", "takeoff_timeout",
-          "low_battery", "gcs_lost", "geofence", "stuck", "internal_error", "action_failed",
-          "action_timed_out"}
+FAULTS = {"link_lost", "downlink_silent", "stall", "setpoint_expired", "mode_changed",
+          "takeoff_timeout", "low_battery", "gcs_lost", "geofence", "stuck", "internal_error",
+          "action_failed", "action_timed_out"}
 DISCRETE = sorted(set(machine.EVENT_KEYS) - {"shutdown"})
 MOTION = {S.TAKEOFF, S.AVOIDING}
 #: Where each fault may leave a drone that was commanding motion, and the command that gets
