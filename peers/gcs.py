@@ -50,7 +50,9 @@ from peers.wire import (
     CommandVerb,
     GeoObstacle,
     MissionCommand,
+    MissionEnd,
     MissionState,
+    MissionWaypoint,
     ObstacleMap,
     UavState,
     UavStatus,
@@ -368,6 +370,7 @@ class GcsClient:
         goal: GeoGoal | None = None,
         obstacles: Sequence[GeoObstacle] | None = None,
         peer_id: str | None = None,
+        mission: MissionArguments | None = None,
     ) -> MissionCommand:
         """A new command (unique id, next counter, signed when a signer is set)."""
         target_list: Literal["all"] | list[str] = (
@@ -390,6 +393,9 @@ class GcsClient:
             goal_alt_rel_m=goal.alt_rel_m if goal else None,
             obstacles=list(obstacles) if obstacles is not None else None,
             peer_id=peer_id,
+            waypoints=list(mission.waypoints) if mission is not None else None,
+            mission_end=mission.mission_end if mission is not None else None,
+            takeoff_alt_rel_m=mission.takeoff_alt_rel_m if mission is not None else None,
         )
         return self.signer.sign(command) if self.signer is not None else command
 
@@ -401,6 +407,7 @@ class GcsClient:
         goal: GeoGoal | None = None,
         obstacles: Sequence[GeoObstacle] | None = None,
         peer_id: str | None = None,
+        mission: MissionArguments | None = None,
         timeout_s: float = 3.0,
         expected: Iterable[str] = (),
     ) -> list[CommandResult]:
@@ -410,7 +417,7 @@ class GcsClient:
         when they do not), besides those alive now.
         """
         command = self.build_command(
-            verb, targets, goal=goal, obstacles=obstacles, peer_id=peer_id
+            verb, targets, goal=goal, obstacles=obstacles, peer_id=peer_id, mission=mission
         )
         results = await self.send_command(command, timeout_s=timeout_s, expected=expected)
         if verb is CommandVerb.FORGET_PEER and peer_id is not None and any(
@@ -616,7 +623,17 @@ _VERBS: dict[str, CommandVerb] = {
     "goal": CommandVerb.SET_GOAL,
     "obstacles": CommandVerb.SET_OBSTACLES,
     "forget-peer": CommandVerb.FORGET_PEER,
+    "mission": CommandVerb.MISSION,
 }
+
+
+@dataclass(frozen=True)
+class MissionArguments:
+    """What a ``mission`` command carries besides the exclusion zones (``obstacles``)."""
+
+    waypoints: Sequence[MissionWaypoint]
+    mission_end: MissionEnd
+    takeoff_alt_rel_m: float | None = None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -670,6 +687,12 @@ def build_parser() -> argparse.ArgumentParser:
     obstacles = sub.add_parser("obstacles", help="set the static obstacles from a YAML/JSON file")
     obstacles.add_argument("file", type=Path,
                            help="list of {lat_deg, lon_deg, radius_m} (or {obstacles: [...]})")
+    mission = sub.add_parser(
+        "mission", help="send a mission (waypoints) from a YAML or QGroundControl .plan file"
+    )
+    mission.add_argument("file", type=Path, help="mission YAML, or a QGC .plan (JSON)")
+    mission.add_argument("--check", action="store_true",
+                         help="only validate the file (exit 0, or 2 listing each fault)")
     forget = sub.add_parser(
         "forget-peer",
         help="tell every drone to stop avoiding an orphan (a drone known to be on the ground)",
@@ -957,12 +980,18 @@ async def _run_async(args: argparse.Namespace, settings: GcsSettings) -> int:
         loop.add_signal_handler(signal.SIGTERM, main_task.cancel)
     goal = None
     obstacles = None
+    mission: MissionArguments | None = None
     if args.verb == "start" and args.goal:
         goal = GeoGoal(lat_deg=args.goal[0], lon_deg=args.goal[1], alt_rel_m=args.goal[2])
     elif args.verb == "goal":
         goal = GeoGoal(lat_deg=args.lat_deg, lon_deg=args.lon_deg, alt_rel_m=args.alt_rel_m)
     elif args.verb == "obstacles":
         obstacles = _load_obstacles(args.file)  # before connecting: bad files fail fast
+    elif args.verb == "mission":
+        plan = _load_mission(args.file)
+        obstacles, mission = plan.obstacles, MissionArguments(
+            plan.waypoints, plan.mission_end, plan.takeoff_alt_rel_m
+        )
     targets: Literal["all"] | list[str] = (
         "all" if args.targets == "all" else [t for t in args.targets.split(",") if t]
     )
@@ -983,6 +1012,7 @@ async def _run_async(args: argparse.Namespace, settings: GcsSettings) -> int:
             goal=goal,
             obstacles=obstacles,
             peer_id=getattr(args, "peer_id", None),
+            mission=mission,
             timeout_s=args.timeout_s,
             expected=settings.expect,
         )
@@ -1008,6 +1038,36 @@ async def _run_web(args: argparse.Namespace, settings: GcsSettings) -> int:
     return 0
 
 
+class MissionFileError(ValueError):
+    """A mission file with faults (one line each: where and what)."""
+
+
+def _load_mission(path: Path) -> Any:
+    """The mission plan of ``path``; :class:`MissionFileError` listing every fault."""
+    from mapof_service.mission.plan import load_mission_file
+
+    plan = load_mission_file(path)
+    if plan.faults:
+        lines = "\n".join(f"  {fault}" for fault in plan.faults)
+        raise MissionFileError(f"mission file {str(path)!r}: {len(plan.faults)} fault(s)\n{lines}")
+    return plan
+
+
+def check_mission_file(path: Path) -> int:
+    """``mapof-gcs mission --check FILE``: 0 and a summary, or 2 and each fault."""
+    try:
+        plan = _load_mission(path)
+    except ValueError as exc:
+        print(f"mapof-gcs: error: {exc}", file=sys.stderr)
+        return 2
+    takeoff = (
+        f", takeoff to {plan.takeoff_alt_rel_m:g} m" if plan.takeoff_alt_rel_m is not None else ""
+    )
+    print(f"{path}: {len(plan.waypoints)} waypoints{takeoff}, then {plan.mission_end.value}; "
+          f"{len(plan.obstacles)} exclusion zones as obstacles", flush=True)
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``mapof-gcs``; returns the exit code (0 only if every target accepted)."""
     parser = build_parser()
@@ -1020,6 +1080,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         from peers import certs
 
         return certs.run(args)
+    if args.verb == "mission" and args.check:
+        return check_mission_file(args.file)  # offline: no settings, no session
     try:
         settings = _load_settings(args)
         return asyncio.run(_run_async(args, settings))

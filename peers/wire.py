@@ -105,6 +105,7 @@ class CommandVerb(enum.StrEnum):
     SET_GOAL = "set_goal"
     SET_OBSTACLES = "set_obstacles"
     FORGET_PEER = "forget_peer"
+    MISSION = "mission"
 
 
 class GeoObstacle(_WireModel):
@@ -117,6 +118,49 @@ class GeoObstacle(_WireModel):
 
 #: Most static obstacles one command may carry (bounds the work a receiver does per command).
 MAX_OBSTACLES = 256
+
+
+#: Most waypoints one mission may carry (with the obstacles: ~50 KB, under the 64 KiB bus bound).
+MAX_WAYPOINTS = 256
+
+
+class MissionWaypoint(_WireModel):
+    """One waypoint of a ``mission``: GPS (``lat_deg``/``lon_deg``) or local (``x_m``/``y_m``)."""
+
+    lat_deg: Latitude | None = Field(default=None, description="WGS-84 latitude, degrees.")
+    lon_deg: Longitude | None = Field(default=None, description="WGS-84 longitude, degrees.")
+    x_m: FiniteFloat | None = Field(
+        default=None, ge=-100_000.0, le=100_000.0,
+        description="East of the receiving drone's mission origin, m (instead of lat/lon).",
+    )
+    y_m: FiniteFloat | None = Field(
+        default=None, ge=-100_000.0, le=100_000.0,
+        description="North of the receiving drone's mission origin, m (instead of lat/lon).",
+    )
+    alt_rel_m: FiniteFloat = Field(
+        ge=0.5, le=1000.0, description="Flight altitude to this waypoint, relative to home, m."
+    )
+    hold_s: FiniteFloat = Field(
+        default=0.0, ge=0.0, le=3600.0, description="Time to hover at the waypoint, s."
+    )
+
+    @model_validator(mode="after")
+    def _check_point(self) -> MissionWaypoint:
+        gps = (self.lat_deg is not None, self.lon_deg is not None)
+        local = (self.x_m is not None, self.y_m is not None)
+        if gps not in ((True, True), (False, False)) or local not in ((True, True), (False, False)):
+            raise ValueError("lat_deg/lon_deg and x_m/y_m each go together")
+        if all(gps) == all(local):
+            raise ValueError("a waypoint has either lat_deg/lon_deg or x_m/y_m")
+        return self
+
+
+class MissionEnd(enum.StrEnum):
+    """What a drone does after the last waypoint of a ``mission``."""
+
+    HOLD = "hold"
+    LAND = "land"
+    RTL = "rtl"
 
 
 class MissionCommand(_WireModel):
@@ -159,7 +203,22 @@ class MissionCommand(_WireModel):
     obstacles: list[GeoObstacle] | None = Field(
         default=None,
         max_length=MAX_OBSTACLES,
-        description="Static obstacles (set_obstacles only; replaces the previous set).",
+        description="Static obstacles (set_obstacles: replaces the previous set; mission: the "
+        "plan's exclusion fences, avoided besides the static obstacles while the mission lasts).",
+    )
+    waypoints: list[MissionWaypoint] | None = Field(
+        default=None,
+        min_length=1,
+        max_length=MAX_WAYPOINTS,
+        description="The mission's waypoints, flown in order (mission only).",
+    )
+    mission_end: MissionEnd | None = Field(
+        default=None, description="After the last waypoint: hold, land or rtl (mission only)."
+    )
+    takeoff_alt_rel_m: FiniteFloat | None = Field(
+        default=None, ge=0.5, le=1000.0,
+        description="Takeoff altitude above home, m (mission only; default: the first "
+        "waypoint's).",
     )
     peer_id: Identifier | None = Field(
         default=None,
@@ -183,8 +242,20 @@ class MissionCommand(_WireModel):
             raise ValueError(f"verb {self.verb.value} takes no goal")
         if self.verb is CommandVerb.SET_OBSTACLES and self.obstacles is None:
             raise ValueError("verb set_obstacles needs obstacles (an empty list clears them)")
-        if self.obstacles is not None and self.verb is not CommandVerb.SET_OBSTACLES:
+        if self.obstacles is not None and self.verb not in (
+            CommandVerb.SET_OBSTACLES, CommandVerb.MISSION
+        ):
             raise ValueError(f"verb {self.verb.value} takes no obstacles")
+        mission = self.verb is CommandVerb.MISSION
+        if mission and (self.waypoints is None or self.mission_end is None):
+            raise ValueError("verb mission needs waypoints and mission_end")
+        if self.verb is not CommandVerb.MISSION and (
+            self.waypoints is not None or self.mission_end is not None
+            or self.takeoff_alt_rel_m is not None
+        ):
+            raise ValueError(
+                f"verb {self.verb.value} takes no waypoints, mission_end or takeoff_alt_rel_m"
+            )
         if self.verb is CommandVerb.FORGET_PEER and self.peer_id is None:
             raise ValueError("verb forget_peer needs peer_id")
         if self.peer_id is not None and self.verb is not CommandVerb.FORGET_PEER:
@@ -266,6 +337,13 @@ class UavStatus(_WireModel):
         default=None, ge=0, description="Index of the route waypoint being flown to."
     )
     waypoint_count: int | None = Field(default=None, ge=0, description="Waypoints in the route.")
+    mission_reached: int | None = Field(
+        default=None, ge=0, le=256,
+        description="Mission progress k of k/n: waypoints reached (null: no mission).",
+    )
+    mission_count: int | None = Field(
+        default=None, ge=1, le=256, description="Mission progress n of k/n: waypoints in it.",
+    )
     goal_distance_m: FiniteFloat | None = Field(
         default=None, ge=0.0, description="Horizontal distance to the goal, m."
     )

@@ -131,6 +131,17 @@ class PendingAction:
 
 
 @dataclass(frozen=True, slots=True)
+class MissionPoint:
+    """One mission waypoint in the local frame."""
+
+    goal: Vec2
+    altitude_m: float
+    """Flight altitude to it, above home, m."""
+    hold_s: float = 0.0
+    """Hover time at it, s."""
+
+
+@dataclass(frozen=True, slots=True)
 class MachineState:
     """The whole decision state of one drone's service (immutable; ``step`` returns a new one)."""
 
@@ -160,6 +171,26 @@ class MachineState:
     """``Telemetry.setpoint_expiries`` at the last tick (a rise is a ``SetpointExpired``)."""
     orphan_holds_done: frozenset[str] = frozenset()
     """Orphans this drone already held for (once each while they stay orphans)."""
+    waypoints: tuple[MissionPoint, ...] = ()
+    """The mission's waypoints (local); ``goal`` is ``waypoints[reached]`` while it lasts."""
+    reached: int = 0
+    """Mission progress: waypoints reached (``reached/len(waypoints)``)."""
+    mission_end: str = "hold"
+    """After the last waypoint: hold, land or rtl."""
+    waypoint_hold_until_s: float | None = None
+    """While hovering at a waypoint with a hold time: until when, monotonic s."""
+    fence_obstacles: tuple[Obstacle, ...] = ()
+    """The mission's exclusion zones, avoided besides ``static_obstacles``."""
+
+    @property
+    def all_static_obstacles(self) -> tuple[Obstacle, ...]:
+        """The static obstacles and the mission's exclusion zones (own radius not added)."""
+        return self.static_obstacles + self.fence_obstacles
+
+    @property
+    def mission_progress(self) -> tuple[int, int] | None:
+        """``(k, n)``: waypoints reached of the mission's ``n`` (``None``: no mission)."""
+        return (self.reached, len(self.waypoints)) if self.waypoints else None
 
     @property
     def expected_modes(self) -> frozenset[FlightMode] | None:
@@ -706,7 +737,7 @@ def _on_connected(m: MachineState, e: Event, now_s: float) -> Outcome:
         m, effects = _begin(
             m, S.HOLDING, "adopted in the air after a restart: holding for the GCS", ActionKind.HOLD
         )
-        return m, (OpenMission(m.goal, m.static_obstacles), *effects)
+        return m, (OpenMission(m.goal, m.all_static_obstacles), *effects)
     reason = (
         "connected"
         if e.autopilot_configured
@@ -767,6 +798,8 @@ def _on_mode_changed(m: MachineState, e: Event, now_s: float) -> Outcome:
 
 def _on_takeoff_reached(m: MachineState, e: Event, now_s: float) -> Outcome:
     assert isinstance(e, TakeoffReached)
+    if m.waypoints:  # a mission's takeoff altitude: on to its first waypoint's
+        m = replace(m, altitude_m=m.waypoints[m.reached].altitude_m)
     return _resume_avoiding(m, f"takeoff done at {e.alt_rel_m:.1f} m", now_s)
 
 
@@ -834,6 +867,16 @@ def _on_geofence(m: MachineState, e: Event, now_s: float) -> Outcome:
 def _on_arrived(m: MachineState, e: Event, now_s: float) -> Outcome:
     assert isinstance(e, Arrived)
     reason = f"arrived within {e.distance_m:.2f} m of the goal"
+    if m.waypoints:
+        reason = (
+            f"mission done ({m.reached}/{len(m.waypoints)}): arrived within "
+            f"{e.distance_m:.2f} m of the last waypoint, then {m.mission_end}"
+        )
+        if m.mission_end == "land":
+            return _begin(m, S.LANDING, reason, ActionKind.LAND)
+        if m.mission_end == "rtl":
+            return _begin(m, S.RETURNING, reason, ActionKind.RTL)
+        return _begin(m, S.ARRIVED, reason, ActionKind.HOLD)
     if m.config.arrived_action == "land":
         return _begin(m, S.LANDING, reason, ActionKind.LAND)
     return _begin(m, S.ARRIVED, reason, ActionKind.HOLD)
@@ -916,7 +959,9 @@ def _set_goal(m: MachineState, command: MissionCommand, now_s: float) -> Machine
     altitude = m.altitude_m
     if command.goal_alt_rel_m is not None and command.goal_alt_rel_m > 0.5:
         altitude = min(command.goal_alt_rel_m, m.config.geofence_max_altitude_m)
-    return _reset_progress(replace(m, goal=goal, altitude_m=altitude), now_s)
+    m = replace(m, goal=goal, altitude_m=altitude, waypoints=(), reached=0,
+                waypoint_hold_until_s=None, fence_obstacles=())
+    return _reset_progress(m, now_s)
 
 
 def _goal_problem(m: MachineState, goal: Vec2) -> str | None:
@@ -925,7 +970,7 @@ def _goal_problem(m: MachineState, goal: Vec2) -> str | None:
     own = cfg.vehicle_radius_m
     verdict = check_goal(
         goal,
-        [(o.x_m, o.y_m, o.radius_m + own) for o in m.static_obstacles],
+        [(o.x_m, o.y_m, o.radius_m + own) for o in m.all_static_obstacles],
         cfg.mapof.r_m,
         cfg.geofence_max_distance_m,
     )
@@ -960,6 +1005,57 @@ def _on_forget_peer(m: MachineState, e: Event, now_s: float) -> Outcome:
         Count("forget_peer"),
         _log("peer_forgotten_by_command", WARNING, peer=peer_id, issuer=e.command.issuer),
         Ack(True, f"peer {peer_id} forgotten (no longer avoided until it publishes again)"),
+    )
+
+
+_GROUND_STATES: Final = frozenset({S.READY, S.LANDED})
+
+
+def _on_mission(m: MachineState, e: Event, now_s: float) -> Outcome:
+    """A new mission: every waypoint through check_goal (refused by index), then flown."""
+    assert isinstance(e, Command)
+    command = e.command
+    assert command.waypoints is not None and command.mission_end is not None
+    frame = m.config.frame
+    fences = tuple(
+        Obstacle(*frame.to_local(o.lat_deg, o.lon_deg), o.radius_m)
+        for o in command.obstacles or ()
+    )
+    ceiling = m.config.geofence_max_altitude_m
+    points: list[MissionPoint] = []
+    for w in command.waypoints:
+        goal = (
+            frame.to_local(w.lat_deg, w.lon_deg)
+            if w.lat_deg is not None and w.lon_deg is not None
+            else Vec2(float(w.x_m or 0.0), float(w.y_m or 0.0))
+        )
+        points.append(MissionPoint(goal, min(w.alt_rel_m, ceiling), w.hold_s))
+    trial = replace(m, fence_obstacles=fences)
+    problems = []
+    for index, point in enumerate(points):
+        problem = _goal_problem(trial, point.goal)
+        if problem is not None:
+            problems.append(f"waypoint {index}: {problem.removeprefix('unreachable_goal: ')}")
+    if problems:
+        return _refuse(m, "unreachable_goal: " + "; ".join(problems))
+    first = points[0]
+    altitude = first.altitude_m
+    if m.mission in _GROUND_STATES and command.takeoff_alt_rel_m is not None:
+        altitude = min(command.takeoff_alt_rel_m, ceiling)
+    m = replace(
+        m, waypoints=tuple(points), reached=0, mission_end=command.mission_end.value,
+        waypoint_hold_until_s=None, fence_obstacles=fences, goal=first.goal,
+        altitude_m=m.altitude_m if m.mission == S.TAKEOFF else altitude,
+    )
+    m = _reset_progress(m, now_s)
+    flying = "flying it" if m.mission == S.AVOIDING else (
+        "start flies it" if m.mission in _GROUND_STATES else "resume flies it"
+    )
+    return m, (
+        Count("mission_accepted"),
+        _log("mission_accepted", INFO, waypoints=len(points), end=m.mission_end,
+             fences=len(fences), state=m.mission.value),
+        Ack(True, f"mission of {len(points)} waypoints, then {m.mission_end}: {flying}"),
     )
 
 
@@ -1007,7 +1103,7 @@ def _start(m: MachineState, e: Command, now_s: float) -> Outcome:
         ActionKind.TAKEOFF,
         on_failure=OnFailure.TAKEOFF,
     )
-    return m, (OpenMission(goal, m.static_obstacles), *effects, Ack(True, "taking off"))
+    return m, (OpenMission(goal, m.all_static_obstacles), *effects, Ack(True, "taking off"))
 
 
 def _resume(m: MachineState, e: Command, now_s: float) -> Outcome:
@@ -1052,6 +1148,10 @@ TABLE: Final[tuple[Rule, ...]] = (
     Rule(V.SET_GOAL.value, _ALL_BUT_STOPPED, frozenset(), _on_set_goal, "new goal, progress reset"),
     Rule(V.SET_OBSTACLES.value, _ALL_BUT_STOPPED, frozenset(), _on_set_obstacles,
          "static obstacles replaced"),
+    Rule(V.MISSION.value, _GROUND_STATES | {S.TAKEOFF, S.AVOIDING, S.ARRIVED, S.HOLDING},
+         frozenset(), _on_mission,
+         "waypoints checked, replace what remains (on the ground: start flies it; arrived, "
+         "holding: resume does)"),
     Rule(V.FORGET_PEER.value, _ALL_BUT_STOPPED, frozenset(), _on_forget_peer,
          "the named peer leaves the peer table (an orphan known to be down)"),
     Rule("orphan_near", frozenset({S.TAKEOFF, S.AVOIDING}), frozenset({S.HOLDING}),
@@ -1082,8 +1182,8 @@ TABLE: Final[tuple[Rule, ...]] = (
          "avoided at its last position with a grown radius"),
     Rule("geofence", frozenset({S.TAKEOFF, S.AVOIDING, S.ARRIVED, S.HOLDING}),
          frozenset(_TERMINAL_ACTION_STATES), _on_geofence, "geofence_action (holding: not hold)"),
-    Rule("arrived", frozenset({S.AVOIDING}), frozenset({S.ARRIVED, S.LANDING}), _on_arrived,
-         "hold (arrived_action land: LAND)"),
+    Rule("arrived", frozenset({S.AVOIDING}), frozenset({S.ARRIVED, S.LANDING, S.RETURNING}),
+         _on_arrived, "hold (arrived_action land: LAND; a mission's end: hold/LAND/RTL)"),
     Rule("stuck", frozenset({S.AVOIDING}), frozenset({S.HOLDING}), _on_stuck, "hold"),
     Rule("internal_error", frozenset({S.AVOIDING}), frozenset({S.HOLDING}),
          _on_internal_error, "a tick raised: hold"),
@@ -1393,9 +1493,14 @@ def _control(run: _Run, tick: Tick, position: Vec2) -> None:
     progress = m.progress.update(now_s, distance, cfg.stuck_min_progress_m)
     run.m = m = replace(m, previous_law=law, progress=progress)
     if distance <= cfg.arrival_tolerance_m:
-        run.dispatch(Arrived(distance))
-        return
-    if progress.stuck(now_s, cfg.stuck_time_s):
+        if not _waypoint_reached(run, distance):
+            return
+        m = run.m
+        if m.goal != goal:
+            return  # on to the next waypoint from the next tick
+    elif m.waypoint_hold_until_s is not None:  # pushed off the waypoint while holding there
+        run.m = m = replace(m, waypoint_hold_until_s=None)
+    if m.progress.stuck(now_s, cfg.stuck_time_s):
         run.dispatch(Stuck(distance))
         return
     if m.action is not None:
@@ -1416,6 +1521,40 @@ def _control(run: _Run, tick: Tick, position: Vec2) -> None:
         frame=cfg.frame,
     )
     run.emit(SendSetpoint(shaped.setpoint, now_s + cfg.setpoint_lifetime_s, m.epoch))
+
+
+def _waypoint_reached(run: _Run, distance_m: float) -> bool:
+    """At the goal: a mission's hold, then its next waypoint. False: the Arrived was dispatched.
+
+    True: keep flying (hovering at the waypoint for its hold time, or a new goal was set).
+    """
+    m, now_s = run.m, run.now_s
+    if not m.waypoints:
+        run.dispatch(Arrived(distance_m))
+        return False
+    point = m.waypoints[m.reached]
+    if point.hold_s > 0.0 and m.waypoint_hold_until_s is None:
+        run.m = replace(m, waypoint_hold_until_s=now_s + point.hold_s)
+        run.emit(_log("waypoint_hold", INFO, index=m.reached, hold_s=point.hold_s))
+        return True
+    if m.waypoint_hold_until_s is not None and now_s < m.waypoint_hold_until_s:
+        run.m = replace(m, progress=Progress.reset(now_s))  # hovering is not being stuck
+        return True
+    reached = m.reached + 1
+    run.emit(Count("waypoint_reached"),
+             _log("waypoint_reached", INFO, reached=reached, count=len(m.waypoints),
+                  distance_m=round(distance_m, 2)))
+    if reached >= len(m.waypoints):
+        run.m = replace(m, reached=reached, waypoint_hold_until_s=None)
+        run.dispatch(Arrived(distance_m))
+        return False
+    following = m.waypoints[reached]
+    run.m = _reset_progress(
+        replace(m, reached=reached, goal=following.goal, altitude_m=following.altitude_m,
+                waypoint_hold_until_s=None),
+        now_s,
+    )
+    return True
 
 
 def _plus_as_law(plus: PlusCommand, goal: Vec2, cfg: MachineConfig) -> tuple[LawResult, Vec2, int]:

@@ -105,8 +105,13 @@ def tick_record(
     statics: int,
     period_error_s: float,
     compute_s: float,
+    mission_progress: tuple[int, int] | None = None,
 ) -> dict[str, Any]:
-    """One tick for the recorder; ``obstacles[statics:]`` are the peers."""
+    """One tick for the recorder; ``obstacles[statics:]`` are the peers.
+
+    ``mission_progress``: ``(k, n)`` waypoints reached of a mission's n, recorded as
+    ``"mission": [k, n]`` (null without a mission).
+    """
     nearest: dict[str, Any] | None = None
     best = math.inf
     for index, obstacle in enumerate(obstacles):
@@ -143,6 +148,7 @@ def tick_record(
         "peers": [[o.x_m, o.y_m, o.radius_m] for o in obstacles[statics:]],
         "period_error_ms": 1e3 * period_error_s,
         "compute_ms": 1e3 * compute_s,
+        "mission": list(mission_progress) if mission_progress is not None else None,
     }
 
 

@@ -293,8 +293,8 @@ class MissionService:
 
     @property
     def static_obstacles(self) -> list[Obstacle]:
-        """The static obstacles in the local frame (own radius not added)."""
-        return list(self.machine.static_obstacles)
+        """The static obstacles and a mission's exclusion zones, local (own radius not added)."""
+        return list(self.machine.all_static_obstacles)
 
     def _feed(self, event: Event) -> machine.Ack | None:
         """Run ``event`` through the machine and perform the effects (never waits)."""
@@ -553,7 +553,8 @@ class MissionService:
                 law=law,
                 setpoint=setpoint,
                 obstacles=obstacles,
-                statics=len(self.machine.static_obstacles),
+                statics=len(self.machine.all_static_obstacles),
+                mission_progress=self.machine.mission_progress,
                 period_error_s=self._period_error_s,
                 compute_s=self.stats.last_compute_s,
             )
@@ -563,7 +564,8 @@ class MissionService:
         self, now_s: float
     ) -> tuple[list[Obstacle], frozenset[str], tuple[Orphan, ...], list[PeerState]]:
         own = self.config.control.vehicle_radius_m
-        out = [Obstacle(o.x_m, o.y_m, o.radius_m + own) for o in self.machine.static_obstacles]
+        statics = self.machine.all_static_obstacles
+        out = [Obstacle(o.x_m, o.y_m, o.radius_m + own) for o in statics]
         stale: list[str] = []
         orphans: list[Orphan] = []
         peers: list[PeerState] = []
@@ -597,7 +599,7 @@ class MissionService:
         law, goal = self._plus, self.goal
         if law is None or goal is None:
             return None
-        statics = self.machine.static_obstacles
+        statics = self.machine.all_static_obstacles
         key = (goal, statics)
         if key != self._plus_key:
             own = self.config.control.vehicle_radius_m
@@ -725,12 +727,15 @@ class MissionService:
         points = list(route[::step])[:63]
         if route and points[-1] != route[-1]:
             points.append(route[-1])
+        progress = self.machine.mission_progress
         return {
             "route": [{"x_m": p.x, "y_m": p.y} for p in points],
             "origin_lat_deg": origin.lat_deg, "origin_lon_deg": origin.lon_deg,
             "origin_alt_amsl_m": origin.alt_amsl_m,
             "r_m_m": self.config.mapof.r_m, "r_d_m": self.config.mapof.r_d,
             "goal": None if goal is None else {"x_m": goal.x, "y_m": goal.y},
+            "mission_reached": progress[0] if progress is not None else None,
+            "mission_count": progress[1] if progress is not None else None,
         }
 
     def _periodic(self, now_s: float) -> None:

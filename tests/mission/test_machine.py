@@ -63,7 +63,14 @@ from mapof_service.mission.machine import (
 from mapof_service.mission.service import machine_config
 from mapof_service.mission.states import AIRBORNE_STATES
 from mapof_service.vehicle.protocol import FlightMode, Telemetry
-from peers.wire import CommandVerb, GeoObstacle, MissionCommand, MissionState
+from peers.wire import (
+    CommandVerb,
+    GeoObstacle,
+    MissionCommand,
+    MissionEnd,
+    MissionState,
+    MissionWaypoint,
+)
 from tests.mission.conftest import ORIGIN as ORIGIN_DICT
 from tests.mission.conftest import base_config
 
@@ -148,6 +155,11 @@ COMMANDS = {
         V.SET_OBSTACLES, obstacles=[GeoObstacle(lat_deg=GOAL_LAT, lon_deg=GOAL_LON, radius_m=1)]
     ),
     V.FORGET_PEER: command(V.FORGET_PEER, peer_id="uav2"),
+    V.MISSION: command(
+        V.MISSION, waypoints=[MissionWaypoint(lat_deg=GOAL_LAT, lon_deg=GOAL_LON, alt_rel_m=2.0),
+                              MissionWaypoint(x_m=8.0, y_m=0.0, alt_rel_m=3.0)],
+        mission_end=MissionEnd.LAND,
+    ),
 }
 
 
@@ -308,6 +320,8 @@ EXPECTED: dict[str, dict[MissionState, Outcome]] = {
     "gcs_lost": _each(COMMANDING, (S.LANDING, ("run:land",))),
     "peer_stale": _stays(ALL - {S.STOPPED}),
     "forget_peer": _stays(ALL - {S.STOPPED}, "ack:yes"),
+    "mission": _stays({S.READY, S.LANDED, S.TAKEOFF, S.AVOIDING, S.ARRIVED, S.HOLDING},
+                      "ack:yes"),
     "orphan_near": _each({S.TAKEOFF, S.AVOIDING}, (S.HOLDING, HOLD)),
     "geofence": _each(COMMANDING, (S.RETURNING, ("run:rtl",))),
     "arrived": {S.AVOIDING: (S.ARRIVED, HOLD)},
@@ -620,12 +634,14 @@ def test_accepted_verbs_come_from_the_table() -> None:
     """The verbs each state accepts are the table's command rules (as docs/service.md lists)."""
     table = {
         S.CONNECTING: set(),
-        S.READY: {V.START}, S.LANDED: {V.START},
-        S.TAKEOFF: {V.ABORT, V.HOLD, V.LAND, V.RTL}, S.AVOIDING: {V.ABORT, V.HOLD, V.LAND, V.RTL},
+        S.READY: {V.START, V.MISSION}, S.LANDED: {V.START, V.MISSION},
+        S.TAKEOFF: {V.ABORT, V.HOLD, V.LAND, V.RTL, V.MISSION},
+        S.AVOIDING: {V.ABORT, V.HOLD, V.LAND, V.RTL, V.MISSION},
         S.LANDING: {V.HOLD, V.RTL}, S.RETURNING: {V.ABORT, V.HOLD, V.LAND},
         S.STOPPED: set(),
-        **{s: {V.ABORT, V.HOLD, V.LAND, V.RTL, V.RESUME}
-           for s in (S.ARRIVED, S.HOLDING, S.STOOD_DOWN, S.FAILSAFE)},
+        **{s: {V.ABORT, V.HOLD, V.LAND, V.RTL, V.RESUME, V.MISSION}
+           for s in (S.ARRIVED, S.HOLDING)},
+        **{s: {V.ABORT, V.HOLD, V.LAND, V.RTL, V.RESUME} for s in (S.STOOD_DOWN, S.FAILSAFE)},
     }
     for state, verbs in table.items():
         extra = {V.SET_GOAL, V.SET_OBSTACLES, V.FORGET_PEER} if state != S.STOPPED else set()
