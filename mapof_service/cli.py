@@ -23,6 +23,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("check-config", "check_config"),
     ("schema", "schema"),
     ("plot", "plot"),
+    ("export", "export"),
     ("demo", "demo"),
 )
 

@@ -277,7 +277,11 @@ class _QgcReader:
             self.plan.mission_end = MissionEnd.LAND
             if not has_position:
                 return  # land where the last waypoint is
-        alt_rel = self._altitude(alt, frame, where, item)
+        if command == NAV_LAND:  # fly to it at the altitude flown so far, then land
+            previous = self.plan.waypoints[-1].alt_rel_m if self.plan.waypoints else None
+            alt_rel = previous if previous is not None else self.plan.takeoff_alt_rel_m or 0.0
+        else:
+            alt_rel = self._altitude(alt, frame, where, item)
         if command == NAV_TAKEOFF:
             if self.plan.waypoints:
                 raise _Bad(f"{where}.command", "TAKEOFF after a waypoint")

@@ -4,9 +4,21 @@ from __future__ import annotations
 
 from typing import Any
 
+import pytest
+from pydantic import ValidationError
+
 from mapof_service.mission import machine
 from mapof_service.mission.machine import Ack, Command, MachineState
-from peers.wire import CommandVerb, MissionCommand, MissionEnd, MissionState, MissionWaypoint
+from peers.bus import MAX_COMMAND_BYTES
+from peers.wire import (
+    MAX_WAYPOINTS,
+    CommandVerb,
+    GeoObstacle,
+    MissionCommand,
+    MissionEnd,
+    MissionState,
+    MissionWaypoint,
+)
 from tests.mission.test_machine import (
     FRAME,
     T0,
@@ -87,3 +99,27 @@ def test_refused_in_stood_down_and_ended_by_set_goal() -> None:
                           goal_lon_deg=lon, goal_alt_rel_m=2.0)
     m, _ = machine.step(m, Command(goal, telemetry(T0), WALL_S), T0)
     assert m.mission_progress is None
+
+
+def test_wire_mission_bounds_and_arguments() -> None:
+    """256 waypoints + 256 zones fit the 64 KiB command bound; 257 or bad arguments: refused."""
+    zones = [GeoObstacle(lat_deg=-89.123456789012, lon_deg=-179.123456789012,
+                         radius_m=9999.123456789) for _ in range(256)]
+    big = MissionCommand(
+        command_id="c" * 64, issued_at_s=WALL_S, issuer="f" * 16, counter=2**62,
+        targets=["u" * 64], verb=CommandVerb.MISSION, mission_end=MissionEnd.RTL,
+        waypoints=[MissionWaypoint(lat_deg=-89.123456789012, lon_deg=-179.123456789012,
+                                   alt_rel_m=999.123456789, hold_s=3599.123456789)] * MAX_WAYPOINTS,
+        obstacles=zones, takeoff_alt_rel_m=999.123456789, signature="A" * 88,
+    )
+    assert len(big.model_dump_json().encode()) < MAX_COMMAND_BYTES
+    with pytest.raises(ValidationError, match="at most 256"):
+        _mission(*[(1.0, 1.0, 0.0)] * 257)
+    with pytest.raises(ValidationError, match="either lat_deg/lon_deg or x_m/y_m"):
+        MissionWaypoint(lat_deg=1.0, lon_deg=1.0, x_m=1.0, y_m=1.0, alt_rel_m=2.0)
+    with pytest.raises(ValidationError, match="needs waypoints"):
+        MissionCommand(command_id="c", issued_at_s=WALL_S, issuer="gcs", counter=1,
+                       targets=["uav1"], verb=CommandVerb.MISSION)
+    with pytest.raises(ValidationError, match="takes no waypoints"):
+        MissionCommand(command_id="c", issued_at_s=WALL_S, issuer="gcs", counter=1,
+                       targets=["uav1"], verb=CommandVerb.HOLD, mission_end=MissionEnd.HOLD)

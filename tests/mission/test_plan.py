@@ -174,3 +174,12 @@ def test_check_cli_exit_codes(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert gcs_main(["mission", "--check", str(broken)]) == 2
     assert "not JSON" in capsys.readouterr().err
     json.loads((DATA / "good_v2.plan").read_text())
+
+
+def test_land_with_a_position_is_a_last_waypoint_at_the_altitude_flown() -> None:
+    """LAND at a position: a waypoint there at the previous altitude, then mission_end land."""
+    land = {"type": "SimpleItem", "command": 21, "frame": 3,
+            "params": [0, 0, 0, None, 47.0002, 8.0, 0]}
+    plan = parse_qgc_plan(_plan(_wp(alt=7.0), land))
+    assert plan.faults == [] and plan.mission_end is MissionEnd.LAND
+    assert [(w.lat_deg, w.alt_rel_m) for w in plan.waypoints] == [(47.0001, 7.0), (47.0002, 7.0)]
