@@ -873,7 +873,8 @@ def format_status(
 
     From the status key: ``rx`` / ``ok`` (peer states received / accepted by the drone),
     ``refused`` (commands it refused, every reason), ``peer_age_s`` (the oldest peer state it
-    holds), ``status_age_s`` (how old its last status is here).
+    holds), ``status_age_s`` (how old its last status is here); after the link, a mission's
+    progress ``mission k/n``.
     """
     nearest = nearest_neighbour_m(entries)
     statuses = statuses or {}
@@ -895,6 +896,9 @@ def format_status(
             link += " ORPHAN"
         if entry.unparsable:
             link += " UNPARSABLE"
+        status = statuses.get(entry.uav_id)
+        if status is not None and status.mission_count:
+            link += f" mission {status.mission_reached or 0}/{status.mission_count}"
         lines.append(
             f"{entry.uav_id:<12}{state.state.value:<12}{state.lat_deg:>12.6f}"
             f"{state.lon_deg:>12.6f}{state.alt_rel_m:>10.1f}{entry.age_s:>8.2f}{battery:>8}"

@@ -12,7 +12,7 @@ from mapof_service.cli import main
 from mapof_service.commands.export import to_geojson
 from mapof_service.mission.plan import load_mission_file
 from mapof_service.mission.recorder import read_records
-from peers.gcs import MissionArguments
+from peers.gcs import MissionArguments, format_status
 from peers.wire import CommandVerb, MissionState
 from tests.mission.conftest import FRAME, Fleet, wait_for, wait_state
 
@@ -52,6 +52,7 @@ async def test_three_waypoint_mission_reaches_3_of_3_and_exports(
     await wait_for(lambda: "uav1" in gcs.statuses and gcs.statuses["uav1"].mission_reached == 3,
                    3, "status 3/3")
     assert gcs.statuses["uav1"].mission_count == 3
+    assert "mission 3/3" in format_status(gcs.entries(), gcs.alive_uavs, gcs.statuses)
     log = drone.service.recorder.path if drone.service.recorder else None
     await fleet.stop_drone("uav1")
     assert log is not None
