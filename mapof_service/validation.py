@@ -93,19 +93,25 @@ class _StrictLoader(yaml.SafeLoader):
         return mapping
 
 
-def read_yaml_document(path: Path, *, max_bytes: int = MAX_YAML_BYTES) -> Any:
-    """Read ``path`` as one YAML document, strictly (see the module docstring).
-
-    Raises :class:`InputFileError` naming the file for an unreadable, too large, non-UTF-8 or
-    invalid file, an alias or a duplicate key. An empty document is ``None``.
-    """
+def read_input_bytes(path: Path, *, max_bytes: int, what: str) -> bytes:
+    """The bytes of ``path``, at most ``max_bytes`` (:class:`InputFileError` naming the file)."""
     try:
         with path.open("rb") as stream:
             raw = stream.read(max_bytes + 1)
     except OSError as error:
         raise InputFileError(f"{path}: cannot read: {error.strerror or error}") from error
     if len(raw) > max_bytes:
-        raise InputFileError(f"{path}: larger than the {max_bytes} bytes allowed for a YAML file")
+        raise InputFileError(f"{path}: larger than the {max_bytes} bytes allowed for {what}")
+    return raw
+
+
+def read_yaml_document(path: Path, *, max_bytes: int = MAX_YAML_BYTES) -> Any:
+    """Read ``path`` as one YAML document, strictly (see the module docstring).
+
+    Raises :class:`InputFileError` naming the file for an unreadable, too large, non-UTF-8 or
+    invalid file, an alias or a duplicate key. An empty document is ``None``.
+    """
+    raw = read_input_bytes(path, max_bytes=max_bytes, what="a YAML file")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as error:

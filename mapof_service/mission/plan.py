@@ -22,7 +22,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from mapof_service.core.frames import LocalFrame
 from mapof_service.core.goals import check_goal
-from mapof_service.validation import InputFileError, read_yaml_document
+from mapof_service.validation import InputFileError, read_input_bytes, read_yaml_document
 from peers.wire import (
     MAX_OBSTACLES,
     MAX_WAYPOINTS,
@@ -437,13 +437,7 @@ def load_mission_file(path: Path) -> MissionPlan:
     other problem is a fault of the returned plan.
     """
     if path.suffix.lower() == ".plan":
-        try:
-            with path.open("rb") as handle:
-                raw = handle.read(MAX_PLAN_BYTES + 1)
-        except OSError as exc:
-            raise InputFileError(f"{path}: cannot read: {exc}") from exc
-        if len(raw) > MAX_PLAN_BYTES:
-            raise InputFileError(f"{path}: larger than {MAX_PLAN_BYTES} bytes")
+        raw = read_input_bytes(path, max_bytes=MAX_PLAN_BYTES, what="a .plan file")
         try:
             document = json.loads(raw.decode("utf-8"))
         except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
