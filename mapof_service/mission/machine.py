@@ -798,7 +798,7 @@ def _on_mode_changed(m: MachineState, e: Event, now_s: float) -> Outcome:
 
 def _on_takeoff_reached(m: MachineState, e: Event, now_s: float) -> Outcome:
     assert isinstance(e, TakeoffReached)
-    if m.waypoints:  # a mission's takeoff altitude: on to its first waypoint's
+    if m.reached < len(m.waypoints):  # a mission's takeoff altitude: on to its waypoint's
         m = replace(m, altitude_m=m.waypoints[m.reached].altitude_m)
     return _resume_avoiding(m, f"takeoff done at {e.alt_rel_m:.1f} m", now_s)
 
@@ -1529,7 +1529,7 @@ def _waypoint_reached(run: _Run, distance_m: float) -> bool:
     True: keep flying (hovering at the waypoint for its hold time, or a new goal was set).
     """
     m, now_s = run.m, run.now_s
-    if not m.waypoints:
+    if m.reached >= len(m.waypoints):  # no mission, or one already done (a resume after it)
         run.dispatch(Arrived(distance_m))
         return False
     point = m.waypoints[m.reached]

@@ -9,6 +9,7 @@ from pydantic import ValidationError
 
 from mapof_service.mission import machine
 from mapof_service.mission.machine import Ack, Command, MachineState
+from mapof_service.vehicle.protocol import FlightMode
 from peers.bus import MAX_COMMAND_BYTES
 from peers.wire import (
     MAX_WAYPOINTS,
@@ -66,6 +67,20 @@ def test_waypoints_flown_in_order_with_hold_then_mission_end() -> None:
     assert m.mission_progress == (3, 3)
     assert m.mission == S.LANDING and "run:land" in tokens(effects), m.reason
     assert m.reason.startswith("mission done (3/3)")
+
+
+def test_resume_after_a_finished_mission_arrives_again() -> None:
+    """ARRIVED after n/n, resume: at the last waypoint again, ARRIVED (no waypoint n+1)."""
+    m, _ = _send(_avoiding_streaming(), _mission((3.0, 0.0, 0.0)))
+    m, _ = _tick(m, T0 + 0.1, x_m=3.0, y_m=0.0)
+    assert m.mission == S.ARRIVED and m.mission_progress == (1, 1)
+    m, _ = machine.step(m, machine.ActionDone(m.epoch, FlightMode.GUIDED), T0 + 0.2)
+    resume = MissionCommand(command_id="r", issued_at_s=WALL_S, issuer="gcs", counter=3,
+                            targets=["uav1"], verb=CommandVerb.RESUME)
+    m, _ = machine.step(m, Command(resume, telemetry(T0 + 0.3), WALL_S), T0 + 0.3)
+    assert m.mission == S.AVOIDING
+    m, _ = _tick(m, T0 + 0.4, x_m=3.0, y_m=0.0)
+    assert m.mission == S.ARRIVED and m.mission_progress == (1, 1)
 
 
 def test_every_unreachable_waypoint_is_refused_by_index() -> None:
