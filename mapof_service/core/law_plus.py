@@ -297,6 +297,10 @@ class MapofPlusLaw:
         self._near = (np.zeros(0), np.zeros(0), np.zeros(0))
         self._segment = 0
         self._on_route = False
+        self._wedged = 0
+        self._best_to_goal = math.inf
+        self._yield_discs: tuple[Obstacle, ...] = ()
+        self._last_position = Vec2(0.0, 0.0)
         self._sides: dict[str, int] = {}
         self._peer_sides: dict[str, int] = {}
         self.set_static_obstacles(())
@@ -326,6 +330,7 @@ class MapofPlusLaw:
                     if math.hypot(self._ox[i] - self._ox[j], self._oy[i] - self._oy[j]) < reach:
                         parent[find(i)] = find(j)
         self._cluster = [find(i) for i in range(count)]
+        self._yield_discs = ()
         self._members: dict[int, list[int]] = {}
         for i, label in enumerate(self._cluster):
             self._members.setdefault(label, []).append(i)
@@ -334,6 +339,8 @@ class MapofPlusLaw:
     def set_route(self, route: Route | None) -> None:
         """Install a route from ``plan_route`` (None: fly straight at the goal)."""
         self.route = route if self.plus.route else None
+        self._best_to_goal = math.inf
+        self._wedged = 0
         self._route_xy = (
             np.array(self.route.points, dtype=float).reshape(-1, 2)
             if self.route is not None
@@ -343,9 +350,49 @@ class MapofPlusLaw:
 
     def plan(self, start: Vec2, goal: Vec2) -> Route | None:
         """Plan and install the route from ``start`` to ``goal`` (synchronous; for simulations)."""
-        route = plan_route(start, goal, self.obstacles, self.params, self.plus)
+        route = plan_route(start, goal, self.planning_obstacles, self.params, self.plus)
+        if route is None and self._yield_discs:  # the peer's disc closes every way: drop it
+            self._yield_discs = ()
+            route = plan_route(start, goal, self.obstacles, self.params, self.plus)
         self.set_route(route)
         return route
+
+    @property
+    def planning_obstacles(self) -> tuple[Obstacle, ...]:
+        """What a re-plan routes around: the statics and any peer yielded to in a deadlock."""
+        return self.obstacles + self._yield_discs
+
+    def _yield_if_deadlocked(self, to_goal_m: float, peers: Sequence[_Predicted]) -> bool:
+        """Corridor deadlock: no progress among static obstacles, a cooperating peer in the way.
+
+        After ``_DEADLOCK_EVALUATIONS`` evaluations without getting ``_PROGRESS_M`` closer to
+        the goal, with a cooperating peer within the conflict reach, the drone with the lower id
+        yields: it asks for a route that treats that peer as an obstacle (the other way round);
+        the other drone keeps its way. True: re-plan now.
+        """
+        if not self.obstacles or self.route is None:
+            return False
+        if to_goal_m < self._best_to_goal - _PROGRESS_M:
+            self._best_to_goal = to_goal_m
+            self._wedged = 0
+            return False
+        self._wedged += 1
+        if self._wedged < _DEADLOCK_EVALUATIONS:
+            return False
+        self._wedged = 0
+        self._best_to_goal = to_goal_m
+        px, py = self._last_position
+        reach = self.plus.safety_margin_m + self.plus.peer_conflict_margin_m
+        blockers = [
+            p for p in peers
+            if p.cooperative and math.hypot(p.x - px, p.y - py) < p.separation_m + reach
+        ]
+        if not blockers or min(p.uav_id for p in blockers) < self.uav_id:
+            return False
+        self._yield_discs = tuple(
+            Obstacle(p.x, p.y, p.separation_m - self.params.r_m) for p in blockers
+        )
+        return True
 
     # ----------------------------------------------------------------------- every tick
 
@@ -368,6 +415,7 @@ class MapofPlusLaw:
                 if not (math.isfinite(value[0]) and math.isfinite(value[1])):
                     raise NonFiniteInputError(name, tuple(value))
         plus = self.plus
+        self._last_position = position
         predicted = [_predict(peer, self.params, plus) for peer in peers]
         if self.obstacles:
             # Offsets and distances to every static obstacle, once per evaluation.
@@ -450,6 +498,8 @@ class MapofPlusLaw:
                 mode, region = "escape", REGION_REPEL
             elif filtered and mode in ("goal", "route"):
                 mode = "filtered"
+        to_goal = math.hypot(goal[0] - px, goal[1] - py)
+        replan = self._yield_if_deadlocked(to_goal, predicted) or replan
         route = self.route.points if self.route is not None else ()
         return PlusCommand(
             command, nominal, mode, region, aim, route, filtered, replan, peer_id, cluster
@@ -900,6 +950,10 @@ def _angular_extent(
 
 _VISIBLE_AHEAD = 12
 """Route points ahead checked for a straight, clear line of sight each tick."""
+_DEADLOCK_EVALUATIONS = 80
+"""Evaluations without progress next to a peer (4 s at 20 Hz) before the lower id yields."""
+_PROGRESS_M = 0.3
+"""Getting this much closer to the goal counts as progress, metres."""
 _STUCK_FRACTION = 0.2
 """A filtered command below this fraction of the nominal speed counts as wedged."""
 _UNSTICK_TURNS_RAD = (math.radians(60), math.radians(-60), math.radians(110), math.radians(-110))

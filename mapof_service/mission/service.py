@@ -624,7 +624,7 @@ class MissionService:
                 return
             self._route_job.cancel()
         job = asyncio.get_running_loop().run_in_executor(
-            None, plan_route, start, goal, law.obstacles, law.params, law.plus
+            None, plan_route, start, goal, law.planning_obstacles, law.params, law.plus
         )
         self._route_job = job
         self.executor.count("route_plan")

@@ -265,3 +265,22 @@ def test_a_moving_obstacle_that_does_not_avoid_is_passed_clear() -> None:
     )
     assert result.runs[0].reached
     assert result.min_separation_m >= PARAMS.r_m
+
+
+def test_corridor_deadlock_the_lower_id_yields_the_other_way_round() -> None:
+    """Two drones meeting head-on in a channel too narrow for both: the lower id re-plans round
+    the outside, the other goes through, both arrive and never come within r_m."""
+    walls = [Obstacle(x, y) for x in (-4.0, -2.0, 0.0, 2.0, 4.0) for y in (-3.7, 3.7)]
+    drones = [
+        FleetDrone(Vec2(-14.0, 0.2), Vec2(14.0, 0.0), "uav1"),
+        FleetDrone(Vec2(14.0, -0.2), Vec2(-14.0, 0.0), "uav2"),
+    ]
+    result = simulate_fleet(
+        drones, walls, PARAMS, DYNAMICS.model_copy(update={"t_max_s": 90.0}), vehicle="copter",
+        control_period_s=0.05,
+    )
+    assert result.all_reached
+    assert result.min_separation_m >= PARAMS.r_m
+    assert result.min_clearance_m >= PARAMS.r_m - 0.05
+    yielder, keeper = result.runs
+    assert yielder.path_length_m > keeper.path_length_m + 10.0  # uav1 went the other way round
