@@ -144,3 +144,12 @@ def test_the_documented_gcs_config_file_is_valid() -> None:
     assert json.loads(cfg.get_json("transport/link/protocols")) == ["tls"]
     assert json.loads(cfg.get_json("transport/auth/usrpwd/user")) == "gcs"
     assert json.loads(cfg.get_json("connect/retry"))["period_max_ms"] == 500
+
+
+def test_one_shot_mission_from_a_qgc_plan_is_accepted_by_both(fleet: tuple[Path, int]) -> None:
+    """`mapof-gcs mission good_v2.plan` (QGC v2, fences): both services accept its 3 waypoints."""
+    folder, gcs_port = fleet
+    plan = REPO / "tests" / "data" / "qgc" / "good_v2.plan"
+    done = _one_shot(folder, gcs_port, "--expect", "uav1,uav2", "mission", str(plan))
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "mission: 2/2 accepted" in done.stdout
