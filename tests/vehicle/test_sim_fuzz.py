@@ -35,16 +35,17 @@ def flying_simulator() -> CopterSimulator:
     return sim
 
 
-def assert_sane(sim: CopterSimulator) -> None:
+def assert_sane(sim: CopterSimulator, speed_limit_m_s: float | None = None) -> None:
     for _ in range(50):
         sim._autopilot.step(0.01)
     snap = sim.snapshot()
     for value in (snap.east_m, snap.north_m, snap.up_m, snap.velocity_east_m_s, snap.heading_deg):
         assert math.isfinite(value)
     assert snap.up_m >= 0.0
-    # The calibrated model's tracking loop may pass a freshly lowered limit by a few per cent
-    # for a moment (ArduCopter's jerk-limited shaping cannot stop the change at once).
-    limit = sim._autopilot.params.value("speed_m_s")
+    # A speed limit lowered in flight takes effect through the deceleration (as on ArduCopter):
+    # the bound is the largest limit in force during the sequence, plus a few per cent for the
+    # calibrated model's tracking loop.
+    limit = speed_limit_m_s or sim._autopilot.params.value("speed_m_s")
     assert snap.horizontal_speed_m_s <= 1.05 * limit + 0.05
     assert "rx_handler_errors" not in snap.counters  # no handler raised
 
@@ -106,9 +107,11 @@ messages = st.one_of(local_targets, global_targets, command_longs, command_ints,
 def test_any_message_sequence_keeps_the_vehicle_sane(sequence: list[object]) -> None:
     """Random setpoints, commands and PARAM_SETs never raise and never break the limits."""
     sim = flying_simulator()
+    largest_limit_m_s = sim._autopilot.params.value("speed_m_s")
     for message in sequence:
         sim._parse(pack(message))  # type: ignore[arg-type]
-    assert_sane(sim)
+        largest_limit_m_s = max(largest_limit_m_s, sim._autopilot.params.value("speed_m_s"))
+    assert_sane(sim, largest_limit_m_s)
 
 
 @settings(max_examples=200, deadline=None)
