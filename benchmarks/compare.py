@@ -385,17 +385,20 @@ def targets(summary: dict, groups: list[str], methods: list[str]) -> list[tuple[
         if mine is None:
             continue
         beaten = []
+        compared = 0
         for base in baselines:
             other = cell(group, base)
             if other is None:
                 continue
+            compared += 1
             if mine["success"] < other["success"]:
                 beaten.append(f"{base} success {int(other['success'])} > {int(mine['success'])}")
             for key in ("below_r_m", "below_95", "below_1m"):
                 if mine[key] > other[key]:
                     beaten.append(f"{base} {key} {int(other[key])} < {int(mine[key])}")
-        out.append((f"{group}: ≥ every baseline's success, ≤ its violations", not beaten,
-                    "; ".join(beaten) if beaten else "holds"))
+        if compared:
+            out.append((f"{group}: ≥ every baseline's success, ≤ its violations", not beaten,
+                        "; ".join(beaten) if beaten else f"holds against {compared} baselines"))
     return out
 
 
@@ -441,7 +444,7 @@ def plot_tracks(results: Sequence[RunResult], scenario_by_name: dict[str, sc.Ben
             ax.tick_params(labelsize=5)
         figure.suptitle(f"{name} ({dynamics})", fontsize=8)
         figure.tight_layout()
-        path = directory / f"comparison_{name.split('-s')[0].replace('_', '-')}.png"
+        path = directory / f"comparison_{name.rsplit('-s', 1)[0].replace('_', '-')}.png"
         figure.savefig(path, dpi=72)
         plt.close(figure)
         written.append(path)
