@@ -344,6 +344,11 @@ class UavStatus(_WireModel):
     mission_count: int | None = Field(
         default=None, ge=1, le=256, description="Mission progress n of k/n: waypoints in it.",
     )
+    mission_waypoints: list[LocalPoint] = Field(
+        default_factory=list, max_length=MAX_WAYPOINTS,
+        description="All the mission's waypoints in order, sender's local frame, m (display; "
+        "the first mission_reached are reached, the rest remain; empty: no mission).",
+    )
     goal_distance_m: FiniteFloat | None = Field(
         default=None, ge=0.0, description="Horizontal distance to the goal, m."
     )

@@ -721,7 +721,8 @@ class MissionService:
             log_event(_log, "status_failed", logging.WARNING, error=str(exc))
 
     def _status_display(self, goal: Vec2 | None, route: Sequence[Vec2] = ()) -> dict[str, Any]:
-        """The status fields a map needs: origin (to check frames), r_m / r_d, goal, route."""
+        """The status fields a map needs: origin (to check frames), r_m / r_d, goal, route,
+        the mission's progress and waypoints."""
         origin = self.config.origin
         step = max(1, math.ceil(len(route) / 64))  # at most 64 points, the last one kept
         points = list(route[::step])[:63]
@@ -736,6 +737,11 @@ class MissionService:
             "goal": None if goal is None else {"x_m": goal.x, "y_m": goal.y},
             "mission_reached": progress[0] if progress is not None else None,
             "mission_count": progress[1] if progress is not None else None,
+            # Millimetres are plenty for a display and keep 256 points at ~10 KB.
+            "mission_waypoints": [
+                {"x_m": round(w.goal.x, 3), "y_m": round(w.goal.y, 3)}
+                for w in self.machine.waypoints
+            ],
         }
 
     def _periodic(self, now_s: float) -> None:

@@ -58,6 +58,7 @@ function extent() {
     const r = (d.status && d.status.r_d_m) || d.radius_m;
     xs.push(d.x_m - r, d.x_m + r); ys.push(d.y_m - r, d.y_m + r);
     const g = d.status && d.status.goal; if (g) { xs.push(g.x_m); ys.push(g.y_m); }
+    for (const w of (d.status && d.status.mission_waypoints) || []) { xs.push(w.x_m); ys.push(w.y_m); }
   }
   for (const o of frame.obstacles.concat(pendingObstacles)) if (o.x_m !== undefined) {
     xs.push(o.x_m - o.radius_m, o.x_m + o.radius_m); ys.push(o.y_m - o.radius_m, o.y_m + o.radius_m);
@@ -172,7 +173,8 @@ function render() {
       el("path", { d: `M${u - 6},${v - 6}L${u + 6},${v + 6}M${u - 6},${v + 6}L${u + 6},${v - 6}`, class: "goal", "data-goal-of": d.uav_id, "data-x-m": st.goal.x_m, "data-y-m": st.goal.y_m }, goals);
       el("text", { x: u + 7, y: v - 4, class: "label" }, goals).textContent = `goal ${d.uav_id}`;
     }
-    for (const key of ["waypoints", "mission_waypoints", "route"]) {
+    drawMission(goals, d.uav_id, st);
+    for (const key of ["waypoints", "route"]) {
       if (Array.isArray(st[key])) st[key].forEach((w, i) => {
         if (w && typeof w.x_m === "number") {
           const [u, v] = px(w.x_m, w.y_m);
@@ -199,10 +201,35 @@ function render() {
     const size = Math.max(d.radius_m * view.s, 7);
     el("path", { d: `M0,${-size}L${size * 0.6},${size * 0.7}L0,${size * 0.35}L${-size * 0.6},${size * 0.7}Z`,
       class: "drone-body", transform: `rotate(${d.heading_deg})` }, g);
-    el("text", { x: size + 3, y: -2, class: "label" }, g).textContent =
-      `${d.uav_id} ${d.state} ${fmt(d.alt_rel_m, 1)} m ${fmt(d.speed_m_s, 1)} m/s`;
+    const mission = missionProgress(st);
+    el("text", { x: size + 3, y: -2, class: "label", "data-label-of": d.uav_id }, g).textContent =
+      `${d.uav_id} ${d.state} ${fmt(d.alt_rel_m, 1)} m ${fmt(d.speed_m_s, 1)} m/s` +
+      (mission ? ` ${mission}` : "");
   }
   renderTable(); renderCounters(); renderLog();
+}
+
+// "mission k/n" from the status key (null: no mission).
+function missionProgress(st) {
+  return st.mission_count ? `mission ${st.mission_reached ?? 0}/${st.mission_count}` : null;
+}
+
+// A mission's waypoints (status key, the drone's local metres): numbered diamonds joined in
+// order, reached ones hollow; distinct from the mapof_plus route's squares.
+function drawMission(layer, uavId, st) {
+  const points = (st.mission_waypoints || []).filter((w) => w && typeof w.x_m === "number");
+  if (!points.length) return;
+  el("polyline", { points: points.map((w) => px(w.x_m, w.y_m).join(",")).join(" "),
+    class: "mission-path" }, layer);
+  const reached = st.mission_reached ?? 0;
+  points.forEach((w, i) => {
+    const [u, v] = px(w.x_m, w.y_m);
+    el("path", { d: `M${u},${v - 6}L${u + 6},${v}L${u},${v + 6}L${u - 6},${v}Z`,
+      class: i < reached ? "mission-waypoint reached" : "mission-waypoint",
+      "data-mission-waypoint-of": uavId, "data-index": i, "data-reached": String(i < reached),
+      "data-x-m": w.x_m, "data-y-m": w.y_m }, layer);
+    if (points.length <= 24) el("text", { x: u + 7, y: v + 4, class: "label" }, layer).textContent = `M${i + 1}`;
+  });
 }
 
 function renderTable() {
@@ -215,7 +242,8 @@ function renderTable() {
     // items), the route's last.
     const pairs = Object.keys(st).filter((k) => k.endsWith("_index") && st[k] !== null &&
       st[k.replace(/_index$/, "_count")]).sort((a, b) => (a === "waypoint_index") - (b === "waypoint_index"));
-    const progress = pairs.length ? `${st[pairs[0]] + 1}/${st[pairs[0].replace(/_index$/, "_count")]}` : "-";
+    const progress = missionProgress(st) ||
+      (pairs.length ? `${st[pairs[0]] + 1}/${st[pairs[0].replace(/_index$/, "_count")]}` : "-");
     const link = d.lost ? "lost" : d.stale ? `stale ${fmt(d.link_age_s, 1)}` : fmt(d.link_age_s, 2);
     for (const text of [d.uav_id, d.state, fmt(d.alt_rel_m, 1), fmt(d.speed_m_s, 1), link,
       st.region ?? "-", progress]) {
@@ -228,10 +256,17 @@ function renderTable() {
   if (!d) { $("detail").textContent = ""; return; }
   const st = d.status || {};
   const shown = new Set(["schema_version", "fleet", "uav_id", "boot_id", "seq", "state", "counters",
-    "peer_ages_s", "alerts", "origin_lat_deg", "origin_lon_deg", "origin_alt_amsl_m"]);
+    "peer_ages_s", "alerts", "origin_lat_deg", "origin_lon_deg", "origin_alt_amsl_m",
+    "mission_reached", "mission_count", "mission_waypoints"]);
   const lines = [`${d.uav_id}: x ${fmt(d.x_m, 2)} m E, y ${fmt(d.y_m, 2)} m N, heading ${fmt(d.heading_deg, 0)}°`,
     `battery ${fmt(d.battery_percent, 0)} %, armed ${d.armed}, status age ${fmt(d.status_age_s, 1)} s`,
     `peer ages: ${Object.entries(st.peer_ages_s || {}).map(([k, v]) => `${k} ${fmt(v, 2)} s`).join(", ") || "-"}`];
+  const mission = missionProgress(st);
+  if (mission) {
+    const next = (st.mission_waypoints || [])[st.mission_reached ?? 0];
+    lines.push(`${mission}` + (next ? `, next M${(st.mission_reached ?? 0) + 1} at ` +
+      `${fmt(next.x_m, 1)} m E, ${fmt(next.y_m, 1)} m N` : ""));
+  }
   for (const [k, v] of Object.entries(st)) if (!shown.has(k) && v !== null) lines.push(`${k}: ${JSON.stringify(v)}`);
   for (const alert of st.alerts || []) lines.push(`alert: ${alert}`);
   $("detail").textContent = lines.join("\n");
