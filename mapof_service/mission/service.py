@@ -721,8 +721,7 @@ class MissionService:
             log_event(_log, "status_failed", logging.WARNING, error=str(exc))
 
     def _status_display(self, goal: Vec2 | None, route: Sequence[Vec2] = ()) -> dict[str, Any]:
-        """The status fields a map needs: origin (to check frames), r_m / r_d, goal, route,
-        the mission's progress and waypoints."""
+        """The status fields a map needs: origin, r_m / r_d, goal, route, mission k/n and points."""
         origin = self.config.origin
         step = max(1, math.ceil(len(route) / 64))  # at most 64 points, the last one kept
         points = list(route[::step])[:63]
