@@ -160,7 +160,7 @@ async def test_link_silence_holds_until_gcs_resume(fleet: DemoFleet) -> None:
 
 
 async def test_pilot_mode_change_stands_down(fleet: DemoFleet) -> None:
-    """A pilot's LOITER: STOOD_DOWN, said in the log; brakes within v²/2a; GUIDED not retaken."""
+    """A pilot's LOITER: STOOD_DOWN, said in the log; stops within the model's stop; no GUIDED."""
     await ensure_avoiding(fleet, "uav2")
     sim = fleet.drones["uav2"].simulator
     at_switch = sim.snapshot()
@@ -168,7 +168,10 @@ async def test_pilot_mode_change_stands_down(fleet: DemoFleet) -> None:
     await fleet.wait_states(S.STOOD_DOWN, 5, uav_ids=["uav2"])
     await until(lambda: sim.snapshot().horizontal_speed_m_s < 0.05, 5, "LOITER braked")
     travel_m = horizontal_m(at_switch, sim.snapshot())
-    bound_m = MAX_SPEED_M_S**2 / (2 * MAX_ACCEL_M_S2)  # docs/service.md: the FCU brakes at once
+    # docs/service.md: the FCU brakes at once (the calibrated model's stop, jerk-limited ramps in).
+    bound_m = stopping_distance_m(
+        MAX_SPEED_M_S, CopterLimits(accel_limit_m_s2=MAX_ACCEL_M_S2), "brake"
+    )
     print(f"pilot LOITER: {travel_m:.2f} m flown after the switch (bound {bound_m:.2f} m)")
     assert travel_m <= bound_m + 0.3
     log = fleet.drones["uav2"].log_path.read_text(encoding="utf-8")

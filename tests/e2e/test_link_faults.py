@@ -18,6 +18,7 @@ import pytest
 import pytest_asyncio
 
 from mapof_service.config import GeoOrigin
+from mapof_service.core.copter import CopterLimits, stopping_distance_m
 from mapof_service.core.law import MapofParams, PaperConditionWarning
 from mapof_service.demo.fleet import DemoFleet, FleetOptions
 from mapof_service.demo.scenario import DroneSpec, FleetScenario
@@ -40,8 +41,13 @@ GUIDED_TIMEOUT_S = 1.0
 MAX_ACCEL_M_S2 = 2.5
 TELEMETRY_MAX_AGE_S = 0.3
 RATE_HZ = 20.0
-BRAKE_M = MAX_SPEED_M_S**2 / (2 * MAX_ACCEL_M_S2)
-"""The braking distance from v_max at a_max (0.8 m)."""
+LIMITS = CopterLimits(accel_limit_m_s2=MAX_ACCEL_M_S2)
+"""The simulator's limits: the SITL-calibrated model (jerk-limited shaping, ArduCopter defaults)."""
+GUIDED_STOP_M = stopping_distance_m(MAX_SPEED_M_S, LIMITS, "guided")
+"""Stop from v_max under a zero GUIDED setpoint (deadman, GUID_TIMEOUT), calibrated model: 1.59 m
+(v²/2a alone is 0.8 m; the jerk-limited ramps add v·τ)."""
+BRAKE_M = stopping_distance_m(MAX_SPEED_M_S, LIMITS, "brake")
+"""Stop from v_max in BRAKE (and the BRAKE-like stop of LAND/LOITER), calibrated model: 3.25 m."""
 SIM_TICK_S = 0.01
 """The simulator steps at 100 Hz."""
 MARGIN_M = 0.3
@@ -122,7 +128,7 @@ async def test_downlink_only_silence_zeroes_at_once_and_holds(fleet: DemoFleet) 
     stop_bound_ticks = round((TELEMETRY_MAX_AGE_S + 2 / RATE_HZ + 0.1) / SIM_TICK_S)
     print(f"downlink-only: zero heard {stop.tick - tick} ticks after the fault")
     assert stop.tick - tick <= stop_bound_ticks
-    bound_m = MAX_SPEED_M_S * (TELEMETRY_MAX_AGE_S + 2 / RATE_HZ) + BRAKE_M
+    bound_m = MAX_SPEED_M_S * (TELEMETRY_MAX_AGE_S + 2 / RATE_HZ) + GUIDED_STOP_M
     travel_m = horizontal_m(at_fault, halt)
     report("downlink-only", travel_m, bound_m)
     assert travel_m <= bound_m + MARGIN_M
@@ -196,7 +202,7 @@ async def test_uplink_only_silence_guid_timeout_stops_the_copter(fleet: DemoFlee
     sim.silence_uplink(4.0)
     halt = await stopped(sim, 4)
     assert "uplink_silent" in halt.active_faults and halt.mode == "GUIDED"
-    bound_m = MAX_SPEED_M_S * GUIDED_TIMEOUT_S + BRAKE_M
+    bound_m = MAX_SPEED_M_S * GUIDED_TIMEOUT_S + GUIDED_STOP_M
     travel_m = horizontal_m(at_fault, halt)
     report("uplink-only", travel_m, bound_m)
     assert travel_m <= bound_m + MARGIN_M
