@@ -29,9 +29,7 @@ import random
 from collections.abc import Callable
 
 import numpy as np
-import osqp
 import pyrvo
-from scipy import sparse
 
 from benchmarks.fleet_runner import CONTROL_PERIOD_S, Command, FleetView, copter_limits
 from benchmarks.scenarios import DT_S, BenchScenario
@@ -184,6 +182,10 @@ class CbfMethod:
         indptr = [0, 1 + self.bodies, 2 + 2 * self.bodies, 3 + 3 * self.bodies]
         self.slack_values = [1.0] + [-1.0] * self.bodies
         data = [1.0] + [0.0] * self.bodies
+        # The bench extra only: ORCA's CI test imports this module without osqp/scipy.
+        import osqp
+        from scipy import sparse
+
         pattern = sparse.csc_matrix((data * 2 + self.slack_values, indices, indptr),
                                     shape=(rows, 3))
         alpha = CBF_ACCEL_M_S2

@@ -112,7 +112,8 @@ async def test_low_battery_returns_to_launch(fleet: Fleet) -> None:
                                                              "rtl_altitude_m": 2.0})
     drone.vehicle.set_battery(24.0)
     await wait_state(drone, S.RETURNING, 2)
-    assert drone.vehicle.mode == FlightMode.RTL
+    # The state changes in step(); the executor's RTL action reaches the vehicle just after.
+    await wait_for(lambda: drone.vehicle.mode == FlightMode.RTL, 2, "the vehicle in RTL")
     await wait_state(drone, S.LANDED, 15)
 
 
