@@ -166,7 +166,7 @@ async def test_pilot_mode_change_stands_down(fleet: DemoFleet) -> None:
     at_switch = sim.snapshot()
     sim.force_mode("LOITER")
     await fleet.wait_states(S.STOOD_DOWN, 5, uav_ids=["uav2"])
-    await until(lambda: sim.snapshot().horizontal_speed_m_s < 0.05, 5, "LOITER braked")
+    await until(lambda: sim.snapshot().horizontal_speed_m_s < 0.05, 10, "LOITER braked")
     travel_m = horizontal_m(at_switch, sim.snapshot())
     # docs/service.md: the FCU brakes at once (the calibrated model's stop, jerk-limited ramps in).
     bound_m = stopping_distance_m(

@@ -120,7 +120,7 @@ async def test_downlink_only_silence_zeroes_at_once_and_holds(fleet: DemoFleet) 
     at_fault = sim.snapshot()
     sim.silence_downlink(6.0)
     await fleet.wait_states(S.FAILSAFE, 10, uav_ids=["uav1"])  # the GCS still hears the bus
-    halt = await stopped(sim, 5)
+    halt = await stopped(sim, 10)
     assert "downlink_silent" in halt.active_faults  # stopped while the downlink was still dead
     stop = first_stop(sim.events(tick))
     assert stop is not None and stop.is_zero_velocity, "the zero setpoint never reached the FCU"
@@ -145,7 +145,7 @@ async def test_latency_spike_stops_the_copter_and_holds(fleet: DemoFleet) -> Non
     at_fault = sim.snapshot()
     sim.latency_spike(3.0, 0.5)
     await fleet.wait_states(S.FAILSAFE, 5, uav_ids=["uav1"])
-    halt = await stopped(sim, 6)
+    halt = await stopped(sim, 12)
     bound_m = MAX_SPEED_M_S * (TELEMETRY_MAX_AGE_S + 2 / RATE_HZ + 0.5) + BRAKE_M
     travel_m = horizontal_m(at_fault, halt)
     report("latency 500 ms", travel_m, bound_m)
@@ -160,7 +160,7 @@ async def test_fcu_reboot_in_the_air_holds_and_never_rearms(fleet: DemoFleet) ->
     before = sim.snapshot()
     sim.reboot(3.0, airborne=True)
     await fleet.wait_states(S.FAILSAFE, 5, uav_ids=["uav1"])
-    halt = await stopped(sim, 5)
+    halt = await stopped(sim, 10)
     travel_m = horizontal_m(before, halt)
     report("reboot in the air", travel_m, BRAKE_M)
     assert travel_m <= BRAKE_M + MARGIN_M
@@ -200,7 +200,7 @@ async def test_uplink_only_silence_guid_timeout_stops_the_copter(fleet: DemoFlee
     sim = await cruising(fleet, "uav2")
     at_fault = sim.snapshot()
     sim.silence_uplink(4.0)
-    halt = await stopped(sim, 4)
+    halt = await stopped(sim, 10)
     assert "uplink_silent" in halt.active_faults and halt.mode == "GUIDED"
     bound_m = MAX_SPEED_M_S * GUIDED_TIMEOUT_S + GUIDED_STOP_M
     travel_m = horizontal_m(at_fault, halt)
@@ -252,7 +252,7 @@ async def test_gps_loss_ekf_failsafe_lands_and_the_service_stands_down(fleet: De
     sim.gps_loss(60.0)
     await until(lambda: sim.snapshot().mode == "LAND", 5, "EKF failsafe LAND")
     await fleet.wait_states(S.STOOD_DOWN, 5, uav_ids=["uav2"])
-    halt = await stopped(sim, 5)
+    halt = await stopped(sim, 10)
     # 1 s dead reckoning + 10 failed 10 Hz EKF checks, then LAND brakes.
     bound_m = MAX_SPEED_M_S * 2.1 + BRAKE_M
     travel_m = horizontal_m(at_fault, halt)

@@ -91,14 +91,13 @@ class SimulatorConfig(BaseModel):
         2.5, gt=0.0, description="Initial WPNAV_ACCEL / WP_ACC, m/s² (ArduCopter default 2.5)."
     )
     jerk_limit_m_s3: float | None = Field(
-        None,
+        5.0,
         gt=0.0,
         description=(
             "Initial horizontal jerk limit of ArduCopter's input shaping (PSC_JERK_XY / "
             "PSC_JERK_NE), m/s³: 5 (ArduCopter's default) flies the SITL-calibrated model of "
-            "core/copter.py (docs/simulator.md, calibration). None (for now the default) = the "
-            "pre-calibration model (acceleration limit only, responds faster than ArduCopter): "
-            "tests/e2e/test_link_faults.py still bounds the stops by v²/(2a)."
+            "core/copter.py (docs/simulator.md, calibration), the default. None = the "
+            "pre-calibration model (acceleration limit only, responds faster than ArduCopter)."
         ),
     )
     gps_cep_m: float = Field(
