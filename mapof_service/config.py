@@ -420,13 +420,17 @@ class ServiceConfig(BaseSettings):
         """How far a hovering peer can move after its service dies, m (the orphan radius bound).
 
         Velocity mode: the last velocity until GUID_TIMEOUT, then the stop; position/goto mode:
-        at most one look-ahead to its last target, then the stop. The sum bounds either.
+        at most one look-ahead to its last target, then the stop. The sum bounds either. The stop
+        is the calibrated copter model's (``v·τ_stop + v²/(2a)``: the jerk-limited ramps add
+        ``v·τ_stop``; on SITL the velocity-mode kill flew 3.5-3.75 m at 2 m/s, the model 3.59 m).
         """
         if self.peer_post_loss_travel_m is not None:
             return self.peer_post_loss_travel_m
         speed = self.fleet_speed_m_s
+        accel = self.control.max_accel_m_s2
         run_s = self.failsafe.guided_timeout_s + self.control.position_lookahead_s
-        return speed * run_s + speed * speed / (2.0 * self.control.max_accel_m_s2)
+        stop_lag_s = _model_response_lag_s(accel, self.control.max_jerk_m_s3, speed)
+        return speed * (run_s + stop_lag_s) + speed * speed / (2.0 * accel)
 
     @model_validator(mode="after")
     def _check_speed_bound(self) -> Self:
