@@ -1,0 +1,149 @@
+"""Explain FCU-link gaps of one SITL demo run from its link capture (sitl_link_capture.py).
+
+    python benchmarks/sitl_link_report.py OUT_DIR [--gap-s 0.15]
+
+OUT_DIR is a ``mapof-service demo --autopilot … --out OUT_DIR`` folder with ``capture.jsonl``
+beside it. For every drone (its MAVLink port from ``run/configs/<uav>.yaml``) it lists each gap
+between two GLOBAL_POSITION_INTs as the kernel received them that is longer than ``--gap-s``,
+with SITL's own clock over the same gap (``time_boot_ms``) and the real-time slip (wall gap -
+FCU gap: > 0 means SITL was not running), the run-queue wait of that SITL process and of the
+drone's service around it, and the load; then SITL's total real-time slip over the run, and
+the link losses the services' flight recorders show with the capture's view of each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+
+def _load(path: Path) -> list[dict[str, Any]]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def drone_ports(out_dir: Path) -> dict[str, int]:
+    """uav_id -> the UDP port its service listens on for SITL's MAVLink."""
+    ports = {}
+    for config in sorted((out_dir / "run" / "configs").glob("*.yaml")):
+        match = re.search(r"udpin://127\.0\.0\.1:(\d+)", config.read_text())
+        if match:
+            ports[config.stem] = int(match.group(1))
+    return ports
+
+
+def drone_instances(out_dir: Path) -> dict[str, str]:
+    """uav_id -> its SITL instance number (``-I N`` in ``run/<uav>.sitl.log``)."""
+    instances = {}
+    for log in sorted((out_dir / "run").glob("*.sitl.log")):
+        match = re.search(r" -I (\d+) ", log.read_text(errors="replace")[:4000])
+        if match:
+            instances[log.name.split(".")[0]] = match.group(1)
+    return instances
+
+
+def _window(loads: list[dict[str, Any]], start_s: float, end_s: float) -> list[dict[str, Any]]:
+    return [s for s in loads if start_s - 0.5 <= s["mono_s"] <= end_s + 0.5]
+
+
+def _wait(samples: list[dict[str, Any]], name: str) -> float:
+    """Run-queue wait of the process called ``name`` summed over ``samples``, ms."""
+    return sum(s["procs"][name]["wait_ms"] for s in samples if name in s["procs"])
+
+
+def report(out_dir: Path, gap_s: float) -> dict[str, Any]:
+    """The per-drone gap analysis (also printed)."""
+    capture = _load(out_dir / "capture.jsonl")
+    clock = capture[0]
+    real_minus_mono = clock["real_s"] - clock["mono_s"]
+    loads = [r for r in capture if r["type"] == "load"]
+    ports = drone_ports(out_dir)
+    instances = drone_instances(out_dir)
+    result: dict[str, Any] = {}
+    for uav, port in ports.items():
+        pos = [r for r in capture if r["type"] == "pos" and r["dst"] == port]
+        if len(pos) < 2:
+            print(f"{uav}: no positions captured on port {port}")
+            continue
+        gaps = []
+        for a, b in itertools.pairwise(pos):
+            wall = b["kernel_s"] - a["kernel_s"]
+            if wall <= gap_s:
+                continue
+            fcu = (b["boot_ms"] - a["boot_ms"]) / 1000.0
+            start, end = a["kernel_s"] - real_minus_mono, b["kernel_s"] - real_minus_mono
+            window = _window(loads, start, end)
+            gaps.append(
+                {
+                    "at_mono_s": round(start, 3),
+                    "wall_gap_s": round(wall, 3),
+                    "fcu_gap_s": round(fcu, 3),
+                    "slip_s": round(wall - fcu, 3),
+                    "sitl_wait_ms": round(_wait(window, f"sitl-I{instances.get(uav)}"), 1),
+                    "service_wait_ms": round(
+                        _wait(window, f"service:{out_dir / 'run' / 'configs' / uav}.yaml"), 1
+                    ),
+                    "loadavg1": window[0]["loadavg"][0] if window else None,
+                    "cpu_some_avg10": window[0]["cpu_some_avg10"] if window else None,
+                }
+            )
+        first, last = pos[0], pos[-1]
+        total_slip = (last["kernel_s"] - first["kernel_s"]) - (
+            last["boot_ms"] - first["boot_ms"]
+        ) / 1000.0
+        rate = (len(pos) - 1) / (last["kernel_s"] - first["kernel_s"])
+        losses = []
+        for log in sorted((out_dir / "logs").glob(f"{uav}-*.jsonl")):
+            for r in _load(log):
+                if r.get("type") == "transition" and "link lost" in str(r.get("reason")):
+                    t = r["t_s"]
+                    seen = [p for p in pos if p["kernel_s"] - real_minus_mono <= t]
+                    age = t - (seen[-1]["kernel_s"] - real_minus_mono) if seen else None
+                    losses.append(
+                        {"at_mono_s": round(t, 3), "kernel_position_age_s": age, "to": r["to"]}
+                    )
+        result[uav] = {
+            "port": port,
+            "positions": len(pos),
+            "rate_hz": round(rate, 2),
+            "sitl_total_slip_s": round(total_slip, 3),
+            "gaps": gaps,
+            "recorded_link_losses": losses,
+        }
+        print(
+            f"{uav} (port {port}, SITL -I {instances.get(uav)}): {len(pos)} positions at "
+            f"{rate:.2f} Hz, "
+            f"SITL real-time slip over the run {total_slip:+.3f} s, "
+            f"{len(gaps)} gaps > {gap_s:g} s"
+        )
+        for g in gaps:
+            print(
+                "   at {at_mono_s:.3f}: wall {wall_gap_s:.3f} s, SITL clock {fcu_gap_s:.3f} s, "
+                "slip {slip_s:+.3f} s; run-queue wait SITL {sitl_wait_ms} ms, service "
+                "{service_wait_ms} ms; load {loadavg1}, cpu pressure {cpu_some_avg10} %".format(**g)
+            )
+        for loss in losses:
+            print(
+                f"   recorder: link lost at {loss['at_mono_s']} -> {loss['to']}; kernel had a "
+                f"position {loss['kernel_position_age_s']} s before"
+            )
+    return result
+
+
+def main() -> None:
+    """Command line: OUT_DIR [--gap-s S] [--json FILE]."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("out_dir", type=Path)
+    parser.add_argument("--gap-s", type=float, default=0.15)
+    parser.add_argument("--json", type=Path, default=None, help="also write the result here")
+    args = parser.parse_args()
+    result = report(args.out_dir, args.gap_s)
+    if args.json is not None:
+        args.json.write_text(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()
