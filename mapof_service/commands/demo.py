@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         load_fleet_scenario,
         opposing_lanes,
     )
-    from mapof_service.demo.sitl import SitlOptions, check_binary
+    from mapof_service.demo.sitl import SitlOptions, check_binary, scheduling_note
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     warnings.simplefilter("ignore", PaperConditionWarning)
@@ -137,6 +137,9 @@ def run(args: argparse.Namespace) -> int:
         if problem is not None:
             print(f"error: {problem}", file=sys.stderr)
             return 2
+        note = scheduling_note()
+        if note is not None:
+            print(f"warning: {note}", file=sys.stderr)
         autopilot = SitlOptions(
             binary=args.autopilot,
             defaults=args.autopilot_defaults,

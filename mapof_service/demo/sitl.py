@@ -16,6 +16,20 @@ option moves: the RC-input UDP socket (``AP_RCProtocol_UDP`` binds ``0.0.0.0:550
 the instance number; it only reads RC frames): ``SitlOptions.preload`` names an ``LD_PRELOAD``
 shim that rebinds it to 127.0.0.1 (docs/demo.md).
 
+Scheduling: SITL simulates the flight controller's own processor and must keep real time; when
+it is not scheduled, its clock and its MAVLink stop together and the services fail safe on a
+"lost" FCU link. ``nice`` cannot protect it on a shared machine with the kernel's autogroup
+scheduling (``/proc/sys/kernel/sched_autogroup_enabled``): every session is a scheduling group
+of equal weight, so a benchmark started under ``nice`` in another terminal still takes a whole
+group's share. Measured on the 2-core development machine (load 12-15): SITL at niceness 0
+stopped sending for up to 1.8 s while its own clock advanced 0.05-0.5 s, its run-queue wait
+seconds (docs/demo.md, "Acceptance on SITL"). So the launcher gives every instance the
+round-robin real-time policy at the lowest priority (``SCHED_RR`` 1, ``SitlOptions.realtime``)
+when it may (root, or an ``RLIMIT_RTPRIO``); SITL needs ~4 % of a core, and the kernel's
+real-time throttling (``sched_rt_runtime_us``) still bounds a runaway. Not permitted: SITL runs
+at the demo's niceness, with a warning. The services stay at normal priority (they are what is
+measured).
+
 Readiness is the service's own: it reports ``ready`` only once the autopilot has a position,
 home and arms (ArduCopter's EKF needs ~40 s after a wiped boot).
 """
@@ -45,6 +59,21 @@ SIMULATED_DEVICES = {3: "GPS1", 4: "GPS2"}
 DEFAULTS_IN_TREE = Path("Tools/autotest/default_params/copter.parm")
 
 
+def scheduling_note() -> str | None:
+    """Why SITL might miss real time here (``None`` = nothing known against it).
+
+    SITL inherits the demo's niceness: under ``nice`` it yields to everything else in its
+    session and misses its real-time deadlines.
+    """
+    niceness = os.nice(0)
+    if niceness > 0:
+        return (
+            f"the demo runs at niceness {niceness} and every SITL instance inherits it: SITL "
+            "keeps real time only when it gets the CPU at once (run the demo without nice)"
+        )
+    return None
+
+
 class SitlError(RuntimeError):
     """A SITL instance could not be started or ended early (the message says why)."""
 
@@ -67,6 +96,8 @@ class SitlOptions:
     """How long the demo waits for every drone to report ``ready``, s (EKF start-up ~40 s)."""
     preload: Path | None = None
     """A shared library for ``LD_PRELOAD`` (e.g. a loopback-only bind shim for the RC socket)."""
+    realtime: bool = True
+    """Run SITL under ``SCHED_RR`` priority 1 when permitted (module docstring)."""
 
     def resolved_defaults(self) -> Path | None:
         """The defaults file to pass: the given one, else copter.parm of the binary's tree."""
@@ -120,6 +151,8 @@ class SitlVehicle:
         self.log_path = log_path
         self.mavlink_port = free_udp_port()
         self.process: subprocess.Popen[bytes] | None = None
+        self.realtime = False
+        """Whether the running instance has the real-time policy (``SitlOptions.realtime``)."""
         self._workdir: tempfile.TemporaryDirectory[str] | None = None
 
     @property
@@ -177,14 +210,41 @@ class SitlVehicle:
                 cwd=self._workdir.name,
                 env=env,
             )
+        self.realtime = self._make_realtime(self.process.pid)
         _log.info(
-            "started SITL %s pid %d instance %d sysid %d -> %s",
+            "started SITL %s pid %d instance %d sysid %d -> %s (%s)",
             self.uav_id,
             self.process.pid,
             self.instance,
             self.system_id,
             self.mavsdk_url,
+            "SCHED_RR 1" if self.realtime else "normal priority",
         )
+
+    def _make_realtime(self, pid: int) -> bool:
+        """Give the just-started process ``SCHED_RR`` 1 (kept across its exec into SITL).
+
+        Set before SITL starts its threads (the guard is still a starting Python), which inherit
+        it; threads that exist already are set too. False (and a warning) when not permitted.
+        """
+        if not self.options.realtime or not hasattr(os, "sched_setscheduler"):
+            return False
+        param = os.sched_param(1)
+        try:
+            os.sched_setscheduler(pid, os.SCHED_RR, param)
+            with contextlib.suppress(OSError):
+                for task in Path(f"/proc/{pid}/task").iterdir():
+                    os.sched_setscheduler(int(task.name), os.SCHED_RR, param)
+        except PermissionError:
+            _log.warning(
+                "%s: SITL at normal priority (SCHED_RR not permitted: needs root or an "
+                "RLIMIT_RTPRIO); under machine load it can fall behind real time",
+                self.uav_id,
+            )
+            return False
+        except ProcessLookupError:
+            return False  # it ended at once: exit_code() says so
+        return True
 
     def exit_code(self) -> int | None:
         """The process's exit code once it has ended, else ``None``."""

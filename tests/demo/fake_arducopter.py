@@ -60,7 +60,7 @@ def main(argv: list[str]) -> int:
     record = os.environ.get("FAKE_ARDUCOPTER_RECORD")
     if record:
         Path(record, f"sysid-{args.sysid}.json").write_text(
-            json.dumps({"argv": argv, "cwd": os.getcwd()})
+            json.dumps({"argv": argv, "cwd": os.getcwd(), "policy": os.sched_getscheduler(0)})
         )
     simulator = CopterSimulator(SimulatorConfig.model_validate({
         "system_id": args.sysid, "udp_port": port, "home_lat_deg": lat, "home_lon_deg": lon,

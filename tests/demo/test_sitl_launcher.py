@@ -14,6 +14,7 @@ import json
 import math
 import os
 import stat
+import subprocess
 import sys
 from pathlib import Path
 
@@ -39,7 +40,7 @@ def _fake_binary(folder: Path) -> Path:
     return binary
 
 
-def _check_launches(record: Path, run_dir: Path) -> None:
+def _check_launches(record: Path, run_dir: Path, *, realtime: bool) -> None:
     """What each fake 'arducopter' was started with (its recorded argv and folder)."""
     scenario = default_scenario()
     frame = LocalFrame(scenario.origin.lat_deg, scenario.origin.lon_deg,
@@ -59,9 +60,24 @@ def _check_launches(record: Path, run_dir: Path) -> None:
         serials = [a for a in argv if a.startswith("--serial")]
         assert serials == [f"--serial{n}" for n in range(9)], options_given
         workdirs.add(launched["cwd"])
+        # Real time when permitted (demo/sitl.py): SCHED_RR, else the demo's own policy.
+        assert launched["policy"] == (os.SCHED_RR if realtime else os.sched_getscheduler(0))
         assert not Path(launched["cwd"]).exists()  # the temporary folder is gone
         assert (run_dir / f"{drone.uav_id}.sitl.log").is_file()
-    assert len(workdirs) == 2
+    assert len(workdirs) == len(scenario.drones)
+
+
+def _realtime_permitted() -> bool:
+    """Whether this process may give a child SCHED_RR (tried as the launcher does)."""
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(5)"])
+    try:
+        os.sched_setscheduler(child.pid, os.SCHED_RR, os.sched_param(1))
+    except PermissionError:
+        return False
+    finally:
+        child.kill()
+        child.wait()
+    return True
 
 
 def test_every_sitl_serial_port_is_explicit_and_loopback_only() -> None:
@@ -96,7 +112,7 @@ async def test_demo_on_a_fake_arducopter_flies_summarises_and_plots(
     assert "ArduCopter SITL instances" in output.getvalue()
     assert outcome.plot_path is not None and outcome.plot_path.stat().st_size > 10_000
     assert all(d.arrived for d in outcome.summary.drones)
-    _check_launches(record, outcome.run_dir)
+    _check_launches(record, outcome.run_dir, realtime=_realtime_permitted())
 
 
 def test_demo_refuses_a_missing_autopilot_binary(
