@@ -248,6 +248,13 @@ class FailsafeConfig(_Section):
     stuck_min_progress_m: float = Field(
         default=0.5, gt=0, description="Progress counts when the goal gets this much closer, m."
     )
+    stuck_crowd_time_s: float = Field(
+        default=180.0,
+        gt=0,
+        description="mapof_plus: time spent giving way to moving peers or flying the planned "
+        "route unobstructed does not count toward stuck_time_s; no progress at all for this "
+        "long still holds (a crowd that never clears), s.",
+    )
     geofence_max_distance_m: float = Field(
         default=200.0, gt=0, description="Horizontal distance from the origin allowed, metres."
     )
@@ -270,6 +277,15 @@ class FailsafeConfig(_Section):
     rtl_altitude_slot: int = Field(
         default=0, ge=0, le=30, description="This drone's RTL slot (unique within the fleet)."
     )
+
+    @model_validator(mode="after")
+    def _check_stuck_times(self) -> Self:
+        if self.stuck_crowd_time_s < self.stuck_time_s:
+            raise ValueError(
+                f"failsafe.stuck_crowd_time_s={self.stuck_crowd_time_s:g} must be >= "
+                f"failsafe.stuck_time_s={self.stuck_time_s:g}"
+            )
+        return self
 
     @property
     def rtl_altitude_effective_m(self) -> float:

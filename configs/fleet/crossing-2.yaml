@@ -1,5 +1,5 @@
-# Issue 12's SITL acceptance, 2-drone crossing: today's demo geometry (= configs/fleet/demo.yaml,
-# the built-in default). Two drones swap sides between two static obstacles at 5 m altitude.
+# Issue 12's SITL acceptance, 2-drone crossing: issue 5's demo geometry (the default before issue 10
+# made it 4 drones). Two drones swap sides between two static obstacles at 5 m altitude.
 # mapof-service demo --scenario configs/fleet/crossing-2.yaml [--autopilot ARDUCOPTER]
 name: crossing-2
 description: UAV 1 and UAV 2 swap sides between two static obstacles at 5 m altitude.

@@ -35,6 +35,7 @@ from mapof_service.core.dynamics import SecondOrderParams, second_order_step
 from mapof_service.core.geometry import Obstacle, Vec2
 from mapof_service.core.law import LawResult, MapofParams, mapof_law
 from mapof_service.core.law_plus import MapofPlusLaw, MapofPlusParams, PeerState
+from mapof_service.core.progress import Progress, excused
 
 FleetLaw = Literal["mapof", "mapof_plus"]
 """The law every drone of a fleet simulation flies."""
@@ -74,6 +75,12 @@ class DroneRun:
     switches: int = 0
     """Number of changes of what shaped the command (region / obstacle, or mode)."""
     law_evaluations: int = 0
+    longest_no_progress_s: float = 0.0
+    """Longest time the goal did not come ``stuck_min_progress_m`` closer, seconds."""
+    longest_stall_s: float = 0.0
+    """The same without the excused time (giving way to moving peers, flying the route freely;
+    ``core.progress.excused``): what the service's stuck detector compares with
+    ``failsafe.stuck_time_s``, seconds."""
     trajectory: list[Vec2] = field(default_factory=list)
     """Positions every ``record_interval_s`` plus the final one."""
 
@@ -137,11 +144,15 @@ def simulate_fleet(
     control_period_s: float | None = None,
     command_delay_s: float = 0.0,
     record_interval_s: float = 0.1,
+    stuck_min_progress_m: float = 0.5,
 ) -> FleetResult:
     """Simulate every drone on ``law`` together; the time step and limits come from ``dynamics``.
 
     ``dynamics.max_speed_m_s`` is the speed limit of both models; ``copter_limits`` defaults to
     ArduCopter's with that speed limit; ``plus`` defaults to ``plus_params_for`` the vehicle.
+    Progress is watched as the service's stuck detector does (core/progress.py, at every law
+    evaluation, ``stuck_min_progress_m``); nothing is held here, the runs report the longest
+    stretches (``DroneRun.longest_stall_s``).
     """
     count = len(drones)
     dt = dynamics.dt_s
@@ -169,6 +180,7 @@ def simulate_fleet(
     runs = [DroneRun(drone=d, trajectory=[d.start]) for d in drones]
     done = [False] * count
     keys: list[object] = [None] * count
+    progress = [Progress.reset(0.0) for _ in range(count)]
     commands = [(0.0, 0.0)] * count
     delay_steps = max(0, round(command_delay_s / dt))
     pipelines = [deque([(0.0, 0.0)] * delay_steps) for _ in range(count)]
@@ -188,6 +200,7 @@ def simulate_fleet(
                     continue
                 position = Vec2(float(pos[i, 0]), float(pos[i, 1]))
                 key: object
+                excuse = False
                 if not drones[i].avoids:
                     goal = drones[i].goal
                     commands[i] = (params.k_eta * (goal.x - position.x),
@@ -213,6 +226,7 @@ def simulate_fleet(
                         laws[i].plan(position, drones[i].goal)
                     commands[i] = (result.velocity.x, result.velocity.y)
                     key = (result.mode, result.cluster, result.peer_id)
+                    excuse = excused(result)
                 else:
                     obstacles = statics + [
                         Obstacle(float(pos[j, 0]), float(pos[j, 1]), drones[j].radius_m)
@@ -225,6 +239,16 @@ def simulate_fleet(
                     commands[i] = (fx, fy)
                     key = (law_result.region, law_result.obstacle_index)
                 run = runs[i]
+                goal = drones[i].goal
+                watch = progress[i].update(
+                    time_s - dt, math.hypot(goal.x - position.x, goal.y - position.y),
+                    stuck_min_progress_m, excuse,
+                )
+                progress[i] = watch
+                run.longest_no_progress_s = max(
+                    run.longest_no_progress_s, watch.no_progress_s(time_s - dt)
+                )
+                run.longest_stall_s = max(run.longest_stall_s, watch.stalled_s(time_s - dt))
                 run.law_evaluations += 1
                 if run.law_evaluations > 1 and key != keys[i]:
                     run.switches += 1

@@ -214,6 +214,11 @@ class PlusCommand(NamedTuple):
     cluster: str | None = None
     """The cluster being avoided (key of its first member: ``s<index>`` static, ``p<id>`` a
     hovering peer), if any."""
+    giving_way: bool = False
+    """A moving peer (faster than ``hover_speed_m_s``) shaped this command: the reciprocal
+    rule's conflict peer, or one within the safety filter's reach while the filter changed the
+    command. Time spent so is no deadlock: the stuck detector does not count it
+    (core/progress.py)."""
 
 
 def acting_distance_m(params: MapofParams, plus: MapofPlusParams, speed_m_s: float) -> float:
@@ -501,9 +506,36 @@ class MapofPlusLaw:
         to_goal = math.hypot(goal[0] - px, goal[1] - py)
         replan = self._yield_if_deadlocked(to_goal, predicted) or replan
         route = self.route.points if self.route is not None else ()
+        giving_way = self._giving_way(position, predicted, peer_id, filtered)
         return PlusCommand(
-            command, nominal, mode, region, aim, route, filtered, replan, peer_id, cluster
+            command, nominal, mode, region, aim, route, filtered, replan, peer_id, cluster,
+            giving_way,
         )
+
+    def _giving_way(
+        self, position: Vec2, peers: Sequence[_Predicted], peer_id: str | None, filtered: bool
+    ) -> bool:
+        """Whether a moving peer shaped this command (see ``PlusCommand.giving_way``)."""
+        plus = self.plus
+        px, py = position
+        reach = 2.0 * self._filter_reach()
+        for peer in peers:
+            if peer.speed_m_s <= _MOVING_SPEED_M_S:
+                continue
+            if peer.uav_id == peer_id:
+                return True
+            if filtered:
+                gap = math.hypot(px - peer.x, py - peer.y) - peer.separation_m
+                if gap - plus.safety_margin_m <= reach:
+                    return True
+        return False
+
+    def _filter_reach(self) -> float:
+        """Gap, m, below which an obstacle enters the safety filter (peers: twice this)."""
+        plus = self.plus
+        brake = plus.accel_limit_m_s2 * plus.braking_fraction
+        vmax = plus.max_speed_m_s
+        return plus.safety_margin_m + vmax * (plus.response_lag_s + 1.0) + vmax * vmax / brake
 
     # ------------------------------------------------------------------------ pieces
 
@@ -816,7 +848,7 @@ class MapofPlusLaw:
         lag = plus.response_lag_s
         brake = plus.accel_limit_m_s2 * plus.braking_fraction
         vmax = plus.max_speed_m_s
-        reach = plus.safety_margin_m + vmax * (lag + 1.0) + vmax * vmax / brake
+        reach = self._filter_reach()
         hard: list[tuple[float, float, float]] = []
         soft: list[tuple[float, float, float]] = []
         escaping = False
@@ -954,6 +986,8 @@ _DEADLOCK_EVALUATIONS = 80
 """Evaluations without progress next to a peer (4 s at 20 Hz) before the lower id yields."""
 _PROGRESS_M = 0.3
 """Getting this much closer to the goal counts as progress, metres."""
+_MOVING_SPEED_M_S = 0.2
+"""A peer faster than this is moving (giving way to it is no deadlock), m/s."""
 _STUCK_FRACTION = 0.2
 """A filtered command below this fraction of the nominal speed counts as wedged."""
 _UNSTICK_TURNS_RAD = (math.radians(60), math.radians(-60), math.radians(110), math.radians(-110))

@@ -2,7 +2,7 @@
 
 A fleet scenario is a YAML file (``configs/fleet/demo.yaml`` is the default)::
 
-    name: demo-crossing
+    name: demo
     fleet: demo                                   # Zenoh fleet name
     origin: {lat_deg: 47.397742, lon_deg: 8.545594, alt_amsl_m: 488.0}
     altitude_m: 5.0                               # default flight altitude, m above home
@@ -158,12 +158,12 @@ DEFAULT_SCENARIO_PATH = Path(__file__).resolve().parents[2] / "configs" / "fleet
 
 
 def default_scenario() -> FleetScenario:
-    """Issue 5's demo fleet: two drones swap sides between two obstacles (5 m, 0.85 m/s)."""
+    """Issue 10's demo fleet: a head-on pair and a crossing pair between two obstacles."""
     return FleetScenario.model_validate(
         {
-            "name": "demo-crossing",
-            "description": "UAV 1 and UAV 2 swap sides between two static obstacles at 5 m "
-            "altitude.",
+            "name": "demo",
+            "description": "four drones between two static obstacles - a head-on pair and a "
+            "crossing pair.",
             "fleet": "demo",
             "origin": {"lat_deg": 47.397742, "lon_deg": 8.545594, "alt_amsl_m": 488.0},
             "altitude_m": 5.0,
@@ -177,13 +177,17 @@ def default_scenario() -> FleetScenario:
                 "temp_target_distance_m": 8.0,
             },
             "control_law": "mapof_plus",
+            "time_limit_s": 150.0,
             "obstacles": [{"x_m": -8.0, "y_m": -0.5}, {"x_m": 8.0, "y_m": -1.5}],
             "drones": [
-                {"uav_id": "uav1", "start": [-20.0, 0.0], "goal": [20.0, -1.0]},
-                {"uav_id": "uav2", "start": [20.0, -3.0], "goal": [-20.0, 2.4]},
+                {"uav_id": "uav1", "start": [-20.0, 0.0], "goal": [20.0, 0.0]},
+                {"uav_id": "uav2", "start": [20.0, 0.0], "goal": [-20.0, 0.0]},
+                {"uav_id": "uav3", "start": [-12.0, -16.0], "goal": [12.0, 16.0]},
+                {"uav_id": "uav4", "start": [12.0, -16.0], "goal": [-12.0, 16.0]},
             ],
         }
     )
+
 
 #: Opposing lanes: lane spacing (north), half length (east), goal skew (north) and the shift of
 #: the eastbound starts, metres. The skew and shift break the mirror symmetry of head-on pairs.

@@ -35,6 +35,7 @@ from mapof_service.core.geometry import Obstacle, Vec2
 from mapof_service.core.goals import check_goal
 from mapof_service.core.law import REGION_ATTRACT, LawResult, MapofParams, mapof_law
 from mapof_service.core.law_plus import PlusCommand
+from mapof_service.core.progress import excused
 from mapof_service.mission.monitors import Progress, geofence_breach
 from mapof_service.mission.shaping import ShapingLimits, shape_setpoint
 from mapof_service.mission.states import COMMANDING_STATES, EXPECTED_MODES
@@ -114,6 +115,8 @@ class MachineConfig:
     hold, s."""
     orphan_hold_distance_m: float = 20.0
     """Horizontal distance to an orphan's last position within which to hold, m (0: never)."""
+    stuck_crowd_time_s: float = math.inf
+    """No progress for this long is stuck even when excused (``core.progress``), s."""
 
 
 # ----------------------------------------------------------------------------------------- state
@@ -469,10 +472,18 @@ class Arrived(Event):
 
 @dataclass(frozen=True, slots=True)
 class Stuck(Event):
-    """No progress toward the goal for ``stuck_time_s``."""
+    """No progress toward the goal (see ``core.progress``).
+
+    For ``stuck_time_s`` not counting the excused time (giving way to moving peers, flying the
+    planned route unobstructed), or for ``stuck_crowd_time_s`` at all.
+    """
 
     key: ClassVar[str] = "stuck"
     distance_m: float = 0.0
+    no_progress_s: float = 0.0
+    """Time since the last real progress, s."""
+    excused_s: float = 0.0
+    """Of that, the time excused (giving way to moving peers, flying the route freely), s."""
 
 
 # --------------------------------------------------------------------------------------- effects
@@ -885,11 +896,19 @@ def _on_arrived(m: MachineState, e: Event, now_s: float) -> Outcome:
 def _on_stuck(m: MachineState, e: Event, now_s: float) -> Outcome:
     assert isinstance(e, Stuck)
     cfg = m.config
+    if e.no_progress_s > 0.0 and e.no_progress_s - e.excused_s <= cfg.stuck_time_s:
+        why = (f"for {e.no_progress_s:.1f} s, {e.excused_s:.1f} s of it giving way to moving "
+               f"peers or on the route (the crowd limit {cfg.stuck_crowd_time_s:g} s)")
+    elif e.excused_s > 0.0:
+        why = (f"for {cfg.stuck_time_s:g} s besides {e.excused_s:.1f} s giving way to moving "
+               "peers or on the route")
+    else:
+        why = f"for {cfg.stuck_time_s:g} s"
     m, effects = _do(
         m,
         "hold",
-        f"stuck: no progress of {cfg.stuck_min_progress_m:g} m toward the goal for "
-        f"{cfg.stuck_time_s:g} s ({e.distance_m:.1f} m to go)",
+        f"stuck: no progress of {cfg.stuck_min_progress_m:g} m toward the goal {why} "
+        f"({e.distance_m:.1f} m to go)",
     )
     return m, (Count("stuck"), *effects)
 
@@ -1490,7 +1509,7 @@ def _control(run: _Run, tick: Tick, position: Vec2) -> None:
                  obstacle=law.obstacle_index),
         )
     distance = math.hypot(goal.x - position.x, goal.y - position.y)
-    progress = m.progress.update(now_s, distance, cfg.stuck_min_progress_m)
+    progress = m.progress.update(now_s, distance, cfg.stuck_min_progress_m, excused(plus))
     run.m = m = replace(m, previous_law=law, progress=progress)
     if distance <= cfg.arrival_tolerance_m:
         if not _waypoint_reached(run, distance):
@@ -1500,8 +1519,10 @@ def _control(run: _Run, tick: Tick, position: Vec2) -> None:
             return  # on to the next waypoint from the next tick
     elif m.waypoint_hold_until_s is not None:  # pushed off the waypoint while holding there
         run.m = m = replace(m, waypoint_hold_until_s=None)
-    if m.progress.stuck(now_s, cfg.stuck_time_s):
-        run.dispatch(Stuck(distance))
+    if m.progress.stuck(now_s, cfg.stuck_time_s, cfg.stuck_crowd_time_s):
+        run.dispatch(
+            Stuck(distance, m.progress.no_progress_s(now_s), m.progress.excused_s)
+        )
         return
     if m.action is not None:
         return  # the GUIDED switch of a resume is still in flight

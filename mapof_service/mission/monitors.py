@@ -6,33 +6,9 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from mapof_service.core.progress import Progress
 
-@dataclass(frozen=True, slots=True)
-class Progress:
-    """Progress toward the goal (immutable).
-
-    *Stuck* when the goal has not come ``min_progress_m`` closer for ``stuck_time_s``.
-    """
-
-    best_m: float = math.inf
-    """The closest distance to the goal since the last reset, m."""
-    best_at_s: float = 0.0
-    """Monotonic time of the last real progress, s."""
-
-    @staticmethod
-    def reset(now_s: float) -> Progress:
-        """Start measuring progress afresh (new goal, resume)."""
-        return Progress(math.inf, now_s)
-
-    def update(self, now_s: float, distance_to_goal_m: float, min_progress_m: float) -> Progress:
-        """Feed the current distance to the goal (``self`` if it is no real progress)."""
-        if distance_to_goal_m < self.best_m - min_progress_m or math.isinf(self.best_m):
-            return Progress(distance_to_goal_m, now_s)
-        return self
-
-    def stuck(self, now_s: float, stuck_time_s: float) -> bool:
-        """Whether the last real progress is more than ``stuck_time_s`` ago."""
-        return now_s - self.best_at_s > stuck_time_s
+__all__ = ["LoopStats", "LoopStatsSnapshot", "Progress", "geofence_breach"]
 
 
 def geofence_breach(

@@ -170,6 +170,7 @@ def machine_config(config: ServiceConfig, frame: LocalFrame) -> MachineConfig:
         takeoff_timeout_s=flight.takeoff_timeout_s,
         stuck_time_s=fs.stuck_time_s,
         stuck_min_progress_m=fs.stuck_min_progress_m,
+        stuck_crowd_time_s=fs.stuck_crowd_time_s,
         gcs_lost_grace_s=fs.gcs_lost_grace_s,
         gcs_lost_action=fs.gcs_lost_action,
         geofence_max_distance_m=fs.geofence_max_distance_m,

@@ -114,6 +114,24 @@ def test_peer_right_on_top_escapes() -> None:
     assert math.dist(final[0], final[1]) > PARAMS.r_m
 
 
+def test_giving_way_is_reported_for_moving_peers_only() -> None:
+    """PlusCommand.giving_way: a moving head-on peer shapes the command; a still one or none not."""
+    law = MapofPlusLaw(PARAMS, MapofPlusParams(), "uav1")
+    here, east = Vec2(0.0, 0.0), Vec2(2.0, 0.0)
+    free = law.command(here, east, Vec2(20.0, 0.0), [])
+    assert free.mode == "goal" and not free.giving_way
+    coming = PeerState("uav2", Vec2(6.0, 0.0), Vec2(-2.0, 0.0))
+    passing = law.command(here, east, Vec2(20.0, 0.0), [coming])
+    assert passing.mode == "avoid_peer" and passing.giving_way
+    # A standoff: the peer in the way does not move (cooperative, so not a static disc).
+    standing = PeerState("uav2", Vec2(4.5, 0.0), Vec2(0.0, 0.0))
+    standoff = MapofPlusLaw(PARAMS, MapofPlusParams(), "uav1").command(
+        here, Vec2(0.0, 0.0), Vec2(20.0, 0.0), [standing]
+    )
+    assert standoff.peer_id == "uav2" or standoff.filter_active
+    assert not standoff.giving_way
+
+
 def test_peer_hovering_at_the_goal_makes_the_drone_hold_short() -> None:
     """A peer hovering on the goal: the drone stops short, outside the separation, no chatter."""
     plus = MapofPlusParams()

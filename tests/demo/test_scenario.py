@@ -19,11 +19,13 @@ pytestmark = pytest.mark.filterwarnings("ignore::mapof_service.core.law.PaperCon
 
 
 def test_default_scenario_is_the_issue_layout() -> None:
-    """configs/fleet/demo.yaml holds issue 5's fleet: starts, goals, obstacles, radii, speed."""
+    """configs/fleet/demo.yaml holds issue 10's fleet: head-on and crossing pairs, radii, speed."""
     scenario = load_fleet_scenario(DEFAULT_SCENARIO_PATH)
     assert [(d.uav_id, d.start, d.goal) for d in scenario.drones] == [
-        ("uav1", (-20.0, 0.0), (20.0, -1.0)),
-        ("uav2", (20.0, -3.0), (-20.0, 2.4)),
+        ("uav1", (-20.0, 0.0), (20.0, 0.0)),
+        ("uav2", (20.0, 0.0), (-20.0, 0.0)),
+        ("uav3", (-12.0, -16.0), (12.0, 16.0)),
+        ("uav4", (12.0, -16.0), (-12.0, 16.0)),
     ]
     assert [(o.x_m, o.y_m) for o in scenario.obstacles] == [(-8.0, -0.5), (8.0, -1.5)]
     assert (scenario.mapof.r_m, scenario.mapof.r_d, scenario.mapof.temp_target_distance_m) == (

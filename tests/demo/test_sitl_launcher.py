@@ -24,12 +24,18 @@ from mapof_service.cli import main
 from mapof_service.core.frames import LocalFrame
 from mapof_service.demo.fleet import FleetOptions
 from mapof_service.demo.runner import format_outcome, run_demo
-from mapof_service.demo.scenario import default_scenario
+from mapof_service.demo.scenario import FleetScenario, default_scenario, load_fleet_scenario
 from mapof_service.demo.sitl import SitlOptions, serial_arguments
 
 pytestmark = pytest.mark.filterwarnings("ignore::mapof_service.core.law.PaperConditionWarning")
 
 FAKE = Path(__file__).resolve().parent / "fake_arducopter.py"
+CROSSING_2 = Path(__file__).resolve().parents[2] / "configs" / "fleet" / "crossing-2.yaml"
+
+
+def _launcher_scenario() -> FleetScenario:
+    """Two drones are enough to check the launcher (the 4-drone default would cost CI time)."""
+    return load_fleet_scenario(CROSSING_2)
 REAL_SITL_ENV = "MAPOF_ARDUCOPTER"
 
 
@@ -42,7 +48,7 @@ def _fake_binary(folder: Path) -> Path:
 
 def _check_launches(record: Path, run_dir: Path, *, realtime: bool) -> None:
     """What each fake 'arducopter' was started with (its recorded argv and folder)."""
-    scenario = default_scenario()
+    scenario = _launcher_scenario()
     frame = LocalFrame(scenario.origin.lat_deg, scenario.origin.lon_deg,
                        scenario.origin.alt_amsl_m)
     workdirs = set()
@@ -99,7 +105,7 @@ async def test_demo_on_a_fake_arducopter_flies_summarises_and_plots(
     record = tmp_path / "record"
     record.mkdir()
     monkeypatch.setenv("FAKE_ARDUCOPTER_RECORD", str(record))
-    scenario = default_scenario()
+    scenario = _launcher_scenario()
     options = FleetOptions(
         autopilot=SitlOptions(binary=_fake_binary(tmp_path), instance_base=6,
                               ready_timeout_s=60.0),

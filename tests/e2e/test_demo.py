@@ -11,13 +11,14 @@ from mapof_service.demo.runner import format_outcome, run_demo
 from mapof_service.demo.scenario import default_scenario
 
 pytestmark = [
-    pytest.mark.timeout(150),
+    pytest.mark.timeout(240),
     pytest.mark.filterwarnings("ignore::mapof_service.core.law.PaperConditionWarning"),
 ]
 
 
 async def test_demo_scenario_succeeds(tmp_path: Path) -> None:
-    """The default demo: both drones arrive, land and disarm, never closer than r_m, speed bound."""
+    """The default demo (4 drones, issue 10: none held as stuck while giving way): all arrive,
+    land and disarm, never closer than r_m, within the speed bound."""
     scenario = default_scenario()
     output = io.StringIO()
     outcome = await run_demo(scenario, tmp_path / "demo", stream=output, tty=False)
@@ -34,5 +35,5 @@ async def test_demo_scenario_succeeds(tmp_path: Path) -> None:
     assert outcome.landed
     assert outcome.plot_path is not None and outcome.plot_path.stat().st_size > 10_000
     logs = sorted(p.name for p in outcome.flight_log_dir.glob("*.jsonl"))
-    assert [name.split("-")[0] for name in logs] == ["uav1", "uav2"], logs
+    assert [name.split("-")[0] for name in logs] == [d.uav_id for d in scenario.drones], logs
     assert "OK: every drone arrived" in report

@@ -527,6 +527,59 @@ def test_tick_arrival_stuck_and_geofence() -> None:
     assert m.mission == S.RETURNING and "geofence" in m.reason
 
 
+def _plus(mode: str = "avoid_peer", *, giving_way: bool = False, filtered: bool = True) -> Any:
+    from mapof_service.core.law_plus import PlusCommand
+
+    still = Vec2(0.0, 0.0)
+    return PlusCommand(still, still, mode, 2, Vec2(10.0, 0.0), (), filtered, False, "uav2",
+                       None, giving_way)  # type: ignore[arg-type]
+
+
+def _tick_plus(m: MachineState, now_s: float, plus: Any) -> MachineState:
+    tel = telemetry(now_s, x_m=2.0)
+    position = FRAME.to_local(tel.lat_deg, tel.lon_deg)
+    m, _ = machine.step(m, Tick(tel, position, (), gcs_present=True, plus=plus), now_s)
+    return m
+
+
+def test_giving_way_to_moving_peers_is_not_stuck_but_a_crowd_that_never_clears_is() -> None:
+    """Issue 10: waiting for moving peers (mapof_plus giving way) does not count toward
+    stuck_time_s; a standoff does; no progress for stuck_crowd_time_s holds even so."""
+    config = replace(CONFIG, stuck_crowd_time_s=10.0 * CONFIG.stuck_time_s)
+    horizon = 3.0 * CONFIG.stuck_time_s
+    # Giving way for three stuck times (demo.yaml's uav1 waits ~20 s with 15 s): still flying.
+    m = _ready(config)
+    m = _run(m, cmd(V.START, T0, in_air=False))
+    m = _run(m, ActionDone(m.epoch, FlightMode.GUIDED))
+    m, _ = _tick(m, T0, alt_m=2.0)
+    m = _run(m, ActionDone(m.epoch, FlightMode.GUIDED))
+    assert m.mission == S.AVOIDING
+    start = m
+    t = T0
+    while t < T0 + horizon:
+        t += 0.5
+        m = _tick_plus(m, t, _plus(giving_way=True))
+    assert m.mission == S.AVOIDING, m.reason
+    # Flying the planned route unobstructed (a detour: the straight distance does not shrink).
+    while t < T0 + 2.0 * horizon:
+        t += 0.5
+        m = _tick_plus(m, t, _plus("route", filtered=False))
+    assert m.mission == S.AVOIDING, m.reason
+    # ... but not forever: the crowd limit.
+    while m.mission == S.AVOIDING:
+        t += 0.5
+        m = _tick_plus(m, t, _plus(giving_way=True))
+    assert t - T0 == pytest.approx(config.stuck_crowd_time_s, abs=1.1)
+    assert m.mission == S.HOLDING and m.reason.startswith("stuck") and "crowd" in m.reason
+    # A standoff (the peer shaping the command is not moving): held after stuck_time_s.
+    m, t = start, T0
+    while m.mission == S.AVOIDING:
+        t += 0.5
+        m = _tick_plus(m, t, _plus(giving_way=False))
+    assert t - T0 == pytest.approx(CONFIG.stuck_time_s, abs=1.1)
+    assert m.reason.startswith("stuck") and "crowd" not in m.reason
+
+
 # ------------------------------------------------------------- random sequences (hypothesis)
 
 FAULTS = {"link_lost", "downlink_silent", "stall", "setpoint_expired", "mode_changed",
