@@ -120,7 +120,7 @@ def test_demo_fleet_file_is_simulated(capsys: pytest.CaptureFixture[str]) -> Non
     """simulate reads the demo's fleet files (configs/fleet/) and flies their drones."""
     assert main(["simulate", str(FLEET / "demo.yaml"), "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
-    assert len(rows) == 2 and all(r["reached"] for r in rows)
+    assert len(rows) == 4 and all(r["reached"] for r in rows)
     assert min(r["min_separation_m"] for r in rows) >= 3.0
 
 

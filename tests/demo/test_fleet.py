@@ -12,6 +12,8 @@ from mapof_service.demo.fleet import DemoFleet, FleetOptions
 from mapof_service.demo.runner import run_demo
 from mapof_service.demo.scenario import DEFAULT_SCENARIO_PATH, load_fleet_scenario
 
+CROSSING_2 = DEFAULT_SCENARIO_PATH.with_name("crossing-2.yaml")
+
 pytestmark = [
     pytest.mark.timeout(60),
     pytest.mark.filterwarnings("ignore::mapof_service.core.law.PaperConditionWarning"),
@@ -20,7 +22,7 @@ pytestmark = [
 
 async def test_fleet_generates_loopback_signed_configs_and_cleans_up(tmp_path: Path) -> None:
     """Each drone: own process + simulator, loopback Zenoh without scouting, GCS public key only."""
-    scenario = load_fleet_scenario(DEFAULT_SCENARIO_PATH)
+    scenario = load_fleet_scenario(CROSSING_2)  # two processes are enough (CI time)
     fleet = DemoFleet(scenario, tmp_path / "run", tmp_path / "logs", FleetOptions())
     async with fleet:
         assert fleet.gcs.alive_uavs == {"uav1", "uav2"}
