@@ -21,7 +21,8 @@ excursion from the kill point against the calibrated model's bound
 * ``--target sim``: the project's MAVLink simulator in this process (its true position);
 * ``--target sitl --instance N``: real ArduCopter SITL started with ``/work/sitl/run_instance.sh
   N`` (MAVSDK on udp 14550+10N, system id N+1); the parent reads GLOBAL_POSITION_INT on the
-  second serial port (14551+10N) with pymavlink. Runs reuse the airborne copter.
+  second serial port (14551+10N) with pymavlink (50 Hz; 20 Hz before the combined modes came).
+  Runs reuse the airborne copter.
 
     .venv/bin/python benchmarks/bench_kill_distance.py --target sim --runs 2
     .venv/bin/python benchmarks/bench_kill_distance.py --target sitl --instance 6 --runs 2
@@ -38,11 +39,13 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -63,7 +66,8 @@ GOAL_AHEAD_M = 6.0
 HANDOVER_TICKS = 5
 """``velocity-handover``: SIGKILL once this many position targets at the goal were sent."""
 BEFORE_HANDOVER_M = 0.05
-"""``velocity-before-handover``: SIGKILL at the first velocity tick this close to the boundary."""
+"""``velocity-before-handover``: SIGKILL at the first velocity tick this close to the boundary
+(or two ticks' travel, when that is more)."""
 MAPOF = {"k_eta": 1.0, "k_g": 2.0, "k_zeta": 2.0, "r_m": 3.0, "r_d": 6.0,
          "temp_target_distance_m": 8.0}
 """The law's parameters (configs/sim.yaml's; no obstacle is in the way, only region 1 acts)."""
@@ -128,8 +132,10 @@ async def approach(v, mode: str, altitude: float, approach_speed: float) -> None
             targets_at_goal += at_goal
             if mode == "velocity-handover":
                 kill = targets_at_goal >= HANDOVER_TICKS
-            else:  # velocity-before-handover: the last velocities before the boundary
-                kill = not at_goal and to_goal <= limits.handover_distance_m + BEFORE_HANDOVER_M
+            else:  # velocity-before-handover: the last velocity before the boundary
+                speed = math.hypot(t.velocity_east_m_s, t.velocity_north_m_s)
+                window = max(BEFORE_HANDOVER_M, 2.0 * speed / config.control.rate_hz)
+                kill = not at_goal and to_goal <= limits.handover_distance_m + window
             if kill:
                 frozen = setpoint
                 kind = "position" if at_goal else "velocity"
@@ -189,6 +195,8 @@ GUIDED_TIMEOUT_S = 1.0
 """``GUID_TIMEOUT`` the child writes (``configure_autopilot``), s."""
 SETTLE_S = 3.0
 """Combined modes: after standing still, the copter is watched this much longer, s."""
+CHILD_STDERR = Path(tempfile.gettempdir()) / f"bench_kill_distance-child-{os.getpid()}.log"
+"""The child's stderr (the last run's), shown when it fails."""
 WP_SPD_M_S = 2.0
 """``WP_SPD`` the child writes: the FCU's speed limit of position targets, m/s."""
 
@@ -201,7 +209,7 @@ def start_child(
         [sys.executable, "-c", CHILD, url, str(sysid), mode, str(altitude_m),
          str(approach_speed_m_s)],
         stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
+        stderr=CHILD_STDERR.open("w"),
         text=True,
         env=env,
     )
@@ -216,7 +224,7 @@ async def wait_streaming(child: subprocess.Popen[str], timeout_s: float) -> None
 
 async def until_still(
     read: Callable[[], Position], timeout_s: float = 30.0, on_sample: Callable[[Position], None]
-    | None = None
+    | None = None, poll_s: float = 0.05
 ) -> Position:
     """Poll ``read`` until the copter has stood still (< 0.05 m/s) for 1 s; the last sample."""
     deadline = time.monotonic() + timeout_s
@@ -232,7 +240,7 @@ async def until_still(
                 break
         else:
             still_since = None
-        await asyncio.sleep(0.05)
+        await asyncio.sleep(poll_s)
     return here
 
 
@@ -274,6 +282,10 @@ class CombinedKill:
     """Where it stands still, distance from the goal, m."""
     bound_m: float
     """The model's bound on ``excursion_m`` for this kill (:func:`combined_kill_bound_m`)."""
+    slowed_95_s: float
+    """Vehicle time from the kill until the speed fell below 95 % of the kill speed, s."""
+    slowed_50_s: float
+    """The same to 50 %, s (velocity kills: ``GUID_TIMEOUT`` plus the stop's onset)."""
 
 
 def position_demand_m_s(distance_m: float, limits: CopterLimits) -> float:
@@ -304,15 +316,35 @@ def combined_kill_bound_m(
     return u * GUIDED_TIMEOUT_S + stopping_distance_m(u, limits)
 
 
+class ChildFailed(RuntimeError):
+    """The child ended before the kill point (e.g. its own deadman fired on a starved loop)."""
+
+
+async def combined_kill_retrying(
+    attempts: int, *args: Any, **kwargs: Any
+) -> CombinedKill:
+    """:func:`one_combined_kill`, retried when the child failed before the kill (said on stderr)."""
+    for attempt in range(1, attempts + 1):
+        try:
+            return await one_combined_kill(*args, **kwargs)
+        except ChildFailed as exc:
+            print(f"attempt {attempt}/{attempts} failed before the kill: {exc}", file=sys.stderr)
+            if attempt == attempts:
+                raise
+    raise AssertionError("unreachable")
+
+
 async def one_combined_kill(
     url: str, sysid: int, mode: str, altitude_m: float, approach_speed_m_s: float,
     read: Callable[[], Position], locate: Callable[[float, float], tuple[float, float]],
     read_now: Callable[[], Position] | None = None,
+    clock: Callable[[bool], float] | None = None,
 ) -> CombinedKill:
     """Fly the service's pipeline toward a goal; SIGKILL where ``mode`` says; watch the stop.
 
     ``locate`` puts a latitude/longitude into ``read``'s frame (the goal the child printed);
-    ``read_now`` (default ``read``) gives the position at the instant of the kill.
+    ``read_now`` (default ``read``) gives the position at the instant of the kill; ``clock``
+    the vehicle's own time, s (``clock(True)``: now; ``clock(False)``: of ``read``'s sample).
     """
     child = start_child(url, sysid, mode, altitude_m, approach_speed_m_s)
     assert child.stdout is not None
@@ -325,22 +357,31 @@ async def one_combined_kill(
             if not line:
                 break
         if not line.startswith("KILL "):
-            raise RuntimeError(f"child did not reach the kill point (rc {child.poll()}): {line!r}")
+            tail = CHILD_STDERR.read_text()[-600:]
+            raise ChildFailed(
+                f"child did not reach the kill point (rc {child.poll()}): {line!r}\n{tail}"
+            )
         os.kill(child.pid, signal.SIGKILL)
         at_kill = (read_now or read)()
+        killed_at_s = clock(True) if clock is not None else math.nan
         child.wait(10)
         _, lat_s, lon_s, last_setpoint, _ = line.split()
         goal = locate(float(lat_s), float(lon_s))
         to_goal = math.hypot(goal[0] - at_kill[0], goal[1] - at_kill[1])
         unit = ((goal[0] - at_kill[0]) / to_goal, (goal[1] - at_kill[1]) / to_goal)
         farthest = [0.0, 0.0]
+        slowed_s = [math.nan, math.nan]  # below 95 % / 50 % of the kill speed, vehicle time
 
         def watch(here: Position) -> None:
+            if clock is not None and at_kill[2] > 0.1:
+                for index, fraction in enumerate((0.95, 0.5)):
+                    if math.isnan(slowed_s[index]) and here[2] < fraction * at_kill[2]:
+                        slowed_s[index] = clock(False) - killed_at_s
             farthest[0] = max(farthest[0], math.hypot(here[0] - at_kill[0], here[1] - at_kill[1]))
             along = (here[0] - goal[0]) * unit[0] + (here[1] - goal[1]) * unit[1]
             farthest[1] = max(farthest[1], along)
 
-        await until_still(read, on_sample=watch)
+        await until_still(read, on_sample=watch, poll_s=0.01)
         # Then watch it hover a while: does the FCU hold the target, or creep on?
         settle_until = time.monotonic() + SETTLE_S
         while time.monotonic() < settle_until:
@@ -359,6 +400,8 @@ async def one_combined_kill(
             past_goal_m=farthest[1],
             end_from_goal_m=math.hypot(here[0] - goal[0], here[1] - goal[1]),
             bound_m=combined_kill_bound_m(last_setpoint, to_goal, at_kill[2], commanded, limits),
+            slowed_95_s=slowed_s[0],
+            slowed_50_s=slowed_s[1],
         )
     finally:
         if child.poll() is None:
@@ -392,9 +435,15 @@ async def run_sim(mode: str, runs: int, approach_speed_m_s: float) -> list[float
     out: list[float | CombinedKill] = []
     async with running_simulator(ready_after_s=1.0) as sim:
 
+        last_time_s = [0.0]
+
         def read() -> Position:
             s = sim.snapshot()
+            last_time_s[0] = s.time_s
             return (s.east_m, s.north_m, s.horizontal_speed_m_s)
+
+        def clock(now: bool) -> float:
+            return sim.snapshot().time_s if now else last_time_s[0]
 
         def locate(lat_deg: float, lon_deg: float) -> tuple[float, float]:
             c = sim.config
@@ -405,9 +454,10 @@ async def run_sim(mode: str, runs: int, approach_speed_m_s: float) -> list[float
 
         for _ in range(runs):
             if mode in COMBINED_MODES:
-                out.append(await one_combined_kill(
+                out.append(await combined_kill_retrying(
+                    3,
                     sim.mavsdk_url, sim.config.system_id, mode, 3.0, approach_speed_m_s, read,
-                    locate,
+                    locate, clock=clock,
                 ))
             else:
                 out.append(await one_kill(sim.mavsdk_url, sim.config.system_id, mode, 3.0, read))
@@ -415,7 +465,7 @@ async def run_sim(mode: str, runs: int, approach_speed_m_s: float) -> list[float
 
 
 class SitlMonitor:
-    """GLOBAL_POSITION_INT from SITL's second serial port, on a pymavlink thread."""
+    """GLOBAL_POSITION_INT (asked at 50 Hz) from SITL's second serial port, on its own thread."""
 
     def __init__(self, port: int) -> None:
         from pymavlink import mavutil
@@ -424,6 +474,7 @@ class SitlMonitor:
         self._last: Position | None = None
         self._last_velocity = (0.0, 0.0)
         self._last_at = 0.0
+        self._last_boot_s = 0.0
         self._origin: tuple[float, float] | None = None
         self._stop = False
         self._asked = 0.0
@@ -436,7 +487,7 @@ class SitlMonitor:
             now = time.monotonic()
             if now - self._asked > 2.0 and self._mav.target_system:
                 self._mav.mav.command_long_send(
-                    self._mav.target_system, 1, 511, 0, 33, 50_000, 0, 0, 0, 0, 0
+                    self._mav.target_system, 1, 511, 0, 33, 20_000, 0, 0, 0, 0, 0
                 )
                 self._asked = now
             if message is None or (message.lat == 0 and message.lon == 0):
@@ -451,6 +502,7 @@ class SitlMonitor:
             self._last = (float(east), float(north), speed)
             self._last_velocity = (message.vy / 100.0, message.vx / 100.0)  # (east, north)
             self._last_at = now
+            self._last_boot_s = message.time_boot_ms / 1000.0
 
     def locate(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
         """``lat_deg``/``lon_deg`` in :meth:`read`'s frame (origin: the first fix), m."""
@@ -466,8 +518,12 @@ class SitlMonitor:
             raise RuntimeError("no GLOBAL_POSITION_INT from SITL yet")
         return self._last
 
+    def clock(self, now: bool) -> float:
+        """FCU time, s: of the last sample, or (``now``) moved on by its age."""
+        return self._last_boot_s + (time.monotonic() - self._last_at if now else 0.0)
+
     def read_now(self) -> Position:
-        """The last sample moved on by its velocity to now (a 20 Hz sample is up to 50 ms old)."""
+        """The last sample moved on by its velocity to now (a 50 Hz sample is up to 20 ms old)."""
         east, north, speed = self.read()
         age = time.monotonic() - self._last_at
         return (east + self._last_velocity[0] * age, north + self._last_velocity[1] * age, speed)
@@ -489,9 +545,10 @@ async def run_sitl(
         out: list[float | CombinedKill] = []
         for _ in range(runs):
             if mode in COMBINED_MODES:
-                out.append(await one_combined_kill(
+                out.append(await combined_kill_retrying(
+                    3,
                     url, instance + 1, mode, 5.0, approach_speed_m_s, monitor.read,
-                    monitor.locate, monitor.read_now,
+                    monitor.locate, monitor.read_now, monitor.clock,
                 ))
             else:
                 out.append(await one_kill(url, instance + 1, mode, 5.0, monitor.read))
@@ -507,7 +564,8 @@ def describe(kill: CombinedKill) -> str:
         f"killed on a {kill.last_setpoint} setpoint {kill.to_goal_m:.2f} m from the goal at "
         f"{kill.speed_m_s:.2f} m/s: travel {kill.travel_m:.2f} m, excursion {kill.excursion_m:.2f} "
         f"m (bound {kill.bound_m:.2f}), past the goal {kill.past_goal_m:.2f} m, stands "
-        f"{kill.end_from_goal_m:.2f} m from the goal"
+        f"{kill.end_from_goal_m:.2f} m from the goal; speed < 95 % / 50 % "
+        f"{kill.slowed_95_s:.2f} / {kill.slowed_50_s:.2f} s after the kill (vehicle time)"
     )
 
 
