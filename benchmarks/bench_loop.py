@@ -74,6 +74,48 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
+def thread_snapshot(pid: int) -> dict[str, tuple[str, float, int]]:
+    """Per thread of ``pid``: (comm, CPU s, voluntary context switches) from /proc."""
+    out: dict[str, tuple[str, float, int]] = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+            comm = (task / "comm").read_text().strip()
+            status = (task / "status").read_text()
+        except OSError:
+            continue  # the thread ended meanwhile
+        switches = next(int(line.split()[1]) for line in status.splitlines()
+                        if line.startswith("voluntary_ctxt_switches"))
+        out[task.name] = (comm, (int(fields[11]) + int(fields[12])) / CLK_TCK, switches)
+    return out
+
+
+def thread_split(pid: int, before: dict[str, tuple[str, float, int]],
+                 after: dict[str, tuple[str, float, int]], seconds: float) -> dict[str, Any]:
+    """CPU % of one core and wake-ups/s per thread group: the event loop (the main thread),
+    Zenoh's runtime (rx-/tx-/net-/app-/acc- threads), every other thread (MAVSDK's C++ threads,
+    the pyo3 callback threads, recorder, watchdogs, executors; their names are all "python"),
+    and the busiest single threads."""
+    groups: dict[str, list[float]] = {"event_loop": [0.0, 0.0], "zenoh": [0.0, 0.0],
+                                      "other": [0.0, 0.0]}
+    threads = []
+    for tid, (comm, cpu_s, switches) in after.items():
+        cpu0, switches0 = before.get(tid, (comm, 0.0, 0))[1:]
+        cpu_pct = 100.0 * (cpu_s - cpu0) / seconds
+        wakes = (switches - switches0) / seconds
+        group = ("event_loop" if tid == str(pid)
+                 else "zenoh" if comm.split("-")[0] in ("rx", "tx", "net", "app", "acc")
+                 else "other")
+        groups[group][0] += cpu_pct
+        groups[group][1] += wakes
+        threads.append({"tid": int(tid), "comm": comm, "cpu_percent": round(cpu_pct, 2),
+                        "wakeups_s": round(wakes, 1)})
+    threads.sort(key=lambda t: (-t["cpu_percent"], -t["wakeups_s"]))
+    return {**{name: {"cpu_percent": round(cpu, 2), "wakeups_s": round(wakes, 1)}
+               for name, (cpu, wakes) in groups.items()},
+            "busiest": threads[:8]}
+
+
 def memory_kib(pid: int) -> dict[str, int]:
     """VmRSS and VmHWM of ``pid``, KiB."""
     out = {}
@@ -127,7 +169,7 @@ def health_path(folder: Path) -> Path:
 
 
 def write_config(folder: Path, *, listen: int, connect: list[int], output_mode: str,
-                 step_hz: float, mavlink_port: int | None) -> Path:
+                 step_hz: float, mavlink_port: int | None, law: str = "mapof_plus") -> Path:
     fcu: dict[str, Any] = {"kind": "simulated", "url": "sim://bench", "telemetry_max_age_s": 0.3}
     if mavlink_port is not None:
         fcu = {"kind": "mavsdk", "url": f"udpin://127.0.0.1:{mavlink_port}",
@@ -140,6 +182,7 @@ def write_config(folder: Path, *, listen: int, connect: list[int], output_mode: 
                       "step_hz": step_hz},
         "origin": ORIGIN,
         "goal": {"x_m": 150.0, "y_m": 0.0},
+        "control_law": law,
         "mapof": {"k_eta": 1.0, "k_g": 2.0, "k_zeta": 2.0, "r_m": 3.0, "r_d": 6.0,
                   "temp_target_distance_m": 9.5},
         "flight": {"altitude_m": 3.0},
@@ -184,7 +227,7 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
     mavlink_port = free_udp_port() if args.vehicle == "mavlink" else None
     config_path = write_config(folder, listen=p1, connect=[gcs_port, p2, p3],
                                output_mode=args.output_mode, step_hz=args.physics_hz,
-                               mavlink_port=mavlink_port)
+                               mavlink_port=mavlink_port, law=args.law)
     simulator = None
     if mavlink_port is not None:
         home = f"{ORIGIN['lat_deg']},{ORIGIN['lon_deg']},{ORIGIN['alt_amsl_m']}"
@@ -245,6 +288,7 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
                     stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL,
                 )
             cpu0, t0 = cpu_seconds(process.pid), time.monotonic()
+            threads0 = thread_snapshot(process.pid)
             flooding = asyncio.create_task(
                 flood(gcs, args.flood_rate, args.flood_bytes, args.seconds)
             )
@@ -254,6 +298,7 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
             await asyncio.sleep(0.6)  # one more health-file write
             health = json.loads(health_path(folder).read_text())
             cpu1, t1 = cpu_seconds(process.pid), time.monotonic()
+            threads = thread_split(process.pid, threads0, thread_snapshot(process.pid), t1 - t0)
             if profiler is not None:
                 await asyncio.wait_for(profiler.wait(), 30)
             memory = memory_kib(process.pid)
@@ -293,6 +338,8 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
         "compute_ms": {"p50": round(statistics.median(computes), 3),
                        "p99": round(pct(computes, 0.99), 3), "max": round(max(computes), 3)},
         "cpu_percent_one_core": round(100.0 * (cpu1 - cpu0) / (t1 - t0), 2),
+        "threads": threads,
+        "law": args.law,
         "rss_mib": round(memory.get("VmRSS", 0) / 1024, 1),
         "rss_peak_mib": round(memory.get("VmHWM", 0) / 1024, 1),
         "ticks_with_peers": peer_seen,
@@ -371,6 +418,8 @@ def main() -> int:
                         help="also profile the service with py-spy (root/ptrace) during the "
                              "window: collapsed stacks to FILE (CPU figures then include "
                              "py-spy's sampling cost)")
+    parser.add_argument("--law", choices=["mapof_plus", "mapof"], default="mapof_plus",
+                        help="control_law of the service (mapof_plus is the default law)")
     parser.add_argument("--physics-hz", type=float, default=50.0,
                         help="simulated vehicle's physics rate (runs inside the service process)")
     args = parser.parse_args()
@@ -386,7 +435,7 @@ def main() -> int:
     pe, cp = result["period_error_ms"], result["compute_ms"]
     print(f"loop: {result['ticks']} ticks in {result['seconds']} s "
           f"({result['tick_rate_hz']} Hz), vehicle {args.vehicle}, output "
-          f"{result['output_mode']}, 2 peers at 20 Hz")
+          f"{result['output_mode']}, law {args.law}, 2 peers at 20 Hz")
     print(f"period error ms: p50 {pe['p50']}  p99 {pe['p99']}  max {pe['max']}   (target p99 ≤ 2)")
     if args.vehicle == "mavlink":
         print(f"ack delay {args.ack_delay:g} s, {result['hold_resume_cycles']} hold/resume "
@@ -404,6 +453,11 @@ def main() -> int:
     else:
         print(f"CPU % of one core: {result['cpu_percent_one_core']} (service with MAVSDK)   "
               "(target ≤ 3)")
+    th = result["threads"]
+    print("threads, CPU % of one core (wake-ups/s): event loop "
+          f"{th['event_loop']['cpu_percent']} ({th['event_loop']['wakeups_s']:g}), Zenoh "
+          f"{th['zenoh']['cpu_percent']} ({th['zenoh']['wakeups_s']:g}), others "
+          f"{th['other']['cpu_percent']} ({th['other']['wakeups_s']:g})")
     print(f"RSS MiB: {result['rss_mib']} (peak {result['rss_peak_mib']})   (target ≤ 150)")
     print(json.dumps(result))
     return 0
