@@ -59,6 +59,7 @@ from peers.wire import (
     MissionCommand,
     MissionState,
     UavState,
+    UavStateEncoder,
     UavStatus,
 )
 
@@ -360,11 +361,36 @@ class FleetBus:
             )
         self._last_state = state.state
         self._boot_id = state.boot_id
+        self._put_state(state.model_dump_json().encode())
+
+    def state_encoder(
+        self, *, boot_id: str, radius_m: float, max_speed_m_s: float
+    ) -> UavStateEncoder:
+        """A :class:`~peers.wire.UavStateEncoder` for this bus's fleet and drone."""
+        return UavStateEncoder(fleet=self.fleet, uav_id=self.uav_id, boot_id=boot_id,
+                               radius_m=radius_m, max_speed_m_s=max_speed_m_s)
+
+    def publish_state_json(self, payload: bytes, encoder: UavStateEncoder,
+                           state: MissionState) -> None:
+        """Publish a state ``encoder`` (from :meth:`state_encoder`) encoded, in ``state``.
+
+        As :meth:`publish_state`, without building a model: the tick's path.
+        """
+        if encoder.fleet != self.fleet or encoder.uav_id != self.uav_id:
+            raise ValueError(
+                f"encoder is for {encoder.fleet}/{encoder.uav_id}, "
+                f"this bus is {self.fleet}/{self.uav_id}"
+            )
+        self._last_state = state
+        self._boot_id = encoder.boot_id
+        self._put_state(payload)
+
+    def _put_state(self, payload: bytes) -> None:
         if self._publisher is None:
             self._counters["state_publish_not_open"] += 1
             return
         try:
-            self._publisher.put(state.model_dump_json().encode())
+            self._publisher.put(payload)
         except zn.ZError as exc:
             self._counters["state_publish_error"] += 1
             self._log_rate_limited("publish", "state publish failed: %s", exc)

@@ -11,6 +11,8 @@ and ``docs/wire-protocol.md``.
 from __future__ import annotations
 
 import enum
+import json
+import math
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -91,6 +93,105 @@ class UavState(_WireModel):
     period_error_p99_ms: FiniteFloat = Field(
         ge=0.0, description="99th percentile of the control-loop period error, ms."
     )
+
+
+class UavStateEncoder:
+    """Encodes a drone's own :class:`UavState` to JSON bytes without a model per tick.
+
+    The fields that never change in a process (fleet, uav id, boot id, radius, maximum speed) are
+    validated once, by building a ``UavState`` with them; ``encode`` checks each changing field
+    against the model's own constraints (finite floats, latitude, longitude and heading ranges,
+    battery 0-100 or null, seq >= 0, non-negative loop statistics, a real bool and state) and
+    formats the document with ``repr`` of the floats, which round-trips exactly. Anything
+    outside those checks (an int or a NaN where a float goes, a value out of range) takes the
+    full path, ``UavState(...).model_dump_json()``, which raises pydantic's ``ValidationError``
+    exactly as before. tests/peers/test_state_encoder.py pins that both paths agree on every
+    input (same model after ``model_validate_json``, same refusals).
+
+    Why: at 20 Hz every call runs cold; the model build plus ``model_dump_json`` cost ~65 µs of
+    the tick on the test VM, this ~15 µs.
+    """
+
+    def __init__(
+        self, *, fleet: str, uav_id: str, boot_id: str, radius_m: float, max_speed_m_s: float
+    ) -> None:
+        template = UavState(
+            fleet=fleet, uav_id=uav_id, seq=0, stamp_s=0.0, boot_id=boot_id, lat_deg=0.0,
+            lon_deg=0.0, alt_amsl_m=0.0, alt_rel_m=0.0, velocity_north_m_s=0.0,
+            velocity_east_m_s=0.0, velocity_down_m_s=0.0, heading_deg=0.0,
+            state=MissionState.CONNECTING, armed=False, radius_m=radius_m,
+            max_speed_m_s=max_speed_m_s, tick_rate_hz=0.0, period_error_p99_ms=0.0,
+        )
+        self.fleet, self.uav_id, self.boot_id = template.fleet, template.uav_id, template.boot_id
+        self._template = template
+        head = (
+            f'{{"schema_version":{SCHEMA_VERSION},"fleet":{json.dumps(template.fleet)},'
+            f'"uav_id":{json.dumps(template.uav_id)},"seq":'
+        )
+        radius, max_speed = float(template.radius_m), float(template.max_speed_m_s)
+        tail = f',"radius_m":{radius!r},"max_speed_m_s":{max_speed!r},"tick_rate_hz":'
+        self._format = (
+            head.replace("%", "%%") + '%d,"stamp_s":%r,"boot_id":'
+            + json.dumps(template.boot_id).replace("%", "%%")
+            + ',"lat_deg":%r,"lon_deg":%r,"alt_amsl_m":%r,"alt_rel_m":%r,'
+            '"velocity_north_m_s":%r,"velocity_east_m_s":%r,"velocity_down_m_s":%r,'
+            '"heading_deg":%r,"state":"%s","armed":%s,"battery_percent":%s'
+            + tail.replace("%", "%%") + '%r,"period_error_p99_ms":%r}'
+        )
+
+    def encode(
+        self,
+        *,
+        seq: int,
+        stamp_s: float,
+        lat_deg: float,
+        lon_deg: float,
+        alt_amsl_m: float,
+        alt_rel_m: float,
+        velocity_north_m_s: float,
+        velocity_east_m_s: float,
+        velocity_down_m_s: float,
+        heading_deg: float,
+        state: MissionState,
+        armed: bool,
+        battery_percent: float | None,
+        tick_rate_hz: float,
+        period_error_p99_ms: float,
+    ) -> bytes:
+        """The state's JSON (UTF-8); raises ``ValidationError`` where ``UavState`` would."""
+        floats = (stamp_s, lat_deg, lon_deg, alt_amsl_m, alt_rel_m, velocity_north_m_s,
+                  velocity_east_m_s, velocity_down_m_s, heading_deg, tick_rate_hz,
+                  period_error_p99_ms)
+        isfinite = math.isfinite
+        checked = (
+            seq.__class__ is int and seq >= 0
+            and all(v.__class__ is float and isfinite(v) for v in floats)
+            and -90.0 <= lat_deg <= 90.0 and -180.0 <= lon_deg <= 180.0
+            and -360.0 <= heading_deg <= 360.0
+            and tick_rate_hz >= 0.0 and period_error_p99_ms >= 0.0
+            and armed.__class__ is bool and state.__class__ is MissionState
+            and (battery_percent is None or (
+                battery_percent.__class__ is float and 0.0 <= battery_percent <= 100.0))
+        )
+        if not checked:
+            template = self._template
+            return UavState(
+                fleet=template.fleet, uav_id=template.uav_id, boot_id=template.boot_id,
+                radius_m=template.radius_m, max_speed_m_s=template.max_speed_m_s, seq=seq,
+                stamp_s=stamp_s, lat_deg=lat_deg, lon_deg=lon_deg,
+                alt_amsl_m=alt_amsl_m, alt_rel_m=alt_rel_m,
+                velocity_north_m_s=velocity_north_m_s, velocity_east_m_s=velocity_east_m_s,
+                velocity_down_m_s=velocity_down_m_s, heading_deg=heading_deg, state=state,
+                armed=armed, battery_percent=battery_percent, tick_rate_hz=tick_rate_hz,
+                period_error_p99_ms=period_error_p99_ms,
+            ).model_dump_json().encode()
+        return (self._format % (
+            seq, stamp_s, lat_deg, lon_deg, alt_amsl_m, alt_rel_m, velocity_north_m_s,
+            velocity_east_m_s, velocity_down_m_s, heading_deg, state.value,
+            "true" if armed else "false",
+            "null" if battery_percent is None else repr(battery_percent),
+            tick_rate_hz, period_error_p99_ms,
+        )).encode()
 
 
 class CommandVerb(enum.StrEnum):

@@ -14,7 +14,7 @@ from mapof_service.core.geometry import Obstacle, Vec2
 from mapof_service.core.law import LawResult
 from mapof_service.mission.machine import OpenMission
 from mapof_service.vehicle.protocol import PositionSetpoint, Setpoint, Telemetry, VelocitySetpoint
-from peers.wire import MissionState, UavState
+from peers.wire import MissionState, UavState, UavStateEncoder
 
 
 def publishable(telemetry: Telemetry) -> bool:
@@ -66,6 +66,42 @@ def uav_state(
         battery_percent=battery,
         radius_m=config.control.vehicle_radius_m,
         max_speed_m_s=config.control.max_speed_m_s,
+        tick_rate_hz=tick_rate_hz,
+        period_error_p99_ms=period_error_p99_ms,
+    )
+
+
+def uav_state_json(
+    encoder: UavStateEncoder,
+    telemetry: Telemetry,
+    state: MissionState,
+    *,
+    seq: int,
+    stamp_s: float,
+    tick_rate_hz: float,
+    period_error_p99_ms: float,
+) -> bytes:
+    """``uav_state(...).model_dump_json()`` through the pre-validated encoder (the tick's path).
+
+    The encoder carries the fields ``uav_state`` takes from the config and the boot id.
+    """
+    battery = telemetry.battery_percent
+    if battery is not None and not 0.0 <= battery <= 100.0:
+        battery = None
+    return encoder.encode(
+        seq=seq,
+        stamp_s=stamp_s,
+        lat_deg=telemetry.lat_deg,
+        lon_deg=telemetry.lon_deg,
+        alt_amsl_m=telemetry.alt_amsl_m,
+        alt_rel_m=telemetry.alt_rel_m,
+        velocity_north_m_s=telemetry.velocity_north_m_s,
+        velocity_east_m_s=telemetry.velocity_east_m_s,
+        velocity_down_m_s=telemetry.velocity_down_m_s,
+        heading_deg=telemetry.heading_deg,
+        state=state,
+        armed=telemetry.armed,
+        battery_percent=battery,
         tick_rate_hz=tick_rate_hz,
         period_error_p99_ms=period_error_p99_ms,
     )

@@ -59,7 +59,7 @@ from mapof_service.vehicle.protocol import (
     VehicleError,
 )
 from peers.peer_table import PeerTable
-from peers.wire import CommandAck, MissionCommand, MissionState, UavState
+from peers.wire import CommandAck, MissionCommand, MissionState, UavState, UavStateEncoder
 
 _log = logging.getLogger(__name__)
 
@@ -87,6 +87,18 @@ class StatePublisher(Protocol):
 
     def publish_state(self, state: UavState) -> None:
         """Publish this drone's state (non-blocking)."""
+        ...
+
+    def state_encoder(
+        self, *, boot_id: str, radius_m: float, max_speed_m_s: float
+    ) -> UavStateEncoder:
+        """A pre-validated encoder of the drone's own state (built once per bus)."""
+        ...
+
+    def publish_state_json(
+        self, payload: bytes, encoder: UavStateEncoder, state: MissionState
+    ) -> None:
+        """Publish a state ``encoder`` encoded (non-blocking)."""
         ...
 
     def status_due(self) -> bool:
@@ -215,6 +227,7 @@ class MissionService:
         self._wall_clock = wall_clock
         self._hooks = hooks
         self._bus: StatePublisher | None = None
+        self._state_encoder: UavStateEncoder | None = None
         origin = config.origin
         self.frame = LocalFrame(origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
         goal = (
@@ -316,6 +329,7 @@ class MissionService:
     def attach_bus(self, bus: StatePublisher) -> None:
         """Use ``bus`` to publish state and read GCS presence."""
         self._bus = bus
+        self._state_encoder = None
 
     def _point(
         self, x_m: float | None, y_m: float | None, lat_deg: float | None, lon_deg: float | None
@@ -663,18 +677,27 @@ class MissionService:
                           state=self.state.value)
             return
         self._seq += 1
-        state = records.uav_state(
-            self.config,
+        encoder = self._state_encoder
+        if encoder is None:
+            control = self.config.control
+            encoder = self._state_encoder = self._bus.state_encoder(
+                boot_id=self._boot_id,
+                radius_m=control.vehicle_radius_m,
+                max_speed_m_s=control.max_speed_m_s,
+            )
+        # records.uav_state's document, without a model per tick (a bad value still raises
+        # pydantic's ValidationError here, as the model did).
+        payload = records.uav_state_json(
+            encoder,
             telemetry,
             self.state,
             seq=self._seq,
             stamp_s=self._clock(),
-            boot_id=self._boot_id,
             tick_rate_hz=self._published_rate_hz,
             period_error_p99_ms=self._published_p99_ms,
         )
         try:
-            self._bus.publish_state(state)
+            self._bus.publish_state_json(payload, encoder, self.state)
         except Exception as exc:
             self.executor.count("publish_error")
             log_event(_log, "publish_failed", logging.WARNING, error=str(exc))

@@ -96,9 +96,14 @@ class SetpointDeadman:
         valid = check_valid_for_s(valid_for_s)
         with self._cond:
             now = self._clock()
+            before = self._deadline_s
             self._deadline_s = now + valid
             self._armed_at_s = now
-            self._cond.notify_all()
+            if before is None or self._deadline_s < before:
+                # A later deadline needs no wake-up: the thread, sleeping towards the earlier
+                # one (at most MAX_SLEEP_S), re-reads it then. At 20 setpoints a second this
+                # saves 20 thread wake-ups (and GIL hand-overs) a second.
+                self._cond.notify_all()
 
     def disarm(self) -> None:
         """No setpoint is in force any more (the adapter ended the stream itself)."""

@@ -21,7 +21,14 @@ from peers.peer_table import PeerTable
 from peers.session import SessionOpenError
 from peers.signing import CommandSigner
 from peers.testing import free_tcp_port, loopback_zenoh_config, make_state
-from peers.wire import CommandVerb, GeoObstacle, MissionCommand, ObstacleMap
+from peers.wire import (
+    CommandVerb,
+    GeoObstacle,
+    MissionCommand,
+    MissionState,
+    ObstacleMap,
+    UavStateEncoder,
+)
 from tests.peers.conftest import FLEET, Keys, RecordingHandler, open_drone, open_gcs, wait_for
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "wire-protocol.md"
@@ -281,10 +288,36 @@ async def test_failed_connect_is_an_error_not_silent_isolation(gcs_keys: Keys) -
 
 
 async def test_publish_state_of_another_drone_is_refused(gcs_keys: Keys, port: int) -> None:
-    """A bus only publishes its own drone's state."""
+    """A bus only publishes its own drone's state, as a model or encoded."""
     async with open_drone("uav1", loopback_zenoh_config(port), gcs_keys.signing("uav1")) as (b, _):
         with pytest.raises(ValueError, match="uav2"):
             b.publish_state(make_state(FLEET, "uav2"))
+        foreign = UavStateEncoder(fleet=FLEET, uav_id="uav2", boot_id="x", radius_m=0.5,
+                                  max_speed_m_s=1.0)
+        with pytest.raises(ValueError, match="uav2"):
+            b.publish_state_json(b"{}", foreign, MissionState.AVOIDING)
+
+
+async def test_encoded_state_arrives_as_the_model(gcs_keys: Keys, port: int) -> None:
+    """A state sent through the bus's encoder lands in a peer's table as the model it encodes."""
+    p2 = free_tcp_port()
+    async with (
+        open_drone("uav1", loopback_zenoh_config(port), gcs_keys.signing("uav1")) as (b1, _),
+        open_drone("uav2", loopback_zenoh_config(p2, [port]), gcs_keys.signing("uav2")) as (b2, _),
+    ):
+        sent = make_state(FLEET, "uav1", seq=4, lat_deg=47.2, state=MissionState.AVOIDING)
+        encoder = b1.state_encoder(boot_id=sent.boot_id, radius_m=sent.radius_m,
+                                   max_speed_m_s=sent.max_speed_m_s)
+        fields = sent.model_dump(exclude={"schema_version", "fleet", "uav_id", "boot_id",
+                                          "radius_m", "max_speed_m_s"})
+        payload = encoder.encode(**fields)
+        deadline = time.monotonic() + 10
+        while "uav1" not in b2.peer_table and time.monotonic() < deadline:
+            b1.publish_state_json(payload, encoder, sent.state)
+            await asyncio.sleep(0.1)
+        entry = b2.peer_table.get("uav1", time.monotonic())
+        assert entry is not None and entry.state == sent
+        assert b1.counters["state_published"] >= 1
 
 
 def test_peer_table_must_match_the_bus(gcs_keys: Keys) -> None:
