@@ -67,3 +67,15 @@ def test_deferred_records_are_built_on_the_writer_thread_in_order(tmp_path: Path
     assert records == [{"type": "mission"}, {"type": "tick", "n": 0}, {"type": "tick", "n": 1},
                        {"type": "tick", "n": 3}]
     assert set(threads) == {"flight-recorder"} and recorder.build_errors == 1
+
+
+def test_recorder_bound_drops_and_counts_the_newest(tmp_path: Path) -> None:
+    """Past max_queue unwritten records the newest are dropped, counted; close writes the rest."""
+    recorder = FlightRecorder(tmp_path, "uav1", max_queue=3, flush_interval_s=30.0)
+    path = recorder.open_mission()
+    time.sleep(0.2)  # the writer has drained the empty queue and sleeps its 30 s
+    for number in range(5):
+        recorder.record({"type": "tick", "n": number})
+    assert recorder.dropped == 2
+    recorder.close()
+    assert [r["n"] for r in read_records(path)] == [0, 1, 2]

@@ -1,19 +1,19 @@
 """The JSONL flight recorder: one file per mission, one JSON object per tick or event.
 
-Writing happens on its own thread (a queue in between) so a slow SD card never blocks the loop;
-``record`` only enqueues a dict. ``record_deferred`` enqueues a function and its (immutable)
-arguments instead: the writer thread builds the dict, in batches every ``flush_interval_s``,
-so the 20 Hz loop does not pay for it (each tick's code runs cold after 50 ms of sleep: building
-the tick record there cost ~0.1 ms on the test VM). Dropped records (queue full) are counted and
-logged.
+Writing happens on its own thread (a bounded deque in between: an append, no lock or condition
+on the loop's side) so a slow SD card never blocks the loop; ``record`` only enqueues a dict.
+``record_deferred`` enqueues a function and its (immutable) arguments instead: the writer thread
+builds the dict, in batches every ``flush_interval_s``, so the 20 Hz loop does not pay for it
+(each tick's code runs cold after 50 ms of sleep: building the tick record there cost ~0.1 ms on
+the test VM). Dropped records (queue full) are counted and logged.
 """
 
 from __future__ import annotations
 
+import collections
 import json
 import logging
 import math
-import queue
 import threading
 import time
 from collections.abc import Callable
@@ -53,7 +53,8 @@ class FlightRecorder:
         self.flush_interval_s = flush_interval_s
         self._wake = threading.Event()
         self.uav_id = uav_id
-        self._queue: queue.Queue[object] = queue.Queue(maxsize=max_queue)
+        self._max_queue = max_queue
+        self._queue: collections.deque[object] = collections.deque()
         self._thread: threading.Thread | None = None
         self._missions = 0
         self.path: Path | None = None
@@ -69,7 +70,7 @@ class FlightRecorder:
         stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
         self.folder.mkdir(parents=True, exist_ok=True)
         self.path = self.folder / f"{self.uav_id}-{stamp}-{self._missions}.jsonl"
-        self._queue = queue.Queue(maxsize=self._queue.maxsize)
+        self._queue = collections.deque()
         self._wake = threading.Event()
         self._thread = threading.Thread(
             target=self._write,
@@ -97,31 +98,31 @@ class FlightRecorder:
     def _enqueue(self, entry: object) -> None:
         if self._thread is None:
             return
-        try:
-            self._queue.put_nowait(entry)
-        except queue.Full:
+        # deque.append is atomic under the GIL; the writer only pops from the other end.
+        if len(self._queue) >= self._max_queue:
             self.dropped += 1
             if self.dropped == 1 or self.dropped % 1000 == 0:
                 log_event(_log, "recorder_drop", logging.WARNING, dropped=self.dropped)
+            return
+        self._queue.append(entry)
 
     def close(self, timeout_s: float = 2.0) -> None:
         """Flush and close the current file (bounded wait)."""
         thread, self._thread = self._thread, None
         if thread is None:
             return
-        try:
-            self._queue.put(_STOP, timeout=timeout_s)
-        except queue.Full:
-            _log.warning("flight recorder queue full at close; records lost")
+        self._queue.append(_STOP)  # past the bound: the stop is never dropped
         self._wake.set()
         thread.join(timeout_s)
 
-    def _write(self, path: Path, source: queue.Queue[object], wake: threading.Event) -> None:
+    def _write(
+        self, path: Path, source: collections.deque[object], wake: threading.Event
+    ) -> None:
         # Drain in batches every flush_interval_s: two wake-ups a second instead of one per tick.
         with path.open("a", encoding="utf-8") as handle:
             while True:
-                item = source.get()
-                while True:
+                while source:
+                    item = source.popleft()
                     if item is _STOP:
                         handle.flush()
                         return
@@ -131,22 +132,12 @@ class FlightRecorder:
                         except Exception:
                             self.build_errors += 1
                             _log.exception("flight recorder: building a record failed")
-                            item = None
-                    if item is None:
-                        try:
-                            item = source.get_nowait()
-                        except queue.Empty:
-                            break
-                        continue
+                            continue
                     try:
                         handle.write(json.dumps(item, allow_nan=False, default=str) + "\n")
                     except ValueError:
                         handle.write(json.dumps(_finite(item), default=str) + "\n")
                     self.written += 1
-                    try:
-                        item = source.get_nowait()
-                    except queue.Empty:
-                        break
                 handle.flush()
                 wake.wait(self.flush_interval_s)
 
