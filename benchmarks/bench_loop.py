@@ -283,7 +283,7 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
                 # collapsed stacks; --nonblocking: the service is not paused to sample it.
                 profiler = await asyncio.create_subprocess_exec(
                     str(Path(sys.executable).with_name("py-spy")), "record", "--pid",
-                    str(process.pid), "--duration", str(int(args.seconds)), "--rate", "250",
+                    str(process.pid), "--duration", str(int(args.seconds)), "--rate", str(args.py_spy_rate),
                     "--nonblocking", "--threads", "--format", "raw", "-o", str(args.py_spy),
                     stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL,
                 )
@@ -418,6 +418,8 @@ def main() -> int:
                         help="also profile the service with py-spy (root/ptrace) during the "
                              "window: collapsed stacks to FILE (CPU figures then include "
                              "py-spy's sampling cost)")
+    parser.add_argument("--py-spy-rate", type=int, default=250,
+                        help="py-spy's sampling rate, Hz")
     parser.add_argument("--law", choices=["mapof_plus", "mapof"], default="mapof_plus",
                         help="control_law of the service (mapof_plus is the default law)")
     parser.add_argument("--physics-hz", type=float, default=50.0,
