@@ -216,10 +216,11 @@ class MavsdkLink:
     """Objects that must live as long as the link: mavsdk's asyncio plugin wrappers destroy
     their synchronous plugin in ``__del__``, so dropping one kills the plugin we still use."""
     kinematics_callbacks: Any = None
-    """The synchronous Telemetry plugin, whose ``subscribe_position/velocity_ned/heading(cb)``
-    call back on MAVSDK's thread: the 20 Hz kinematics then update the cache without waking the
-    event loop (an async stream costs one loop wake-up per GLOBAL_POSITION_INT). ``None`` (test
-    fakes): they come through ``telemetry_streams`` like the other streams."""
+    """The synchronous Telemetry plugin, whose ``subscribe_position(cb)`` calls back on MAVSDK's
+    thread (velocity and heading read there with its ``velocity_ned()``/``heading()`` getters):
+    the 20 Hz kinematics then update the cache without waking the event loop (an async stream
+    costs one loop wake-up per GLOBAL_POSITION_INT). ``None`` (test fakes): they come through
+    ``telemetry_streams`` like the other streams."""
 
 
 LinkOpener = Callable[[str, int, int, float, Executor], Awaitable[MavsdkLink]]
@@ -508,10 +509,15 @@ class MavsdkVehicle:
             ("heading", self._on_heading),
         )
         if link.kinematics_callbacks is not None:
+            # One callback per GLOBAL_POSITION_INT, not three: MAVSDK stores the message's
+            # position, velocity and heading before it queues their callbacks, so the position
+            # callback reads the other two from the plugin's cache (a plain getter). Each
+            # callback from MAVSDK's C++ thread takes the GIL with a fresh thread state; two of
+            # three gone saved ~0.25 % of a core on the test VM.
             plugin = link.kinematics_callbacks
-            for name, handle in kinematics:
-                subscription = getattr(plugin, f"subscribe_{name}")(self._on_mavsdk_thread(handle))
-                self._kinematics_subscriptions.append((plugin, name, subscription))
+            handle_all = functools.partial(self._on_global_position, plugin)
+            subscription = plugin.subscribe_position(self._on_mavsdk_thread(handle_all))
+            self._kinematics_subscriptions.append((plugin, "position", subscription))
         else:
             for name, handle in kinematics:
                 self._spawn(name, getattr(tel, f"subscribe_{name}"), handle)
@@ -748,6 +754,12 @@ class MavsdkVehicle:
         s.alt_amsl_m = float(p.absolute_altitude_m)
         s.alt_rel_m = float(p.relative_altitude_m)
         s.position_stamp_s = self._clock()
+
+    def _on_global_position(self, plugin: Any, p: Any) -> None:
+        """MAVSDK's thread: one GLOBAL_POSITION_INT (position here, the rest from the cache)."""
+        self._on_position(p)
+        self._on_velocity(plugin.velocity_ned())
+        self._on_heading(plugin.heading())
 
     def _on_velocity(self, v: Any) -> None:
         s = self._state

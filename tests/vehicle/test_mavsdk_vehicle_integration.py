@@ -331,6 +331,10 @@ async def test_velocity_setpoints_move_and_hold_stops_then_land() -> None:
         )
         assert sim.snapshot().velocity_north_m_s > 1.0
         assert abs(sim.snapshot().heading_deg - heading) < 5.0  # yaw = current heading
+        # Velocity and heading reach the cache with each position (one MAVSDK callback).
+        seen = vehicle.telemetry()
+        assert seen.velocity_north_m_s > 1.0 and abs(seen.velocity_east_m_s) < 0.5
+        assert abs((seen.heading_deg - sim.snapshot().heading_deg + 180.0) % 360.0 - 180.0) < 5.0
         await vehicle.hold()
         await eventually(lambda: sim.snapshot().horizontal_speed_m_s < 0.1, 10.0, "stopped")
         stopped = sim.snapshot()
