@@ -283,7 +283,8 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
                 # collapsed stacks; --nonblocking: the service is not paused to sample it.
                 profiler = await asyncio.create_subprocess_exec(
                     str(Path(sys.executable).with_name("py-spy")), "record", "--pid",
-                    str(process.pid), "--duration", str(int(args.seconds)), "--rate", str(args.py_spy_rate),
+                    str(process.pid), "--duration", str(int(args.seconds)),
+                    "--rate", str(args.py_spy_rate),
                     "--nonblocking", "--threads", "--format", "raw", "-o", str(args.py_spy),
                     stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL,
                 )
