@@ -9,23 +9,30 @@ short readiness (1 s) and 3 m altitude keep the module around a minute.
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import AsyncIterator
-from pathlib import Path
 
 import pytest
 import pytest_asyncio
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
-from mapof_service.config import GeoOrigin
 from mapof_service.core.copter import CopterLimits, stopping_distance_m
-from mapof_service.core.law import MapofParams, PaperConditionWarning
-from mapof_service.demo.fleet import DemoFleet, FleetOptions
-from mapof_service.demo.scenario import DroneSpec, FleetScenario
+from mapof_service.demo.fleet import DemoFleet
 from peers.gcs import CommandOutcome
 from peers.signing import CommandSigner
 from peers.wire import CommandVerb, MissionCommand, MissionState
-from tests.e2e.conftest import ensure_avoiding, holds_for, horizontal_m, state_of, until
+from tests.e2e.conftest import (
+    GUIDED_TIMEOUT_S,
+    MAX_ACCEL_M_S2,
+    MAX_SPEED_M_S,
+    ensure_avoiding,
+    fast_options,
+    holds_for,
+    horizontal_m,
+    ready_fleet,
+    state_of,
+    two_lanes,
+    until,
+)
 
 pytestmark = [
     pytest.mark.asyncio(loop_scope="module"),
@@ -37,42 +44,14 @@ pytestmark = [
 S = MissionState
 V = CommandVerb
 
-MAX_SPEED_M_S = 2.0
-GUIDED_TIMEOUT_S = 1.0
-MAX_ACCEL_M_S2 = 2.5
-
-with warnings.catch_warnings():
-    warnings.simplefilter("ignore", PaperConditionWarning)
-    SCENARIO = FleetScenario(
-        name="e2e-failsafes",
-        fleet="e2e",
-        origin=GeoOrigin(lat_deg=47.397742, lon_deg=8.545594, alt_amsl_m=488.0),
-        altitude_m=3.0,
-        max_speed_m_s=MAX_SPEED_M_S,
-        # r_d 11: the speed bound (2·v·(L+τ) + v²/a ≤ r_d − r_m, τ = 1 s) allows 2 m/s.
-        mapof=MapofParams(
-            k_eta=1.0, k_g=2.0, k_zeta=2.0, r_m=3.0, r_d=11.0, temp_target_distance_m=15.0
-        ),
-        drones=[
-            DroneSpec(uav_id="uav1", start=(-40.0, 0.0), goal=(40.0, 0.0)),
-            DroneSpec(uav_id="uav2", start=(40.0, 24.0), goal=(-40.0, 24.0)),
-        ],
-    )
-OPTIONS = FleetOptions(
-    ready_after_s=1.0,
-    service_overrides={
-        "control": {"max_accel_m_s2": MAX_ACCEL_M_S2},
-        "failsafe": {"guided_timeout_s": GUIDED_TIMEOUT_S},
-    },
-)
+SCENARIO = two_lanes("e2e-failsafes", "e2e", 40.0)
+OPTIONS = fast_options()
 
 
 @pytest_asyncio.fixture(loop_scope="module", scope="module")
 async def fleet(tmp_path_factory: pytest.TempPathFactory) -> AsyncIterator[DemoFleet]:
     """The shared fleet, READY on the ground."""
-    base: Path = tmp_path_factory.mktemp("e2e-failsafes")
-    async with DemoFleet(SCENARIO, base / "run", base / "logs", OPTIONS) as running:
-        await running.wait_states(S.READY, 30)
+    async with ready_fleet(SCENARIO, OPTIONS, tmp_path_factory.mktemp("e2e-failsafes")) as running:
         yield running
 
 

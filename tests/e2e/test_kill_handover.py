@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import asyncio
 import math
-import warnings
 from collections.abc import AsyncIterator
 from pathlib import Path
 
 import pytest
 import pytest_asyncio
 
-from mapof_service.config import GeoOrigin
 from mapof_service.core.copter import (
     CopterLimits,
     CopterState,
@@ -19,36 +17,29 @@ from mapof_service.core.copter import (
     desired_horizontal_velocity,
     stopping_distance_m,
 )
-from mapof_service.core.law import MapofParams, PaperConditionWarning
 from mapof_service.demo.fleet import DemoFleet, FleetOptions
 from mapof_service.demo.scenario import DroneSpec, FleetScenario
 from mapof_service.vehicle.sim import SimulatorSnapshot
 from peers.wire import CommandVerb, MissionState
-from tests.e2e.conftest import POLL_S, holds_for, until
+from tests.e2e.conftest import FAST_MAPOF, MAX_SPEED_M_S, ORIGIN, POLL_S, holds_for, until
 
 pytestmark = [
     pytest.mark.timeout(90),
     pytest.mark.filterwarnings("ignore::mapof_service.core.law.PaperConditionWarning"),
 ]
 
-MAX_SPEED_M_S = 2.0
 HANDOVER_M = 1.0
 GOAL = (0.0, 4.0)
 
-with warnings.catch_warnings():
-    warnings.simplefilter("ignore", PaperConditionWarning)
-    SCENARIO = FleetScenario(
-        name="e2e-kill-handover",
-        fleet="e2ehandover",
-        origin=GeoOrigin(lat_deg=47.397742, lon_deg=8.545594, alt_amsl_m=488.0),
-        altitude_m=3.0,
-        max_speed_m_s=MAX_SPEED_M_S,
-        # r_d 11: the speed bound allows 2 m/s (as tests/e2e/test_kill_position_mode.py).
-        mapof=MapofParams(
-            k_eta=1.0, k_g=2.0, k_zeta=2.0, r_m=3.0, r_d=11.0, temp_target_distance_m=15.0
-        ),
-        drones=[DroneSpec(uav_id="solo", start=(0.0, 0.0), goal=GOAL)],
-    )
+SCENARIO = FleetScenario(
+    name="e2e-kill-handover",
+    fleet="e2ehandover",
+    origin=ORIGIN,
+    altitude_m=3.0,
+    max_speed_m_s=MAX_SPEED_M_S,
+    mapof=FAST_MAPOF,
+    drones=[DroneSpec(uav_id="solo", start=(0.0, 0.0), goal=GOAL)],
+)
 
 
 @pytest_asyncio.fixture
