@@ -245,14 +245,15 @@ async def until_still(
 
 
 async def one_kill(
-    url: str, sysid: int, mode: str, altitude_m: float, read: Callable[[], Position]
+    url: str, sysid: int, mode: str, altitude_m: float, read: Callable[[], Position],
+    read_now: Callable[[], Position] | None = None,
 ) -> float:
     child = start_child(url, sysid, mode, altitude_m)
     try:
         await wait_streaming(child, 180.0)
         await asyncio.sleep(1.0)  # at cruise speed
         os.kill(child.pid, signal.SIGKILL)
-        at_kill = read()
+        at_kill = (read_now or read)()
         child.wait(10)
         here = await until_still(read)
         return math.hypot(here[0] - at_kill[0], here[1] - at_kill[1])
@@ -551,7 +552,9 @@ async def run_sitl(
                     monitor.locate, monitor.read_now, monitor.clock,
                 ))
             else:
-                out.append(await one_kill(url, instance + 1, mode, 5.0, monitor.read))
+                out.append(
+                    await one_kill(url, instance + 1, mode, 5.0, monitor.read, monitor.read_now)
+                )
         return out
     finally:
         monitor.close()
