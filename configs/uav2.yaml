@@ -60,6 +60,7 @@ failsafe:
   gcs_lost_grace_s: 5
   stuck_time_s: 15
   stuck_min_progress_m: 0.5
+  stuck_crowd_time_s: 180               # mapof_plus: giving way / on the route is no stuck time, up to this
   geofence_max_distance_m: 100
   geofence_max_altitude_m: 30
   geofence_action: rtl

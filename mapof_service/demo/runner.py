@@ -275,8 +275,9 @@ def format_outcome(outcome: DemoOutcome) -> str:
     ]
     if stuck:
         lines.append(
-            f"the stuck detector held {', '.join(stuck)} (a symmetric encounter the MAPOF law "
-            "does not resolve on its own; see docs/demo.md)"
+            f"the stuck detector held {', '.join(stuck)} (no progress while not giving way to "
+            "moving peers: a standoff, a goal held by a hovering peer, or the paper's law's "
+            "symmetric deadlock; see docs/demo.md)"
         )
     lines.append(
         f"flight logs: {outcome.flight_log_dir}  (service logs, configs: {outcome.run_dir})"
