@@ -56,8 +56,10 @@ def _start_demo(out: Path) -> subprocess.Popen[bytes]:
     env = {k: v for k, v in os.environ.items() if not k.startswith("MAPOF_")}
     env["PYTHONPATH"] = str(ROOT)
     demo = subprocess.Popen(
+        # crossing-2: two drones are enough to show that every service stops (the 4-drone
+        # default would only add start-up time).
         [sys.executable, "-m", "mapof_service", "demo", "--out", str(out), "--ready-after", "0.5",
-         "--no-plot"],
+         "--no-plot", "--scenario", str(ROOT / "configs" / "fleet" / "crossing-2.yaml")],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         env=env,
