@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import os
 import shutil
 import signal
 import sys
@@ -261,6 +262,16 @@ async def run_demo(
     )
 
 
+def host_cpu_pressure() -> str:
+    """The kernel's CPU pressure (share of time tasks waited for a CPU), for the report."""
+    try:
+        line = Path("/proc/pressure/cpu").read_text(encoding="utf-8").splitlines()[0]
+        fields = dict(part.split("=") for part in line.split()[1:])
+        return f"CPU pressure {float(fields['avg60']):.0f} % over the last minute"
+    except (OSError, IndexError, KeyError, ValueError):
+        return f"load average {os.getloadavg()[0]:.1f}" if hasattr(os, "getloadavg") else "?"
+
+
 def format_outcome(outcome: DemoOutcome) -> str:
     """The end-of-demo report: summary table, verdict, where the files are."""
     if outcome.bad_config:
@@ -278,6 +289,17 @@ def format_outcome(outcome: DemoOutcome) -> str:
             f"the stuck detector held {', '.join(stuck)} (no progress while not giving way to "
             "moving peers: a standoff, a goal held by a hovering peer, or the paper's law's "
             "symmetric deadlock; see docs/demo.md)"
+        )
+    late = [
+        f"{d.uav_id}: {d.late_failsafe}"
+        for d in outcome.summary.drones
+        if not d.arrived and d.late_failsafe is not None
+    ]
+    if late:
+        lines.append(
+            "failsafes on late data, not the law (the services' loops or their simulated "
+            f"FCUs were not scheduled in time: a loaded host; {host_cpu_pressure()}): "
+            + "; ".join(late)
         )
     lines.append(
         f"flight logs: {outcome.flight_log_dir}  (service logs, configs: {outcome.run_dir})"

@@ -47,6 +47,8 @@ class DroneTrack:
     states: list[str] = field(default_factory=list)
     sigmas: list[int | None] = field(default_factory=list)
     speeds_m_s: list[float] = field(default_factory=list)
+    period_errors_ms: list[float] = field(default_factory=list)
+    """How late each tick started against the 20 Hz schedule, ms (the recorder's field)."""
     transitions: list[Transition] = field(default_factory=list)
     goal: Vec2 | None = None
     files: list[Path] = field(default_factory=list)
@@ -146,7 +148,31 @@ def load_track(uav_id: str, paths: Sequence[Path]) -> DroneTrack:
         track.speeds_m_s.append(
             math.hypot(float(north), float(east)) if north is not None and east is not None else 0.0
         )
+        late = record.get("period_error_ms")
+        track.period_errors_ms.append(float(late) if late is not None else 0.0)
     return track
+
+
+#: Failsafes that fire on late data (FCU position or the service's own setpoint deadline).
+LATE_DATA_FAILSAFES = ("fcu link lost", "downlink silent", "setpoint expired")
+
+
+def late_data_failsafe(track: DroneTrack) -> tuple[Transition, float] | None:
+    """The first failsafe on late data while flying, and how late the loop was around it.
+
+    The lateness is the largest period error of the ticks from 0.3 s before to 0.1 s after the
+    transition, ms; ``None`` if the drone never failed safe on late data.
+    """
+    for transition in track.transitions:
+        if transition.from_state not in ("avoiding", "takeoff"):
+            continue
+        if not any(cause in transition.reason for cause in LATE_DATA_FAILSAFES):
+            continue
+        lo = bisect.bisect_left(track.times_s, transition.t_s - 0.3)
+        hi = bisect.bisect_right(track.times_s, transition.t_s + 0.1)
+        late = max(track.period_errors_ms[lo:hi], default=0.0)
+        return transition, late
+    return None
 
 
 @dataclass(frozen=True, slots=True)
@@ -170,6 +196,9 @@ class DroneSummary:
     """Mission window length (first avoiding to arrival), s; ``nan`` if it never avoided."""
     final_state: str
     final_reason: str
+    late_failsafe: str | None = None
+    """The first failsafe on late data (FCU position, setpoint deadline) and how late the
+    service's own loop was around it, e.g. ``"fcu link lost ... (loop 336 ms late)"``."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -217,6 +246,7 @@ def summarise_drone(
     # The last state while flying (before the demo's own land/stop at the end).
     flown = [t for t in track.transitions if t.to_state not in ("landing", "landed", "stopped")]
     final = flown[-1] if flown else last
+    late = late_data_failsafe(track)
     return DroneSummary(
         uav_id=track.uav_id,
         arrived=track.arrived(),
@@ -230,6 +260,9 @@ def summarise_drone(
         time_s=(window[1] - window[0]) if window else math.nan,
         final_state=final.to_state if final else "-",
         final_reason=final.reason if final else "no flight log",
+        late_failsafe=(
+            f"{late[0].reason.split(':')[0]} (loop {late[1]:.0f} ms late)" if late else None
+        ),
     )
 
 

@@ -110,3 +110,28 @@ def test_stuck_drone_is_reported_as_held_by_the_stuck_detector(tmp_path: Path) -
     )
     assert outcome.exit_code == 1
     assert "the stuck detector held uav1" in format_outcome(outcome)
+
+
+def test_failsafe_on_late_data_is_reported_with_the_loops_lateness(tmp_path: Path) -> None:
+    """An FCU-link failsafe: the report names it as late data and how late the loop started."""
+    from mapof_service.demo.runner import DemoOutcome, format_outcome
+
+    path = _log(tmp_path, "uav1", [(float(t), float(t), 0.0, 1) for t in range(5)])
+    records = [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines()[:-1]]
+    for record in records:
+        if record["type"] == "tick":
+            record["period_error_ms"] = 336.0 if record["t_s"] == 4.0 else 1.0
+    records.append({"type": "transition", "t_s": 4.0, "from": "avoiding", "to": "failsafe",
+                    "reason": "fcu link lost: setpoint zeroed, not commanding"})
+    path.write_text("".join(json.dumps(r) + "\n" for r in records), encoding="utf-8")
+    track = load_track("uav1", [path])
+    summary = summarise([track], [], r_m=2.0)
+    assert summary.drones[0].late_failsafe == "fcu link lost (loop 336 ms late)"
+    outcome = DemoOutcome(
+        summary=summary, tracks=[track], plot_path=None, flight_log_dir=tmp_path,
+        run_dir=tmp_path, elapsed_s=5.0, landed=True, error=None,
+    )
+    report = format_outcome(outcome)
+    assert outcome.exit_code == 1
+    assert "failsafes on late data, not the law" in report
+    assert "uav1: fcu link lost (loop 336 ms late)" in report
