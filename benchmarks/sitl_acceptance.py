@@ -30,6 +30,9 @@ from pathlib import Path
 from typing import Any
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+import sitl_link_report  # noqa: E402 (a sibling script)
+
 _ROW = re.compile(
     r"^(?P<uav>\S+)\s+(?P<arrived>yes|NO)\s+(?P<path>[\d.]+)\s+(?P<sep>[\d.]+|-)\s+"
     r"(?P<clear>[\d.]+|-)\s+(?P<switches>\d+)\s+(?P<vmax>[\d.]+)\s+(?P<time>[\d.]+|-)\s+"
@@ -131,6 +134,18 @@ def parse_run(out: Path) -> dict[str, Any]:
     clears = [float(d["clear"]) for d in drones if d["clear"] != "-"]
     times = [float(d["time"]) for d in drones if d["time"] != "-"]
     name = out.name.rsplit("-", 2)
+    slip = flight_gap = None
+    if (out / "capture.jsonl").exists():
+        link = sitl_link_report.report(out, 0.25, verbose=False)
+        slips = [d["sitl_total_slip_s"] for d in link.values()]
+        gaps = [d["flight_max_gap_s"] for d in link.values() if d["flight_max_gap_s"] is not None]
+        slip = max(slips) if slips else None
+        flight_gap = max(gaps) if gaps else None
+    lateness = []
+    for log in (out / "logs").glob("*.jsonl"):
+        for line in log.read_text().splitlines():
+            if '"tick"' in line:
+                lateness.append(json.loads(line).get("period_error_ms") or 0.0)
     link_losses = 0
     for log in (out / "logs").glob("*.jsonl"):
         for line in log.read_text().splitlines():
@@ -150,6 +165,9 @@ def parse_run(out: Path) -> dict[str, Any]:
         "load_start": meta.get("loadavg_before", [loads[0] if loads else None])[0],
         "load_max": max(loads) if loads else None,
         "link_losses_in_flight": link_losses,
+        "sitl_slip_s": slip,
+        "flight_max_position_gap_s": flight_gap,
+        "max_tick_lateness_ms": max(lateness) if lateness else None,
         "outcomes": sorted({d["outcome"] for d in drones if d["arrived"] != "yes"}),
     }
 
@@ -165,15 +183,18 @@ def table(out_root: Path) -> str:
     lines = [
         "| scenario | mode | run | start (UTC) | arrived | min separation (m) | "
         "min clearance (m) | flight (s) | demo (s) | load avg 1 min (start / max) | "
-        "link losses in flight |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "longest position gap in flight (s) | SITL real-time slip (s) | "
+        "longest tick delay (ms) | link losses in flight |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['scenario']} | {r['mode']} | {r['run']} | {r['start_utc'][11:]} | "
             f"{r['arrived']}/{r['drones']} | {_f(r['min_sep_m'])} | {_f(r['min_clear_m'])} | "
             f"{_f(r['flight_s'], 1)} | {r['demo_s'] if r['demo_s'] is not None else '-'} | "
-            f"{_f(r['load_start'])} / {_f(r['load_max'])} | {r['link_losses_in_flight']} |"
+            f"{_f(r['load_start'])} / {_f(r['load_max'])} | "
+            f"{_f(r['flight_max_position_gap_s'], 3)} | {_f(r['sitl_slip_s'], 3)} | "
+            f"{_f(r['max_tick_lateness_ms'], 0)} | {r['link_losses_in_flight']} |"
         )
     flown = [r for r in rows if r["drones"]]
     seps = [r["min_sep_m"] for r in flown if r["min_sep_m"] is not None]

@@ -54,8 +54,20 @@ def _wait(samples: list[dict[str, Any]], name: str) -> float:
     return sum(s["procs"][name]["wait_ms"] for s in samples if name in s["procs"])
 
 
-def report(out_dir: Path, gap_s: float) -> dict[str, Any]:
-    """The per-drone gap analysis (also printed)."""
+def _flight_window(out_dir: Path, uav: str) -> tuple[float, float] | None:
+    """Monotonic (take-off, last record) of ``uav``'s flight-recorder files."""
+    times = []
+    start = None
+    for log in sorted((out_dir / "logs").glob(f"{uav}-*.jsonl")):
+        for r in _load(log):
+            times.append(r["t_s"])
+            if start is None and r.get("type") == "transition" and r.get("to") == "takeoff":
+                start = r["t_s"]
+    return (start, max(times)) if start is not None and times else None
+
+
+def report(out_dir: Path, gap_s: float, *, verbose: bool = True) -> dict[str, Any]:
+    """The per-drone gap analysis (printed unless ``verbose`` is False)."""
     capture = _load(out_dir / "capture.jsonl")
     clock = capture[0]
     real_minus_mono = clock["real_s"] - clock["mono_s"]
@@ -105,19 +117,28 @@ def report(out_dir: Path, gap_s: float) -> dict[str, Any]:
                     losses.append(
                         {"at_mono_s": round(t, 3), "kernel_position_age_s": age, "to": r["to"]}
                     )
+        window = _flight_window(out_dir, uav)
+        flight_gap = None
+        if window is not None:
+            flown = [p["kernel_s"] - real_minus_mono for p in pos]
+            flown = [t for t in flown if window[0] <= t <= window[1]]
+            flight_gap = max((b - a for a, b in itertools.pairwise(flown)), default=None)
         result[uav] = {
             "port": port,
+            "flight_max_gap_s": None if flight_gap is None else round(flight_gap, 3),
             "positions": len(pos),
             "rate_hz": round(rate, 2),
             "sitl_total_slip_s": round(total_slip, 3),
             "gaps": gaps,
             "recorded_link_losses": losses,
         }
+        if not verbose:
+            continue
         print(
             f"{uav} (port {port}, SITL -I {instances.get(uav)}): {len(pos)} positions at "
             f"{rate:.2f} Hz, "
             f"SITL real-time slip over the run {total_slip:+.3f} s, "
-            f"{len(gaps)} gaps > {gap_s:g} s"
+            f"{len(gaps)} gaps > {gap_s:g} s; longest in flight {flight_gap} s"
         )
         for g in gaps:
             print(
