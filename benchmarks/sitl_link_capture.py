@@ -146,11 +146,13 @@ def _schedstat(pid: int) -> tuple[int, int] | None:
     return run_total, wait_total
 
 
-def _nice(pid: int) -> int | None:
+def _nice_and_policy(pid: int) -> tuple[int | None, int | None]:
+    """(niceness, scheduling policy: 0 normal, 2 SCHED_RR, ...) from ``/proc/PID/stat``."""
     try:
-        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[16])
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return int(fields[16]), int(fields[38])
     except (OSError, ValueError, IndexError):
-        return None
+        return None, None
 
 
 def _pressure() -> float | None:
@@ -159,6 +161,20 @@ def _pressure() -> float | None:
     except OSError:
         return None
     return float(first.split()[1].split("=")[1])
+
+
+def _cpu_times() -> dict[str, int]:
+    """Machine-wide CPU time so far from ``/proc/stat`` (USER_HZ ticks): busy, iowait, steal.
+
+    ``steal`` is time the hypervisor ran something else while this (virtual) machine wanted
+    its CPUs: a stall no priority inside the machine can prevent.
+    """
+    try:
+        fields = Path("/proc/stat").read_text().splitlines()[0].split()[1:]
+    except OSError:
+        return {}
+    user, nice, system, _idle, iowait, irq, softirq, steal = (int(f) for f in fields[:8])
+    return {"busy": user + nice + system + irq + softirq, "iowait": iowait, "steal": steal}
 
 
 def capture(out: Path, seconds: float) -> None:
@@ -185,9 +201,11 @@ def capture(out: Path, seconds: float) -> None:
                         continue
                     before = last_stat.get(pid, stat)
                     last_stat[pid] = stat
+                    nice, policy = _nice_and_policy(pid)
                     procs[name] = {
                         "pid": pid,
-                        "nice": _nice(pid),
+                        "nice": nice,
+                        "policy": policy,
                         "run_ms": (stat[0] - before[0]) / 1e6,
                         "wait_ms": (stat[1] - before[1]) / 1e6,
                     }
@@ -199,6 +217,7 @@ def capture(out: Path, seconds: float) -> None:
                             "real_s": time.time(),
                             "loadavg": os.getloadavg(),
                             "cpu_some_avg10": _pressure(),
+                            "cpu_ticks": _cpu_times(),
                             "procs": procs,
                         }
                     )

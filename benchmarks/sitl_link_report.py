@@ -66,6 +66,34 @@ def _flight_window(out_dir: Path, uav: str) -> tuple[float, float] | None:
     return (start, max(times)) if start is not None and times else None
 
 
+def stall_evidence(
+    loads: list[dict[str, Any]], at_mono_s: float, instance: str | None
+) -> dict[str, Any]:
+    """What the machine did in the second before ``at_mono_s``: who waited, stolen time.
+
+    ``cause``: "service" when this drone's SITL did not wait (> 100 ms) for the CPU (the
+    service's own process was late); else "machine" when SITL runs under SCHED_RR (only the
+    kernel or the hypervisor can hold it), "sitl" when it runs at normal priority (starved).
+    """
+    window = [s for s in loads if at_mono_s - 1.0 <= s["mono_s"] <= at_mono_s + 0.5]
+    sitl = f"sitl-I{instance}"
+    sitl_wait = _wait(window, sitl)
+    services = sum(
+        p["wait_ms"] for s in window for n, p in s["procs"].items() if n.startswith("service:")
+    )
+    steal = None
+    if len(window) >= 2 and "cpu_ticks" in window[0] and "cpu_ticks" in window[-1]:
+        steal = (window[-1]["cpu_ticks"]["steal"] - window[0]["cpu_ticks"]["steal"]) * 10
+    realtime = any(s["procs"].get(sitl, {}).get("policy") == 2 for s in window)
+    cause = "service" if sitl_wait <= 100 else "machine" if realtime else "sitl"
+    return {
+        "sitl_wait_ms": round(sitl_wait),
+        "services_wait_ms": round(services),
+        "steal_ms": steal,
+        "cause": cause,
+    }
+
+
 def report(out_dir: Path, gap_s: float, *, verbose: bool = True) -> dict[str, Any]:
     """The per-drone gap analysis (printed unless ``verbose`` is False)."""
     capture = _load(out_dir / "capture.jsonl")
@@ -110,13 +138,22 @@ def report(out_dir: Path, gap_s: float, *, verbose: bool = True) -> dict[str, An
         losses = []
         for log in sorted((out_dir / "logs").glob(f"{uav}-*.jsonl")):
             for r in _load(log):
-                if r.get("type") == "transition" and "link lost" in str(r.get("reason")):
-                    t = r["t_s"]
-                    seen = [p for p in pos if p["kernel_s"] - real_minus_mono <= t]
-                    age = t - (seen[-1]["kernel_s"] - real_minus_mono) if seen else None
-                    losses.append(
-                        {"at_mono_s": round(t, 3), "kernel_position_age_s": age, "to": r["to"]}
-                    )
+                reason = str(r.get("reason"))
+                if r.get("type") != "transition" or not (
+                    "link lost" in reason or "setpoint expired" in reason
+                ):
+                    continue
+                t = r["t_s"]
+                seen = [p for p in pos if p["kernel_s"] - real_minus_mono <= t]
+                age = t - (seen[-1]["kernel_s"] - real_minus_mono) if seen else None
+                losses.append(
+                    {
+                        "at_mono_s": round(t, 3),
+                        "reason": reason[:40],
+                        "kernel_position_age_s": None if age is None else round(age, 3),
+                        **stall_evidence(loads, t, instances.get(uav)),
+                    }
+                )
         window = _flight_window(out_dir, uav)
         flight_gap = None
         if window is not None:
@@ -148,8 +185,10 @@ def report(out_dir: Path, gap_s: float, *, verbose: bool = True) -> dict[str, An
             )
         for loss in losses:
             print(
-                f"   recorder: link lost at {loss['at_mono_s']} -> {loss['to']}; kernel had a "
-                f"position {loss['kernel_position_age_s']} s before"
+                f"   recorder at {loss['at_mono_s']}: {loss['reason']}; the kernel had a "
+                f"position {loss['kernel_position_age_s']} s before; in the second before, SITL "
+                f"waited {loss['sitl_wait_ms']} ms, the services {loss['services_wait_ms']} ms, "
+                f"stolen {loss['steal_ms']} ms: cause {loss['cause']}"
             )
     return result
 
