@@ -135,8 +135,10 @@ def parse_run(out: Path) -> dict[str, Any]:
     times = [float(d["time"]) for d in drones if d["time"] != "-"]
     name = out.name.rsplit("-", 2)
     slip = flight_gap = None
+    causes: list[str] = []
     if (out / "capture.jsonl").exists():
         link = sitl_link_report.report(out, 0.25, verbose=False)
+        causes = sorted({e["cause"] for d in link.values() for e in d["recorded_link_losses"]})
         slips = [d["sitl_total_slip_s"] for d in link.values()]
         gaps = [d["flight_max_gap_s"] for d in link.values() if d["flight_max_gap_s"] is not None]
         slip = max(slips) if slips else None
@@ -149,7 +151,7 @@ def parse_run(out: Path) -> dict[str, Any]:
     link_losses = 0
     for log in (out / "logs").glob("*.jsonl"):
         for line in log.read_text().splitlines():
-            if '"transition"' in line and "link lost" in line:
+            if '"transition"' in line and ("link lost" in line or "setpoint expired" in line):
                 link_losses += 1
     return {
         "scenario": meta.get("scenario", name[0]),
@@ -165,6 +167,7 @@ def parse_run(out: Path) -> dict[str, Any]:
         "load_start": meta.get("loadavg_before", [loads[0] if loads else None])[0],
         "load_max": max(loads) if loads else None,
         "link_losses_in_flight": link_losses,
+        "loss_causes": causes,
         "sitl_slip_s": slip,
         "flight_max_position_gap_s": flight_gap,
         "max_tick_lateness_ms": max(lateness) if lateness else None,
@@ -178,13 +181,13 @@ def _f(value: float | None, digits: int = 2) -> str:
 
 def table(out_root: Path) -> str:
     """Markdown table of every run folder under ``out_root`` (sorted by start time)."""
-    rows = [parse_run(d) for d in sorted(out_root.iterdir()) if (d / "demo.out").exists()]
+    rows = [parse_run(d) for d in sorted(out_root.iterdir()) if (d / "meta.json").exists()]
     rows.sort(key=lambda r: r["start_utc"])
     lines = [
         "| scenario | mode | run | start (UTC) | arrived | min separation (m) | "
         "min clearance (m) | flight (s) | demo (s) | load avg 1 min (start / max) | "
         "longest position gap in flight (s) | SITL real-time slip (s) | "
-        "longest tick delay (ms) | link losses in flight |",
+        "longest tick delay (ms) | link lost / setpoint expired in flight |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -194,7 +197,8 @@ def table(out_root: Path) -> str:
             f"{_f(r['flight_s'], 1)} | {r['demo_s'] if r['demo_s'] is not None else '-'} | "
             f"{_f(r['load_start'])} / {_f(r['load_max'])} | "
             f"{_f(r['flight_max_position_gap_s'], 3)} | {_f(r['sitl_slip_s'], 3)} | "
-            f"{_f(r['max_tick_lateness_ms'], 0)} | {r['link_losses_in_flight']} |"
+            f"{_f(r['max_tick_lateness_ms'], 0)} | {r['link_losses_in_flight']}"
+            f"{' (' + ', '.join(r['loss_causes']) + ')' if r['loss_causes'] else ''} |"
         )
     flown = [r for r in rows if r["drones"]]
     seps = [r["min_sep_m"] for r in flown if r["min_sep_m"] is not None]

@@ -66,8 +66,25 @@ def _flight_window(out_dir: Path, uav: str) -> tuple[float, float] | None:
     return (start, max(times)) if start is not None and times else None
 
 
+def sitl_realtime(out_dir: Path, uav: str) -> bool | None:
+    """Whether ``uav``'s SITL ran under SCHED_RR: its log's scheduling line, else meta.json."""
+    log = out_dir / "run" / f"{uav}.sitl.log"
+    if log.exists():
+        match = re.search(r"^--- scheduling: (.*)$", log.read_text(errors="replace"), re.M)
+        if match:
+            return match.group(1).startswith("SCHED_RR")
+    meta = out_dir / "meta.json"
+    if meta.exists():
+        value = json.loads(meta.read_text()).get("sitl_realtime")
+        return None if value is None else bool(value)
+    return None
+
+
 def stall_evidence(
-    loads: list[dict[str, Any]], at_mono_s: float, instance: str | None
+    loads: list[dict[str, Any]],
+    at_mono_s: float,
+    instance: str | None,
+    realtime_hint: bool | None = None,
 ) -> dict[str, Any]:
     """What the machine did in the second before ``at_mono_s``: who waited, stolen time.
 
@@ -84,7 +101,8 @@ def stall_evidence(
     steal = None
     if len(window) >= 2 and "cpu_ticks" in window[0] and "cpu_ticks" in window[-1]:
         steal = (window[-1]["cpu_ticks"]["steal"] - window[0]["cpu_ticks"]["steal"]) * 10
-    realtime = any(s["procs"].get(sitl, {}).get("policy") == 2 for s in window)
+    policies = {s["procs"].get(sitl, {}).get("policy") for s in window} - {None}
+    realtime = 2 in policies if policies else bool(realtime_hint)
     cause = "service" if sitl_wait <= 100 else "machine" if realtime else "sitl"
     return {
         "sitl_wait_ms": round(sitl_wait),
@@ -151,7 +169,7 @@ def report(out_dir: Path, gap_s: float, *, verbose: bool = True) -> dict[str, An
                         "at_mono_s": round(t, 3),
                         "reason": reason[:40],
                         "kernel_position_age_s": None if age is None else round(age, 3),
-                        **stall_evidence(loads, t, instances.get(uav)),
+                        **stall_evidence(loads, t, instances.get(uav), sitl_realtime(out_dir, uav)),
                     }
                 )
         window = _flight_window(out_dir, uav)

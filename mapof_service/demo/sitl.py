@@ -211,6 +211,9 @@ class SitlVehicle:
                 env=env,
             )
         self.realtime = self._make_realtime(self.process.pid)
+        with self.log_path.open("ab") as log:
+            policy = "SCHED_RR 1" if self.realtime else f"normal, niceness {os.nice(0)}"
+            log.write(f"--- scheduling: {policy}\n".encode())
         _log.info(
             "started SITL %s pid %d instance %d sysid %d -> %s (%s)",
             self.uav_id,
