@@ -10,7 +10,9 @@
 Each run is ``mapof-service demo --autopilot … --scenario S --output-mode M --out
 OUT_ROOT/<scenario>-<mode>-<run>`` at normal priority (the demo and SITL have real-time
 deadlines: a run started under ``nice`` is refused unless it may lower the niceness, i.e. as
-root), with ``meta.json`` (command, UTC start, load average before and after, exit code) and,
+root), in a session of its own whose scheduling autogroup gets niceness ``--autogroup-nice``
+(-10, as root; the demo puts SITL under SCHED_RR itself), with ``meta.json`` (command,
+UTC start, load average before and after, exit code) and,
 as root, ``capture.jsonl`` from ``sitl_link_capture.py`` (MAVLink positions with kernel
 timestamps, SITL's real-time slip, run-queue waits) beside the demo's own output.
 """
@@ -46,6 +48,22 @@ def _normal_priority() -> None:
     if current > 0:
         with contextlib.suppress(PermissionError):
             os.nice(-current)
+
+
+def _raise_autogroup(pid: int, nice: int) -> str:
+    """Give the run's session (its scheduling autogroup) niceness ``nice``; what it now has.
+
+    With autogroup scheduling every session weighs the same, whatever ``nice`` its processes
+    have, so other sessions' ``nice``d benchmarks still take a whole group's share from SITL
+    and the services (docs/demo.md, "Acceptance on SITL"). A negative value needs root.
+    """
+    path = Path(f"/proc/{pid}/autogroup")
+    with contextlib.suppress(OSError):
+        path.write_text(str(nice))
+    try:
+        return path.read_text().strip()
+    except OSError:
+        return "unknown"
 
 
 def run_one(args: argparse.Namespace, scenario: Path, mode: str, run: int) -> Path:
@@ -92,16 +110,19 @@ def run_one(args: argparse.Namespace, scenario: Path, mode: str, run: int) -> Pa
         )
     started = time.monotonic()
     with (out / "demo.out").open("wb") as sink:
+        demo = subprocess.Popen(
+            command,
+            stdout=sink,
+            stderr=subprocess.STDOUT,
+            preexec_fn=_normal_priority,  # noqa: PLW1509 (this runner starts no threads)
+            start_new_session=True,
+        )
+        meta["autogroup"] = _raise_autogroup(demo.pid, args.autogroup_nice)
         try:
-            rc = subprocess.run(
-                command,
-                stdout=sink,
-                stderr=subprocess.STDOUT,
-                timeout=args.timeout_s,
-                preexec_fn=_normal_priority,
-                check=False,
-            ).returncode
+            rc = demo.wait(args.timeout_s)
         except subprocess.TimeoutExpired:
+            demo.terminate()
+            demo.wait(30)
             rc = -1
     meta["wall_s"] = round(time.monotonic() - started, 1)
     if capture is not None:
@@ -227,6 +248,12 @@ def main() -> None:
     run.add_argument("--runs", type=int, default=3)
     run.add_argument("--first-run", type=int, default=1)
     run.add_argument("--timeout-s", type=float, default=420.0)
+    run.add_argument(
+        "--autogroup-nice",
+        type=int,
+        default=-10,
+        help="niceness of each run's own session (scheduling autogroup); < 0 needs root",
+    )
     tab = sub.add_parser("table", help="Markdown table of the runs under OUT_ROOT")
     tab.add_argument("out_root", type=Path)
     args = parser.parse_args()

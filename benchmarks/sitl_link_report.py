@@ -102,17 +102,40 @@ def stall_evidence(
     if len(window) >= 2 and "cpu_ticks" in window[0] and "cpu_ticks" in window[-1]:
         steal = (window[-1]["cpu_ticks"]["steal"] - window[0]["cpu_ticks"]["steal"]) * 10
     policies = {s["procs"].get(sitl, {}).get("policy") for s in window} - {None}
-    realtime = 2 in policies if policies else bool(realtime_hint)
-    cause = "service" if sitl_wait <= 100 else "machine" if realtime else "sitl"
+    realtime = 2 in policies if policies else realtime_hint
     return {
         "sitl_wait_ms": round(sitl_wait),
         "services_wait_ms": round(services),
         "steal_ms": steal,
-        "cause": cause,
+        "sitl_realtime": realtime,
     }
 
 
-def report(out_dir: Path, gap_s: float, *, verbose: bool = True) -> dict[str, Any]:
+def loss_cause(
+    positions_mono_s: list[float], boot_s: list[float], at_mono_s: float, limit_s: float
+) -> dict[str, Any]:
+    """Who went quiet before a loss declared at ``at_mono_s``, from the kernel's view.
+
+    The longest gap between two positions SITL sent in the ``limit_s + 0.35`` s before: shorter
+    than ``limit_s`` means SITL delivered and the **service** was late (its process or MAVSDK's
+    thread did not run); otherwise **SITL** went quiet -- "stalled" if its own clock also fell
+    behind over the gap (it was not running), "silent" if its clock ran on.
+    """
+    start = at_mono_s - limit_s - 0.35
+    points = [(t, b) for t, b in zip(positions_mono_s, boot_s, strict=True) if start <= t]
+    points = [(t, b) for t, b in points if t <= at_mono_s + 0.05]
+    longest, slip = 0.0, 0.0
+    for (t0, b0), (t1, b1) in itertools.pairwise(points):
+        if t1 - t0 > longest:
+            longest, slip = t1 - t0, (t1 - t0) - (b1 - b0)
+    stalled = "SITL stalled" if slip > 0.1 else "SITL silent"
+    cause = "service late" if longest < limit_s else stalled
+    return {"kernel_longest_gap_s": round(longest, 3), "cause": cause}
+
+
+def report(
+    out_dir: Path, gap_s: float, *, verbose: bool = True, limit_s: float = 0.25
+) -> dict[str, Any]:
     """The per-drone gap analysis (printed unless ``verbose`` is False)."""
     capture = _load(out_dir / "capture.jsonl")
     clock = capture[0]
@@ -170,6 +193,12 @@ def report(out_dir: Path, gap_s: float, *, verbose: bool = True) -> dict[str, An
                         "reason": reason[:40],
                         "kernel_position_age_s": None if age is None else round(age, 3),
                         **stall_evidence(loads, t, instances.get(uav), sitl_realtime(out_dir, uav)),
+                        **loss_cause(
+                            [p["kernel_s"] - real_minus_mono for p in pos],
+                            [p["boot_ms"] / 1000.0 for p in pos],
+                            t,
+                            limit_s,
+                        ),
                     }
                 )
         window = _flight_window(out_dir, uav)
@@ -204,9 +233,10 @@ def report(out_dir: Path, gap_s: float, *, verbose: bool = True) -> dict[str, An
         for loss in losses:
             print(
                 f"   recorder at {loss['at_mono_s']}: {loss['reason']}; the kernel had a "
-                f"position {loss['kernel_position_age_s']} s before; in the second before, SITL "
-                f"waited {loss['sitl_wait_ms']} ms, the services {loss['services_wait_ms']} ms, "
-                f"stolen {loss['steal_ms']} ms: cause {loss['cause']}"
+                f"position {loss['kernel_position_age_s']} s before (longest kernel gap before: "
+                f"{loss['kernel_longest_gap_s']} s): {loss['cause']}; summed run-queue waits in "
+                f"the second before: SITL {loss['sitl_wait_ms']} ms, every service "
+                f"{loss['services_wait_ms']} ms; stolen {loss['steal_ms']} ms"
             )
     return result
 
