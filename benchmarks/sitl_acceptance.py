@@ -164,6 +164,10 @@ def parse_run(out: Path) -> dict[str, Any]:
         gaps = [d["flight_max_gap_s"] for d in link.values() if d["flight_max_gap_s"] is not None]
         slip = max(slips) if slips else None
         flight_gap = max(gaps) if gaps else None
+    missed = 0
+    for log in (out / "run").glob("*.service.log"):
+        found = re.findall(r"event=loop_stats .*? missed=(\d+)", log.read_text(errors="replace"))
+        missed += int(found[-1]) if found else 0
     lateness = []
     for log in (out / "logs").glob("*.jsonl"):
         for line in log.read_text().splitlines():
@@ -192,6 +196,7 @@ def parse_run(out: Path) -> dict[str, Any]:
         "sitl_slip_s": slip,
         "flight_max_position_gap_s": flight_gap,
         "max_tick_lateness_ms": max(lateness) if lateness else None,
+        "missed_ticks": missed,
         "outcomes": sorted({d["outcome"] for d in drones if d["arrived"] != "yes"}),
     }
 
@@ -208,8 +213,8 @@ def table(out_root: Path) -> str:
         "| scenario | mode | run | start (UTC) | arrived | min separation (m) | "
         "min clearance (m) | flight (s) | demo (s) | load avg 1 min (start / max) | "
         "longest position gap in flight (s) | SITL real-time slip (s) | "
-        "longest tick delay (ms) | link lost / setpoint expired in flight |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "longest tick delay (ms) | missed ticks | link lost / setpoint expired in flight |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
@@ -218,7 +223,8 @@ def table(out_root: Path) -> str:
             f"{_f(r['flight_s'], 1)} | {r['demo_s'] if r['demo_s'] is not None else '-'} | "
             f"{_f(r['load_start'])} / {_f(r['load_max'])} | "
             f"{_f(r['flight_max_position_gap_s'], 3)} | {_f(r['sitl_slip_s'], 3)} | "
-            f"{_f(r['max_tick_lateness_ms'], 0)} | {r['link_losses_in_flight']}"
+            f"{_f(r['max_tick_lateness_ms'], 0)} | {r['missed_ticks']} | "
+            f"{r['link_losses_in_flight']}"
             f"{' (' + ', '.join(r['loss_causes']) + ')' if r['loss_causes'] else ''} |"
         )
     flown = [r for r in rows if r["drones"]]
