@@ -11,7 +11,9 @@ Each run is ``mapof-service demo --autopilot … --scenario S --output-mode M --
 OUT_ROOT/<scenario>-<mode>-<run>`` at normal priority (the demo and SITL have real-time
 deadlines: a run started under ``nice`` is refused unless it may lower the niceness, i.e. as
 root), in a session of its own whose scheduling autogroup gets niceness ``--autogroup-nice``
-(-10, as root; the demo puts SITL under SCHED_RR itself), with ``meta.json`` (command,
+(-10, as root; the demo puts SITL under SCHED_RR itself), the run's services under SCHED_RR 1
+too (as root, unless ``--no-realtime-services``: on a shared machine they miss their 0.25 s
+telemetry deadline otherwise; docs/demo.md), with ``meta.json`` (command,
 UTC start, load average before and after, exit code) and,
 as root, ``capture.jsonl`` from ``sitl_link_capture.py`` (MAVLink positions with kernel
 timestamps, SITL's real-time slip, run-queue waits) beside the demo's own output.
@@ -66,6 +68,34 @@ def _raise_autogroup(pid: int, nice: int) -> str:
         return "unknown"
 
 
+def realtime_services(session: int) -> int:
+    """Put every thread of the session's ``mapof_service run`` processes under SCHED_RR 1.
+
+    Returns how many threads changed. Threads a service starts later inherit the policy of the
+    thread that starts them; call this again to catch the ones started before.
+    """
+    changed = 0
+    param = os.sched_param(1)
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            if os.getsid(int(entry.name)) != session:
+                continue
+            argv = (entry / "cmdline").read_bytes().split(b"\0")
+            if b"mapof_service" not in b" ".join(argv) or b"run" not in argv:
+                continue
+            tasks = list((entry / "task").iterdir())
+        except OSError:
+            continue
+        for task in tasks:
+            with contextlib.suppress(OSError):
+                if os.sched_getscheduler(int(task.name)) != os.SCHED_RR:
+                    os.sched_setscheduler(int(task.name), os.SCHED_RR, param)
+                    changed += 1
+    return changed
+
+
 def run_one(args: argparse.Namespace, scenario: Path, mode: str, run: int) -> Path:
     """One demo run; returns its output folder."""
     out = args.out_root / f"{scenario.stem}-{mode}-{run}"
@@ -118,12 +148,17 @@ def run_one(args: argparse.Namespace, scenario: Path, mode: str, run: int) -> Pa
             start_new_session=True,
         )
         meta["autogroup"] = _raise_autogroup(demo.pid, args.autogroup_nice)
-        try:
-            rc = demo.wait(args.timeout_s)
-        except subprocess.TimeoutExpired:
+        deadline = time.monotonic() + args.timeout_s
+        threads = 0
+        while demo.poll() is None and time.monotonic() < deadline:
+            if args.realtime_services and os.geteuid() == 0:
+                threads += realtime_services(demo.pid)
+            time.sleep(0.5)
+        if demo.poll() is None:
             demo.terminate()
             demo.wait(30)
-            rc = -1
+        rc = demo.returncode if demo.returncode is not None else -1
+        meta["service_threads_made_realtime"] = threads
     meta["wall_s"] = round(time.monotonic() - started, 1)
     if capture is not None:
         capture.terminate()
@@ -255,16 +290,31 @@ def main() -> None:
     run.add_argument("--first-run", type=int, default=1)
     run.add_argument("--timeout-s", type=float, default=420.0)
     run.add_argument(
+        "--no-realtime-services",
+        dest="realtime_services",
+        action="store_false",
+        help="leave the services at normal priority (default as root: SCHED_RR 1, as SITL)",
+    )
+    run.add_argument(
         "--autogroup-nice",
         type=int,
         default=-10,
         help="niceness of each run's own session (scheduling autogroup); < 0 needs root",
     )
+    keep = sub.add_parser("keep-realtime", help="SCHED_RR 1 for a session's services, 1 Hz")
+    keep.add_argument("session", type=int)
+    keep.add_argument("--seconds", type=float, default=3600.0)
     tab = sub.add_parser("table", help="Markdown table of the runs under OUT_ROOT")
     tab.add_argument("out_root", type=Path)
     args = parser.parse_args()
     if args.command == "table":
         print(table(args.out_root))
+        return
+    if args.command == "keep-realtime":
+        end = time.monotonic() + args.seconds
+        while time.monotonic() < end:
+            realtime_services(args.session)
+            time.sleep(1.0)
         return
     if os.nice(0) > 0 and os.geteuid() != 0:
         raise SystemExit("started under nice: SITL would miss its real-time deadlines")
