@@ -215,6 +215,9 @@ class MavsdkLink:
     keepalive: tuple[Any, ...] = ()
     """Objects that must live as long as the link: mavsdk's asyncio plugin wrappers destroy
     their synchronous plugin in ``__del__``, so dropping one kills the plugin we still use."""
+    mavlink_callbacks: Any = None
+    """The synchronous MavlinkDirect plugin: ``subscribe_message(name, cb)`` on MAVSDK's thread
+    (HEARTBEAT, EKF_STATUS_REPORT). ``None`` (test fakes): through ``mavlink_streams``."""
     kinematics_callbacks: Any = None
     """The synchronous Telemetry plugin, whose ``subscribe_position(cb)`` calls back on MAVSDK's
     thread (velocity and heading read there with its ``velocity_ned()``/``heading()`` getters):
@@ -286,6 +289,7 @@ async def open_mavsdk_link(
         destroy=sdk.destroy,
         keepalive=(sdk, system, telemetry, action, offboard, param, mavlink),
         kinematics_callbacks=telemetry._plugin,
+        mavlink_callbacks=mavlink._plugin,
     )
 
 
@@ -447,6 +451,10 @@ class MavsdkVehicle:
         self._sync_lock = threading.Lock()
         self._kinematics_lock = threading.Lock()
         self._kinematics_subscriptions: list[tuple[Any, str, Any]] = []
+        # The loop the adapter runs on, and how many _wait_for calls wait on it now: MAVSDK's
+        # thread wakes them (call_soon_threadsafe) only while there are any.
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._waiters = 0
         # Below the event loop: ends a setpoint whose validity lapsed (its own thread).
         self._deadman = SetpointDeadman(
             self._on_setpoint_expired, clock=clock, name="mavsdk-deadman"
@@ -476,6 +484,7 @@ class MavsdkVehicle:
             return
         install_mavsdk_log_bridge()
         self._closing = False
+        self._loop = asyncio.get_running_loop()
         self._executor = ThreadPoolExecutor(
             max_workers=self._executor_workers, thread_name_prefix="mavsdk-cmd"
         )
@@ -508,55 +517,82 @@ class MavsdkVehicle:
             ("velocity_ned", self._on_velocity),
             ("heading", self._on_heading),
         )
+        slow: tuple[tuple[str, Callable[[Any], None]], ...] = (
+            ("armed", self._on_armed),
+            ("in_air", self._on_in_air),
+            ("battery", self._on_battery),
+            ("health", self._on_health),
+            ("home", self._on_home),
+            ("flight_mode", self._on_mavsdk_mode),
+            ("unix_epoch_time", self._on_unix_epoch_time),
+        )
+        messages: tuple[tuple[str, str, Callable[[Any], None]], ...] = (
+            ("heartbeat", "HEARTBEAT", self._on_heartbeat),
+            ("ekf_status", "EKF_STATUS_REPORT", self._on_ekf_status),
+        )
         if link.kinematics_callbacks is not None:
             # One callback per GLOBAL_POSITION_INT, not three: MAVSDK stores the message's
             # position, velocity and heading before it queues their callbacks, so the position
             # callback reads the other two from the plugin's cache (a plain getter). Each
-            # callback from MAVSDK's C++ thread takes the GIL with a fresh thread state; two of
-            # three gone saved ~0.25 % of a core on the test VM.
+            # callback from MAVSDK's C++ thread takes the GIL with a fresh thread state.
             plugin = link.kinematics_callbacks
             handle_all = functools.partial(self._on_global_position, plugin)
             subscription = plugin.subscribe_position(self._on_mavsdk_thread(handle_all))
             self._kinematics_subscriptions.append((plugin, "position", subscription))
+            # The 1-2 Hz streams likewise write the cache on MAVSDK's thread: an async stream
+            # wakes the event loop per message (~10 a second between the ticks); waiters are
+            # woken only while there are any (``_wait_for``).
+            for name, handle in slow:
+                subscription = getattr(plugin, f"subscribe_{name}")(
+                    self._on_mavsdk_thread(handle, notify=True)
+                )
+                self._kinematics_subscriptions.append((plugin, name, subscription))
         else:
-            for name, handle in kinematics:
+            for name, handle in kinematics + slow:
                 self._spawn(name, getattr(tel, f"subscribe_{name}"), handle)
-        self._spawn("armed", tel.subscribe_armed, self._on_armed)
-        self._spawn("in_air", tel.subscribe_in_air, self._on_in_air)
-        self._spawn("battery", tel.subscribe_battery, self._on_battery)
-        self._spawn("health", tel.subscribe_health, self._on_health)
-        self._spawn("home", tel.subscribe_home, self._on_home)
-        self._spawn("flight_mode", tel.subscribe_flight_mode, self._on_mavsdk_mode)
+        direct = link.mavlink_callbacks
+        for name, message, handle in messages:
+            if direct is not None:
+                subscription = direct.subscribe_message(
+                    message, self._on_mavsdk_thread(handle, notify=True)
+                )
+                self._kinematics_subscriptions.append((direct, "message", subscription))
+            else:
+                self._spawn(
+                    name,
+                    functools.partial(link.mavlink_streams.subscribe_message, message),
+                    handle,
+                )
         self._spawn("status_text", tel.subscribe_status_text, self._on_status_text)
-        self._spawn("unix_epoch_time", tel.subscribe_unix_epoch_time, self._on_unix_epoch_time)
-        self._spawn(
-            "heartbeat",
-            functools.partial(link.mavlink_streams.subscribe_message, "HEARTBEAT"),
-            self._on_heartbeat,
-        )
-        self._spawn(
-            "ekf_status",
-            functools.partial(link.mavlink_streams.subscribe_message, "EKF_STATUS_REPORT"),
-            self._on_ekf_status,
-        )
         self._spawn("connection", link.connection_states, self._on_connection)
 
-    def _on_mavsdk_thread(self, handle: Callable[[Any], None]) -> Callable[[Any, Any], None]:
-        """A MAVSDK callback (its own thread) feeding ``handle`` under the kinematics lock.
+    def _on_mavsdk_thread(
+        self, handle: Callable[[Any], None], *, notify: bool = False
+    ) -> Callable[[Any, Any], None]:
+        """A MAVSDK callback (its own thread) feeding ``handle``.
 
-        It never touches the event loop: waiters re-check the cache at 5 Hz (``_wait_for``).
+        Kinematics (``notify`` False) run under the kinematics lock (one consistent sample for
+        ``telemetry()``); the slow streams (``notify`` True) write fields of their own and may
+        log, so they take no lock. It does not wake the event loop, except with ``notify``
+        while a ``_wait_for`` waits (which also re-checks the cache at 5 Hz).
         """
+        lock = contextlib.nullcontext() if notify else self._kinematics_lock
 
         def callback(item: Any, user_data: Any) -> None:
             del user_data
             if self._closing:
                 return
             try:
-                with self._kinematics_lock:
+                with lock:
                     handle(item)
             except Exception:
                 self.counters.stream_errors += 1
                 _log.exception("telemetry callback failed")
+                return
+            loop = self._loop
+            if notify and self._waiters and loop is not None:
+                with contextlib.suppress(RuntimeError):  # the loop closed meanwhile
+                    loop.call_soon_threadsafe(self._state.changed.set)
 
         return callback
 
@@ -987,11 +1023,14 @@ class MavsdkVehicle:
             if remaining <= 0.0:
                 return False
             self._state.changed.clear()
+            self._waiters += 1
             try:
                 async with asyncio.timeout(min(remaining, 0.2)):
                     await self._state.changed.wait()
             except TimeoutError:
                 pass
+            finally:
+                self._waiters -= 1
         return True
 
     async def wait_ready(self, timeout_s: float) -> None:
