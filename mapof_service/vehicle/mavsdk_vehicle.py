@@ -1388,9 +1388,11 @@ class MavsdkVehicle:
         copter decelerates to a hover even if nothing else gets through). The stop (BRAKE)
         follows after ``DEADMAN_MODE_WAIT_S`` unless, by then, the caller decided the mode
         itself (hold, land, rtl, set_guided: a live service reacts to ``setpoint_expiries``) or
-        a HEARTBEAT showed another mode (a pilot's switch just before: ArduPilot reports modes
-        at 1 Hz, and it must not be overridden). No HEARTBEAT at all (a dead downlink) and no
-        caller: BRAKE, blind.
+        the last HEARTBEAT shows a mode other than GUIDED, whenever it came: before the expiry
+        (a pilot's switch the service has already stood down for) or during the wait (a switch
+        just before: ArduPilot reports modes at 1 Hz). A mode we did not command is never
+        overridden. No HEARTBEAT newer than the GUIDED one (a dead downlink) and no caller:
+        BRAKE, blind.
         """
         self._deadman_idle.clear()
         try:
@@ -1410,7 +1412,6 @@ class MavsdkVehicle:
         link = self._link
         if link is None:
             return
-        heartbeats_before = self._state.heartbeat_count
         try:
             link.offboard_sync.set_velocity_ned(
                 VelocityNedYaw(0.0, 0.0, 0.0, self._heading_or_zero())
@@ -1418,31 +1419,41 @@ class MavsdkVehicle:
         except MavsdkError as exc:
             _log.error("setpoint expiry: zero velocity failed: %s", exc)
         deadline = time.monotonic() + DEADMAN_MODE_WAIT_S
-        while time.monotonic() < deadline:
+        while True:
             if self._closing or generation != self._command_generation:
                 return  # closed, or the caller already decided the mode itself
-            if self._state.heartbeat_count != heartbeats_before and (
-                self._state.heartbeat_mode is not FlightMode.GUIDED
-            ):
+            foreign = self._foreign_mode()
+            if foreign is not None:
+                # Checked before any wait too: the pilot's switch may have come (and the service
+                # stood down) before the setpoint lapsed, and the next HEARTBEAT may be late.
                 _log.warning(
-                    "setpoint expiry: zeroed; mode %s left alone (not ours to change)",
-                    self._state.heartbeat_mode,
+                    "setpoint expiry: zeroed; mode %s left alone (not ours to change)", foreign
                 )
                 return
+            if time.monotonic() >= deadline:
+                break
             time.sleep(0.02)
-        if self._closing or generation != self._command_generation:
-            return
         _log.warning("setpoint expiry: nobody took over within %.1f s: BRAKE", DEADMAN_MODE_WAIT_S)
         try:
             self._zero_and_stop_sync()
         except VehicleError as exc:
             _log.error("setpoint expiry: the stop could not be commanded: %s", exc)
 
+    def _foreign_mode(self) -> FlightMode | None:
+        """The last HEARTBEAT's mode if it is not GUIDED (not ours to change), else ``None``.
+
+        ``None`` too when no HEARTBEAT came yet (nothing known: the stop paths act blind).
+        """
+        mode = self._state.heartbeat_mode
+        return mode if mode is not None and mode is not FlightMode.GUIDED else None
+
     def emergency_hold_sync(self) -> None:
         """Zero the streamed setpoint and command BRAKE, from any thread, without the event loop.
 
         Uses the synchronous plugins (blocks the calling thread for up to one MAVSDK command
         timeout, ~2 s per attempt). Raises ``VehicleError`` if the hold could not be commanded.
+        The BRAKE is sent only from GUIDED (or an unknown mode): a mode the last HEARTBEAT shows
+        that the service did not command (a pilot's LOITER, the autopilot's RTL) is left alone.
         """
         self._deadman.disarm()
         self._command_generation += 1
@@ -1459,6 +1470,10 @@ class MavsdkVehicle:
                 link.offboard_sync.set_velocity_ned(zero)
             except MavsdkError as exc:
                 _log.error("emergency hold: zero velocity failed: %s", exc)
+            foreign = self._foreign_mode()
+            if foreign is not None:
+                _log.warning("emergency hold: zeroed; mode %s left alone (not ours)", foreign)
+                return
             try:
                 if link.offboard_sync.is_active():
                     try:

@@ -19,8 +19,9 @@ Fault injection for tests: ``set_link_alive(False)`` (telemetry freezes, command
 
 The setpoint deadman has the MAVSDK adapter's semantics, checked on the physics thread (never the
 event loop): a setpoint not followed by a newer one within its ``valid_for_s`` is zeroed and the
-vehicle BRAKEs (if the link is up; a cut link leaves it to ``GUID_TIMEOUT``), counted in
-``Telemetry.setpoint_expiries``; setpoints are then refused until ``set_guided()``.
+vehicle BRAKEs (if the link is up; a cut link leaves it to ``GUID_TIMEOUT``; a mode other than
+GUIDED, a pilot's or the autopilot's, is left alone), counted in ``Telemetry.setpoint_expiries``;
+setpoints are then refused until ``set_guided()``. ``emergency_hold_sync`` BRAKEs from GUIDED only.
 """
 
 from __future__ import annotations
@@ -346,10 +347,11 @@ class SimulatedVehicle:
                 self._setpoint_deadline_s = -math.inf
 
     def emergency_hold_sync(self) -> None:
-        """Zero the target and BRAKE, from any thread."""
+        """Zero the target and BRAKE, from any thread (from GUIDED only: never a pilot's mode)."""
         self.actions.append("emergency_hold_sync")
         with self._lock:
-            self._set_mode_locked(FlightMode.BRAKE)
+            if self._mode == FlightMode.GUIDED:
+                self._set_mode_locked(FlightMode.BRAKE)
 
     async def close(self) -> None:
         """Stop the physics thread."""
@@ -414,7 +416,9 @@ class SimulatedVehicle:
         self._setpoint_expired = True
         self.setpoint_expiries += 1
         self.actions.append("setpoint_expired")
-        if self._link_alive:  # the zero and the BRAKE reach the autopilot only over a link
+        # The zero and the BRAKE reach the autopilot only over a link; a mode we did not command
+        # (a pilot's LOITER, the autopilot's RTL) is not ours to change.
+        if self._link_alive and self._mode == FlightMode.GUIDED:
             self._set_mode_locked(FlightMode.BRAKE)
 
     def _step(self, dt: float) -> None:

@@ -94,12 +94,21 @@ async def until(predicate: Callable[[], bool], timeout_s: float, what: str) -> N
         await asyncio.sleep(POLL_S)
 
 
-async def holds_for(predicate: Callable[[], bool], window_s: float, what: str) -> None:
-    """Fail as soon as ``predicate`` is false during the next ``window_s`` seconds."""
+async def holds_for(
+    predicate: Callable[[], bool],
+    window_s: float,
+    what: str,
+    seen: Callable[[], str] | None = None,
+) -> None:
+    """Fail as soon as ``predicate`` is false during the next ``window_s`` seconds.
+
+    ``seen`` describes what was observed instead (which half of a compound check broke).
+    """
     deadline = time.monotonic() + window_s
     while time.monotonic() < deadline:
         if not predicate():
-            pytest.fail(f"stopped holding within {window_s:g} s: {what}")
+            observed = f" (seen: {seen()})" if seen is not None else ""
+            pytest.fail(f"stopped holding within {window_s:g} s: {what}{observed}")
         await asyncio.sleep(POLL_S)
 
 

@@ -139,12 +139,15 @@ async def test_link_silence_holds_until_gcs_resume(fleet: DemoFleet) -> None:
 
 
 async def test_pilot_mode_change_stands_down(fleet: DemoFleet) -> None:
-    """A pilot's LOITER: STOOD_DOWN, said in the log; stops within the model's stop; no GUIDED."""
+    """A pilot's LOITER: STOOD_DOWN, logged; stops within the model's stop; stays in LOITER."""
     await ensure_avoiding(fleet, "uav2")
     sim = fleet.drones["uav2"].simulator
     at_switch = sim.snapshot()
     sim.force_mode("LOITER")
     await fleet.wait_states(S.STOOD_DOWN, 5, uav_ids=["uav2"])
+    # The next HEARTBEATs come late (a loaded host did this on CI): the lapsing setpoint's
+    # deadman must still leave the pilot's LOITER alone (it once BRAKEd it, blind).
+    sim.silence_downlink(1.8)
     await until(lambda: sim.snapshot().horizontal_speed_m_s < 0.05, 10, "LOITER braked")
     travel_m = horizontal_m(at_switch, sim.snapshot())
     # docs/service.md: the FCU brakes at once (the calibrated model's stop, jerk-limited ramps in).
@@ -159,6 +162,7 @@ async def test_pilot_mode_change_stands_down(fleet: DemoFleet) -> None:
         lambda: state_of(fleet, "uav2") is S.STOOD_DOWN and sim.snapshot().mode == "LOITER",
         2.0,
         "uav2 stood down in the pilot's LOITER",
+        lambda: f"state {state_of(fleet, 'uav2')}, mode {sim.snapshot().mode}",
     )
     await fleet.command(V.RESUME, ["uav2"])
     await fleet.wait_states(S.AVOIDING, 5, uav_ids=["uav2"])

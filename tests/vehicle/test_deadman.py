@@ -16,7 +16,7 @@ from collections.abc import AsyncIterator, Callable
 import pytest
 
 from mapof_service.vehicle.deadman import SetpointDeadman
-from mapof_service.vehicle.mavsdk_vehicle import MavsdkVehicle
+from mapof_service.vehicle.mavsdk_vehicle import DEADMAN_MODE_WAIT_S, MavsdkVehicle
 from mapof_service.vehicle.protocol import FlightMode, VehicleRefused, VelocitySetpoint
 from mapof_service.vehicle.sim.eventlog import stop_latency
 from mapof_service.vehicle.simulated import SimulatedVehicle
@@ -208,6 +208,44 @@ async def test_expiry_leaves_a_pilots_mode_alone(mocked: Mocked) -> None:
     fakes.action_sync.hold.assert_not_called()
 
 
+async def test_expiry_after_a_pilots_switch_never_brakes_even_without_a_newer_heartbeat(
+    mocked: Mocked,
+) -> None:
+    """LOITER seen before the setpoint lapses, no HEARTBEAT after: zeroed, no BRAKE ever."""
+    fakes, vehicle = mocked
+    await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0), valid_for_s=0.3)
+    fakes.heartbeat(FlightMode.LOITER)  # the pilot's switch; the service stands down on it
+    await settle()
+    fakes.manager.reset_mock()
+    fakes.clock.now_s += 0.31  # the stand-down sends no newer setpoint: it lapses
+    # A late next HEARTBEAT (a loaded host, a lossy downlink) must not matter: none comes.
+    # The deadman's decision is over when it is idle again; before it, nothing was stopped.
+    await eventually(
+        lambda: vehicle.counters.setpoint_expiries == 1 and vehicle._deadman_idle.is_set(),
+        2 * DEADMAN_MODE_WAIT_S + 1.0,
+        "the deadman's decision",
+    )
+    assert _sync_calls(fakes) == ["offboard_sync.set_velocity_ned"]
+    fakes.action_sync.hold.assert_not_called()
+
+
+async def test_emergency_hold_leaves_a_pilots_mode_alone(mocked: Mocked) -> None:
+    """The stall watchdog's emergency hold in the pilot's LOITER: zeroes, sends no BRAKE."""
+    fakes, vehicle = mocked
+    await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0), valid_for_s=30.0)
+    fakes.offboard_sync.is_active.return_value = True
+    fakes.heartbeat(FlightMode.LOITER)
+    await settle()
+    fakes.manager.reset_mock()
+    await asyncio.to_thread(vehicle.emergency_hold_sync)
+    assert _sync_calls(fakes) == ["offboard_sync.set_velocity_ned"]
+    fakes.heartbeat(FlightMode.GUIDED)  # from GUIDED the same call stops the stream
+    await settle()
+    fakes.manager.reset_mock()
+    await asyncio.to_thread(vehicle.emergency_hold_sync)
+    assert _sync_calls(fakes) == ["offboard_sync.set_velocity_ned", "offboard_sync.stop"]
+
+
 async def test_expire_setpoint_has_no_liveness_gate(mocked: Mocked) -> None:
     """Link declared down (telemetry old): expire_setpoint() still zeroes and, blind, stops."""
     fakes, vehicle = mocked
@@ -273,6 +311,14 @@ async def test_simulated_vehicle_has_the_same_deadman(simulated: SimulatedVehicl
     await simulated.set_guided()
     await simulated.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 0.0), valid_for_s=5.0)
     assert simulated.mode == FlightMode.GUIDED
+
+
+async def test_simulated_vehicle_leaves_a_pilots_mode_alone(simulated: SimulatedVehicle) -> None:
+    """The in-process vehicle in the pilot's LOITER: an emergency hold does not BRAKE it."""
+    await simulated.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 0.0), valid_for_s=5.0)
+    simulated.pilot_set_mode(FlightMode.LOITER)
+    simulated.emergency_hold_sync()
+    assert simulated.mode == FlightMode.LOITER
 
 
 # ---------------------------------------------------------------- end to end: real mavsdk

@@ -1037,7 +1037,8 @@ async def test_emergency_hold_sync_from_another_thread(
 async def test_emergency_hold_sync_brakes_even_if_zero_fails(
     vehicle: MavsdkVehicle, fakes: Fakes
 ) -> None:
-    """If the zero setpoint fails and nothing streams, emergency_hold_sync calls sync hold()."""
+    """In GUIDED, the zero failing and nothing streaming: emergency_hold_sync calls sync hold()."""
+    await _guided_in_air(fakes)
     fakes.offboard_sync.set_velocity_ned.side_effect = OffboardError(
         OffboardResult.CONNECTION_ERROR, "set_velocity_ned()"
     )
@@ -1046,7 +1047,8 @@ async def test_emergency_hold_sync_brakes_even_if_zero_fails(
 
 
 async def test_emergency_hold_sync_error_mapped(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
-    """A failing sync hold raises VehicleError('emergency_hold', result)."""
+    """In GUIDED, a failing sync hold raises VehicleError('emergency_hold', result)."""
+    await _guided_in_air(fakes)
     fakes.offboard_sync.set_velocity_ned.side_effect = OffboardError(
         OffboardResult.CONNECTION_ERROR, "set_velocity_ned()"
     )
