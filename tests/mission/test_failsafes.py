@@ -129,9 +129,12 @@ async def test_geofence_breach_runs_configured_action(fleet: Fleet) -> None:
     ))
     await wait_state(drone, S.READY)
     assert (await fleet.send(V.START, "uav1")).accepted
-    await wait_state(drone, S.LANDING, 8)
-    assert "geofence" in drone.service.reason
-    await wait_state(drone, S.LANDED, 5)
+    # The breach comes right after liftoff, so LANDING may last a tick: read the transitions.
+    await wait_state(drone, S.LANDED, 13)
+    transitions = drone.service.transitions
+    landing = [(old, why) for old, new, why in transitions if new is S.LANDING]
+    assert len(landing) == 1 and landing[0][0] in (S.TAKEOFF, S.AVOIDING), transitions
+    assert "geofence" in landing[0][1], landing
     assert 2.0 < math.hypot(*drone.position()) < 3.5
 
 
