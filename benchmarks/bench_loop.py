@@ -296,7 +296,7 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
             restarts = await hold_resume_cycles(gcs, args.restarts, args.seconds)
             await asyncio.sleep(max(0.0, t0 + args.seconds - time.monotonic()))
             flood_sent = await flooding
-            await asyncio.sleep(0.6)  # one more health-file write
+            await asyncio.sleep(1.1)  # one more health-file write (1 Hz)
             health = json.loads(health_path(folder).read_text())
             cpu1, t1 = cpu_seconds(process.pid), time.monotonic()
             threads = thread_split(process.pid, threads0, thread_snapshot(process.pid), t1 - t0)

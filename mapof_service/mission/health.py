@@ -67,13 +67,14 @@ class HealthRecord(BaseModel):
 class HealthFile:
     """Writer side: the control loop reports ``(state, tick)``, the file follows.
 
-    Writes are small (about 150 bytes) and rate-limited; an error (directory missing, disk
-    full, permissions) is counted in :attr:`write_failure_count` and logged (at most every
-    10 s), never raised, so a broken health file can never stop the control loop. A failed
-    write is retried at the normal rate, not on every tick.
+    Writes are small (about 150 bytes) and rate-limited (1 Hz by default: a check's age limit
+    is 5 s, and each write costs ~0.3-0.5 ms of a cold loop on the test VM); an error
+    (directory missing, disk full, permissions) is counted in :attr:`write_failure_count` and
+    logged (at most every 10 s), never raised, so a broken health file can never stop the
+    control loop. A failed write is retried at the normal rate, not on every tick.
     """
 
-    def __init__(self, path: Path | str, *, min_interval_s: float = 0.5) -> None:
+    def __init__(self, path: Path | str, *, min_interval_s: float = 1.0) -> None:
         """Write to ``path`` at most every ``min_interval_s`` seconds (0: every update)."""
         if min_interval_s < 0:
             raise ValueError(f"min_interval_s={min_interval_s!r} must be >= 0")
