@@ -298,8 +298,8 @@ class MavsdkVehicleCounters:
     """Things the adapter noticed and did not act on, exposed for logs and the state message."""
 
     offboard_restarts: int = 0
-    """Offboard streams started: the first setpoint, then each restart after MAVSDK's
-    watchdog dropped the stream (a mode change it saw)."""
+    """Offboard streams started: the first setpoint after each ``set_guided()`` (MAVSDK's
+    watchdog dropping a running stream is not restarted: ``stream_drops_refused``)."""
     rate_request_failures: int = 0
     """``set_rate_*`` requests that failed (treated as warnings)."""
     stream_errors: int = 0
@@ -316,6 +316,9 @@ class MavsdkVehicleCounters:
     """Setpoints whose validity lapsed: the deadman zeroed and stopped the stream (BRAKE)."""
     setpoints_refused_expired: int = 0
     """Setpoints refused because an expiry latched and ``set_guided()`` was not called since."""
+    stream_drops_refused: int = 0
+    """Setpoints refused because MAVSDK dropped our running offboard stream (it saw a mode other
+    than GUIDED before our HEARTBEAT handler did): no restart over a pilot's mode."""
 
 
 @dataclass
@@ -468,6 +471,10 @@ class MavsdkVehicle:
         self._deadman_idle.set()
         # Set by an expiry: setpoints are refused until set_guided() (the caller noticed).
         self._setpoint_expired = False
+        # Our offboard stream has run since the caller's last set_guided(): if MAVSDK reports it
+        # inactive now, MAVSDK saw a HEARTBEAT outside GUIDED (its offboard watchdog) before our
+        # own HEARTBEAT handler did, and a restart (DO_SET_MODE GUIDED) would override the pilot.
+        self._stream_running = False
         # Bumped by every action of the caller that decides the mode (set_guided, hold, land,
         # rtl, emergency hold, close): a deadman stop decided before one of them is stale.
         self._command_generation = 0
@@ -1139,6 +1146,7 @@ class MavsdkVehicle:
             # offboard.start would wait behind it on the tick path.
             await asyncio.to_thread(self._deadman_idle.wait, 2 * self.command_timeout_s)
         self._setpoint_expired = False
+        self._stream_running = False  # the caller takes GUIDED: a new stream may start
         s = self._state
         if s.heartbeat_mode is FlightMode.GUIDED and s.heartbeat_count > self._mode_command_hb + 1:
             # GUIDED, shown by the second HEARTBEAT (1 Hz) after our last mode command: that
@@ -1277,14 +1285,32 @@ class MavsdkVehicle:
         else:
             raise TypeError(f"unknown setpoint type {type(setpoint).__name__}")
         # is_active() means "MAVSDK is streaming": any set_* turns it on (measured), so it is
-        # read *before* the set. Inactive = first setpoint, or MAVSDK's offboard watchdog
-        # dropped the stream (heartbeats not GUIDED): start() right after the set (within 3 s).
+        # read *before* the set. Inactive = the first setpoint since set_guided(): start() right
+        # after the set (within 3 s); or MAVSDK's offboard watchdog dropped our running stream.
         was_streaming = bool(link.offboard_sync.is_active())
+        if not was_streaming and self._stream_running:
+            # MAVSDK dropped our running stream: its offboard watchdog saw a HEARTBEAT outside
+            # GUIDED (a pilot's switch, an autopilot failsafe) that ours has not shown yet (MAVSDK
+            # runs its watchdog on receipt; our callback follows, later under load). start() would
+            # send DO_SET_MODE GUIDED over that mode: refuse; the HEARTBEAT makes the caller stand
+            # down (or, if none comes, the setpoint lapses and the caller holds).
+            self.counters.stream_drops_refused += 1
+            _log.warning(
+                "MAVSDK dropped the offboard stream (%d): a mode other than GUIDED; not restarted",
+                self.counters.stream_drops_refused,
+            )
+            raise VehicleRefused(
+                "send_setpoint",
+                "STREAM_DROPPED",
+                "MAVSDK stopped the offboard stream (a mode other than GUIDED): not restarting "
+                "it; set_guided() first",
+            )
         try:
             send(message)  # queues the message; no round trip
         except MavsdkError as exc:
             raise map_mavsdk_error(action, exc) from exc
         if was_streaming:
+            self._stream_running = True
             self._deadman.arm(valid)
             return
         self.counters.offboard_restarts += 1
@@ -1298,6 +1324,7 @@ class MavsdkVehicle:
         except BaseException:
             self._deadman.expire_now()  # not started: do not leave the setpoint streaming
             raise
+        self._stream_running = True
         if not self._setpoint_expired:
             self._deadman.arm(valid)
 
@@ -1315,6 +1342,7 @@ class MavsdkVehicle:
         if link.offboard_sync.is_active():
             # A streamed setpoint would fight DO_REPOSITION: stop it (BRAKE); goto re-enters GUIDED.
             self._note_mode_command()
+            self._stream_running = False
             await self._call("offboard.stop", link.offboard.stop)
         # A DO_REPOSITION target is not streamed: ArduPilot holds it like a position target, no
         # re-sending to stop (bounded by the service's clamp, as after a kill). The deadman

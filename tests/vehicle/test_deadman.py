@@ -342,3 +342,35 @@ async def test_blocked_event_loop_the_fcu_hears_the_stop_within_the_tick_bound()
         await eventually(lambda: sim.snapshot().mode == "BRAKE", 5.0, "BRAKE after the zero")
         await eventually(lambda: sim.snapshot().horizontal_speed_m_s < 0.1, 5.0, "stopped")
         assert vehicle.telemetry().setpoint_expiries == 1
+
+
+def _block_until(predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
+    """Block the event loop (time.sleep polls) until ``predicate`` holds, ``timeout_s`` at most."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            pytest.fail(f"not within {timeout_s} s with the loop blocked: {what}")
+        time.sleep(0.01)  # called from the loop: it is meant to be dead here
+
+
+async def test_blocked_event_loop_a_pilots_loiter_is_seen_and_left_alone() -> None:
+    """Loop blocked, pilot takes LOITER: HEARTBEAT still read, the expiry zeroes, never BRAKEs."""
+    async with connected() as (sim, vehicle):
+        await take_off(sim, vehicle, 3.0)
+        heading = vehicle.telemetry().heading_deg
+        for _ in range(10):
+            await vehicle.send_setpoint(VelocitySetpoint(1.5, 0.0, 0.0, heading), valid_for_s=30)
+            await asyncio.sleep(0.05)
+        sim.force_mode("LOITER", reason="pilot switch")
+        # From here the loop is dead: only MAVSDK's, the simulator's and the deadman's threads.
+        _block_until(lambda: vehicle.telemetry().mode is FlightMode.LOITER, 5.0, "LOITER seen")
+        vehicle.expire_setpoint()
+        _block_until(
+            lambda: vehicle.counters.setpoint_expiries == 1 and vehicle._deadman_idle.is_set(),
+            2 * DEADMAN_MODE_WAIT_S + 2.0,
+            "the deadman's decision",
+        )
+        modes = [e.data["mode"] for e in sim.events() if e.kind == "mode"]
+        assert modes[-1] == "LOITER" and "BRAKE" not in modes, modes
+        await asyncio.sleep(0.5)
+        assert sim.snapshot().mode == "LOITER"

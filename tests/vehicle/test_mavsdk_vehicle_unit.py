@@ -850,15 +850,27 @@ async def test_velocity_setpoint_then_start(vehicle: MavsdkVehicle, fakes: Fakes
     assert (sent.north_m_s, sent.east_m_s, sent.down_m_s, sent.yaw_deg) == (1.0, 2.0, 0.0, 90.0)
 
 
-async def test_offboard_restarted_after_watchdog_drop(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
-    """While active no start() is sent; after MAVSDK's watchdog drops it, start() is sent again."""
+async def test_offboard_drop_is_not_restarted_until_set_guided(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """MAVSDK drops our running stream (a mode it saw, ours not yet): refused, no GUIDED start."""
     await _guided_in_air(fakes)
     await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
+    fakes.offboard_sync.is_active.return_value = True
     await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
     assert fakes.offboard.start.await_count == 1
-    fakes.offboard_sync.is_active.return_value = False  # the 3 s watchdog dropped the stream
+    # MAVSDK's offboard watchdog saw a LOITER HEARTBEAT; our HEARTBEAT handler still says GUIDED.
+    fakes.offboard_sync.is_active.return_value = False
+    fakes.manager.reset_mock()
+    with pytest.raises(VehicleRefused) as refused:
+        await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
+    assert refused.value.result == "STREAM_DROPPED"
+    fakes.offboard.start.assert_not_awaited()  # start() would send DO_SET_MODE GUIDED
+    fakes.offboard_sync.set_velocity_ned.assert_not_called()
+    assert vehicle.counters.stream_drops_refused == 1
+    await vehicle.set_guided()  # the caller takes GUIDED itself: the stream may start again
     await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
-    assert fakes.offboard.start.await_count == 2
+    fakes.offboard.start.assert_awaited_once()
     assert vehicle.counters.offboard_restarts == 2
 
 
