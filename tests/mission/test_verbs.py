@@ -157,7 +157,7 @@ async def test_set_obstacles_replaces_static_obstacles(fleet: Fleet) -> None:
     while drone.state == S.AVOIDING:
         closest = min(closest, math.dist(drone.position(), (4.5, 0.0)))
         await asyncio.sleep(0.02)
-    assert drone.state == S.ARRIVED
+    assert drone.state == S.ARRIVED, drone.service.reason
     assert closest > 2.0, closest  # r_m (2) + obstacle radius (0.5) + own radius, minus slack
 
 
