@@ -14,7 +14,7 @@ from mapof_service.core.geometry import Obstacle, Vec2
 from mapof_service.core.law import LawResult
 from mapof_service.mission.machine import OpenMission
 from mapof_service.vehicle.protocol import PositionSetpoint, Setpoint, Telemetry, VelocitySetpoint
-from peers.wire import MissionState, UavState, UavStateEncoder
+from peers.wire import MissionState, UavStateEncoder
 
 
 def publishable(telemetry: Telemetry) -> bool:
@@ -32,45 +32,6 @@ def publishable(telemetry: Telemetry) -> bool:
     )
 
 
-def uav_state(
-    config: ServiceConfig,
-    telemetry: Telemetry,
-    state: MissionState,
-    *,
-    seq: int,
-    stamp_s: float,
-    boot_id: str,
-    tick_rate_hz: float,
-    period_error_p99_ms: float,
-) -> UavState:
-    """The drone's wire state from ``telemetry`` (check ``publishable`` first)."""
-    battery = telemetry.battery_percent
-    if battery is not None and not 0.0 <= battery <= 100.0:
-        battery = None
-    return UavState(
-        fleet=config.fleet,
-        uav_id=config.uav_id,
-        seq=seq,
-        stamp_s=stamp_s,
-        boot_id=boot_id,
-        lat_deg=telemetry.lat_deg,
-        lon_deg=telemetry.lon_deg,
-        alt_amsl_m=telemetry.alt_amsl_m,
-        alt_rel_m=telemetry.alt_rel_m,
-        velocity_north_m_s=telemetry.velocity_north_m_s,
-        velocity_east_m_s=telemetry.velocity_east_m_s,
-        velocity_down_m_s=telemetry.velocity_down_m_s,
-        heading_deg=telemetry.heading_deg,
-        state=state,
-        armed=telemetry.armed,
-        battery_percent=battery,
-        radius_m=config.control.vehicle_radius_m,
-        max_speed_m_s=config.control.max_speed_m_s,
-        tick_rate_hz=tick_rate_hz,
-        period_error_p99_ms=period_error_p99_ms,
-    )
-
-
 def uav_state_json(
     encoder: UavStateEncoder,
     telemetry: Telemetry,
@@ -81,9 +42,10 @@ def uav_state_json(
     tick_rate_hz: float,
     period_error_p99_ms: float,
 ) -> bytes:
-    """``uav_state(...).model_dump_json()`` through the pre-validated encoder (the tick's path).
+    """The drone's wire state (``UavState``'s JSON) from ``telemetry``, through ``encoder``.
 
-    The encoder carries the fields ``uav_state`` takes from the config and the boot id.
+    The encoder carries the constant fields (fleet, id, boot id, radius, speed limit); check
+    ``publishable`` first. A battery reading outside 0-100 % is published as unknown.
     """
     battery = telemetry.battery_percent
     if battery is not None and not 0.0 <= battery <= 100.0:

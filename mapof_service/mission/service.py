@@ -685,8 +685,8 @@ class MissionService:
                 radius_m=control.vehicle_radius_m,
                 max_speed_m_s=control.max_speed_m_s,
             )
-        # records.uav_state's document, without a model per tick (a bad value still raises
-        # pydantic's ValidationError here, as the model did).
+        # UavState's document without a model per tick (a bad value still raises pydantic's
+        # ValidationError here, as the model does).
         payload = records.uav_state_json(
             encoder,
             telemetry,
