@@ -91,7 +91,7 @@ async def approach(v, mode: str, altitude: float, approach_speed: float) -> None
     from mapof_service.core.frames import LocalFrame
     from mapof_service.core.geometry import Vec2
     from mapof_service.core.law_plus import MapofPlusLaw
-    from mapof_service.mission.machine import _plus_as_law
+    from mapof_service.mission.machine import plus_as_law
     from mapof_service.mission.service import machine_config
     from mapof_service.mission.shaping import shape_setpoint
 
@@ -121,7 +121,7 @@ async def approach(v, mode: str, altitude: float, approach_speed: float) -> None
                 print(f"ARRIVED {to_goal:.3f}", flush=True)  # never killed: a bench defect
                 return
             command = law.command(position, Vec2(t.velocity_east_m_s, t.velocity_north_m_s), goal)
-            _, force, region = _plus_as_law(command, goal, machine)
+            _, force, region = plus_as_law(command, goal, machine)
             shaped = shape_setpoint(
                 limits=limits, position=position, goal=goal, force=force, region=region,
                 heading_deg=t.heading_deg, altitude_rel_m=t.alt_rel_m,

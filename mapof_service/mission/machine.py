@@ -1609,7 +1609,12 @@ __all__ = [
     "event_key",
     "initial_state",
     "mermaid_diagram",
+    "plus_as_law",
     "refusal_reason",
     "rule_for",
     "step",
 ]
+
+plus_as_law = _plus_as_law
+"""Public name of :func:`_plus_as_law`: what the tick hands the shaping for a mapof_plus command
+(benchmarks/bench_kill_distance.py flies the service's own setpoint pipeline with it)."""
