@@ -29,8 +29,16 @@ from peers.wire import CommandVerb, MissionState
 ORIGIN = {"lat_deg": 47.3977, "lon_deg": 8.5456, "alt_amsl_m": 500.0}
 FRAME = LocalFrame(ORIGIN["lat_deg"], ORIGIN["lon_deg"], ORIGIN["alt_amsl_m"])
 FLEET = "test"
-#: Test speed limit (the largest the speed bound allows for the test's latencies and ring).
-V_MAX = 1.3  # the speed bound allows 1.35 (τ = mass/k_d = 0.21 s, a = 8, ring 2 m)
+#: Position age the harness still flies on: the product's default ``fcu.telemetry_max_age_s``.
+#: The simulated vehicle's 100 Hz stepping thread starves under heavy load: a 0.165 s old sample
+#: was seen (a 'downlink silent' FAILSAFE at the 0.15 s this harness used before).
+TELEMETRY_MAX_AGE_S = 0.3
+#: Test speed limit, the default law (mapof_plus: D_act 13.9 m, the bound allows 5.2 m/s).
+V_MAX = 1.3
+#: Test speed limit on the paper's law (``control_law="mapof"``): D_act = r_d, a ring r_d - r_m of
+#: 2 m. 2·v·(L + τ) + v²/a ≤ 2 with L = 1/20 + TELEMETRY_MAX_AGE_S + peer_stale_after_s = 0.6 s,
+#: τ = mass/k_d = 0.21 s, a = 8 allows 1.14 m/s; V_MAX there would need a position age <= 0.18 s.
+PAPER_LAW_V_MAX = 1.1
 
 
 def base_config(
@@ -44,11 +52,16 @@ def base_config(
     goal: tuple[float, float] | None = (10.0, 0.0),
     **overrides: Any,
 ) -> ServiceConfig:
-    """A small, fast simulated-drone config (2 m altitude, V_MAX, short failsafe timers)."""
+    """A small, fast simulated-drone config (2 m altitude, V_MAX, short failsafe timers).
+
+    The paper's law (``control_law="mapof"``) flies at PAPER_LAW_V_MAX unless the test sets
+    ``control.max_speed_m_s``.
+    """
+    paper_law = overrides.get("control_law") == "mapof"
     data: dict[str, Any] = {
         "uav_id": uav_id,
         "fleet": FLEET,
-        "fcu": {"kind": "simulated", "url": "sim://", "telemetry_max_age_s": 0.15},
+        "fcu": {"kind": "simulated", "url": "sim://", "telemetry_max_age_s": TELEMETRY_MAX_AGE_S},
         "origin": ORIGIN,
         "goal": {"x_m": goal[0], "y_m": goal[1]} if goal is not None else None,
         "mapof": {
@@ -56,7 +69,8 @@ def base_config(
             "temp_target_distance_m": 6.5,
         },
         "flight": {"altitude_m": 2.0, "arrival_tolerance_m": 0.5, "takeoff_timeout_s": 10.0},
-        "control": {"max_speed_m_s": V_MAX, "max_accel_m_s2": 8.0, "min_approach_speed_m_s": 1.5,
+        "control": {"max_speed_m_s": PAPER_LAW_V_MAX if paper_law else V_MAX,
+                    "max_accel_m_s2": 8.0, "min_approach_speed_m_s": 1.5,
                     "handover_distance_m": 0.6, "stats_interval_s": 2.0},
         "failsafe": {"stuck_time_s": 4.0, "gcs_lost_grace_s": 0.5},
         "zenoh": loopback_zenoh_config(listen_port, connect_ports).model_dump(mode="json"),
