@@ -46,8 +46,8 @@ with warnings.catch_warnings():
     )
 
 
-def two_lanes(name: str, fleet: str, half_leg_m: float) -> FleetScenario:
-    """Two drones on parallel lanes 24 m apart (no interaction), legs ±``half_leg_m`` east."""
+def fleet_scenario(name: str, fleet: str, drones: list[DroneSpec]) -> FleetScenario:
+    """``drones`` at ORIGIN, 3 m altitude, the shared speed and FAST_MAPOF."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", PaperConditionWarning)
         return FleetScenario(
@@ -57,11 +57,29 @@ def two_lanes(name: str, fleet: str, half_leg_m: float) -> FleetScenario:
             altitude_m=3.0,
             max_speed_m_s=MAX_SPEED_M_S,
             mapof=FAST_MAPOF,
-            drones=[
-                DroneSpec(uav_id="uav1", start=(-half_leg_m, 0.0), goal=(half_leg_m, 0.0)),
-                DroneSpec(uav_id="uav2", start=(half_leg_m, 24.0), goal=(-half_leg_m, 24.0)),
-            ],
+            drones=drones,
         )
+
+
+def two_lanes(name: str, fleet: str, half_leg_m: float) -> FleetScenario:
+    """Two drones on parallel lanes 24 m apart (no interaction), legs ±``half_leg_m`` east."""
+    return fleet_scenario(name, fleet, [
+        DroneSpec(uav_id="uav1", start=(-half_leg_m, 0.0), goal=(half_leg_m, 0.0)),
+        DroneSpec(uav_id="uav2", start=(half_leg_m, 24.0), goal=(-half_leg_m, 24.0)),
+    ])
+
+
+def solo(
+    name: str, fleet: str, start: tuple[float, float], goal: tuple[float, float]
+) -> FleetScenario:
+    """One drone, ``solo``, from ``start`` to ``goal`` (east, north m): shared speed and law."""
+    return fleet_scenario(name, fleet, [DroneSpec(uav_id="solo", start=start, goal=goal)])
+
+
+def solo_options(output_mode: str, control: Mapping[str, Any]) -> FleetOptions:
+    """A single-drone test's options: readiness 0.5 s, ``output_mode``, ``control`` overrides."""
+    return FleetOptions(ready_after_s=0.5, output_mode=output_mode,
+                        service_overrides={"control": dict(control)})
 
 
 def fast_options(extra: Mapping[str, Mapping[str, Any]] | None = None) -> FleetOptions:

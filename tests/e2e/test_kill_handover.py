@@ -17,11 +17,18 @@ from mapof_service.core.copter import (
     desired_horizontal_velocity,
     stopping_distance_m,
 )
-from mapof_service.demo.fleet import DemoFleet, FleetOptions
-from mapof_service.demo.scenario import DroneSpec, FleetScenario
+from mapof_service.demo.fleet import DemoFleet
 from mapof_service.vehicle.sim import SimulatorSnapshot
 from peers.wire import CommandVerb, MissionState
-from tests.e2e.conftest import FAST_MAPOF, MAX_SPEED_M_S, ORIGIN, POLL_S, holds_for, until
+from tests.e2e.conftest import (
+    MAX_SPEED_M_S,
+    POLL_S,
+    holds_for,
+    ready_fleet,
+    solo,
+    solo_options,
+    until,
+)
 
 pytestmark = [
     pytest.mark.timeout(90),
@@ -31,27 +38,14 @@ pytestmark = [
 HANDOVER_M = 1.0
 GOAL = (0.0, 4.0)
 
-SCENARIO = FleetScenario(
-    name="e2e-kill-handover",
-    fleet="e2ehandover",
-    origin=ORIGIN,
-    altitude_m=3.0,
-    max_speed_m_s=MAX_SPEED_M_S,
-    mapof=FAST_MAPOF,
-    drones=[DroneSpec(uav_id="solo", start=(0.0, 0.0), goal=GOAL)],
-)
+SCENARIO = solo("e2e-kill-handover", "e2ehandover", (0.0, 0.0), GOAL)
 
 
 @pytest_asyncio.fixture
 async def fleet(tmp_path: Path) -> AsyncIterator[DemoFleet]:
     """One drone in velocity output mode (hand-over 1 m), READY on the ground."""
-    options = FleetOptions(
-        ready_after_s=0.5,
-        output_mode="velocity",
-        service_overrides={"control": {"handover_distance_m": HANDOVER_M}},
-    )
-    async with DemoFleet(SCENARIO, tmp_path / "run", tmp_path / "logs", options) as running:
-        await running.wait_states(MissionState.READY, 30)
+    options = solo_options("velocity", {"handover_distance_m": HANDOVER_M})
+    async with ready_fleet(SCENARIO, options, tmp_path) as running:
         yield running
 
 

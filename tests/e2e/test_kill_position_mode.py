@@ -2,54 +2,39 @@
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import AsyncIterator
 from pathlib import Path
 
 import pytest
 import pytest_asyncio
 
-from mapof_service.config import GeoOrigin
-from mapof_service.core.law import MapofParams, PaperConditionWarning
-from mapof_service.demo.fleet import DemoFleet, FleetOptions
-from mapof_service.demo.scenario import DroneSpec, FleetScenario
+from mapof_service.demo.fleet import DemoFleet
 from peers.wire import CommandVerb, MissionState
-from tests.e2e.conftest import holds_for, horizontal_m, until
+from tests.e2e.conftest import (
+    MAX_SPEED_M_S,
+    holds_for,
+    horizontal_m,
+    ready_fleet,
+    solo,
+    solo_options,
+    until,
+)
 
 pytestmark = [
     pytest.mark.timeout(90),
     pytest.mark.filterwarnings("ignore::mapof_service.core.law.PaperConditionWarning"),
 ]
 
-MAX_SPEED_M_S = 2.0
 LOOKAHEAD_S = 1.0
 
-with warnings.catch_warnings():
-    warnings.simplefilter("ignore", PaperConditionWarning)
-    SCENARIO = FleetScenario(
-        name="e2e-kill-position",
-        fleet="e2epos",
-        origin=GeoOrigin(lat_deg=47.397742, lon_deg=8.545594, alt_amsl_m=488.0),
-        altitude_m=3.0,
-        max_speed_m_s=MAX_SPEED_M_S,
-        # r_d 11: the speed bound (2·v·(L+τ) + v²/a ≤ r_d − r_m, τ = 1 s) allows 2 m/s.
-        mapof=MapofParams(
-            k_eta=1.0, k_g=2.0, k_zeta=2.0, r_m=3.0, r_d=11.0, temp_target_distance_m=15.0
-        ),
-        drones=[DroneSpec(uav_id="solo", start=(-30.0, 0.0), goal=(30.0, 0.0))],
-    )
+SCENARIO = solo("e2e-kill-position", "e2epos", (-30.0, 0.0), (30.0, 0.0))
 
 
 @pytest_asyncio.fixture
 async def fleet(tmp_path: Path) -> AsyncIterator[DemoFleet]:
     """One drone in position output mode, READY on the ground."""
-    options = FleetOptions(
-        ready_after_s=0.5,
-        output_mode="position",
-        service_overrides={"control": {"position_lookahead_s": LOOKAHEAD_S}},
-    )
-    async with DemoFleet(SCENARIO, tmp_path / "run", tmp_path / "logs", options) as running:
-        await running.wait_states(MissionState.READY, 30)
+    options = solo_options("position", {"position_lookahead_s": LOOKAHEAD_S})
+    async with ready_fleet(SCENARIO, options, tmp_path) as running:
         yield running
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import time
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
@@ -176,6 +177,23 @@ async def wait_state(drone: Drone, state: MissionState, timeout_s: float = 10.0)
     await wait_for(lambda: drone.state == state, timeout_s,
                    f"{drone.config.uav_id} in {state.value} (now {drone.state.value}: "
                    f"{drone.service.reason})")
+
+
+async def closest_while_avoiding(
+    drone: Drone, distance_m: Callable[[float, float], float], timeout_s: float = 40.0
+) -> float:
+    """Poll every 20 ms while ``drone`` is AVOIDING: the least ``distance_m(x, y)`` seen, m.
+
+    Fails after ``timeout_s`` still AVOIDING.
+    """
+    deadline = time.monotonic() + timeout_s
+    closest = math.inf
+    while drone.state == MissionState.AVOIDING:
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{drone.config.uav_id} still avoiding after {timeout_s} s")
+        closest = min(closest, distance_m(*drone.position()))
+        await asyncio.sleep(0.02)
+    return closest
 
 
 @contextlib.asynccontextmanager

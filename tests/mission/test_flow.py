@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 import math
 from pathlib import Path
 
@@ -11,7 +10,7 @@ import pytest
 from mapof_service.cli import main
 from mapof_service.mission.recorder import read_records
 from peers.wire import CommandVerb, MissionState
-from tests.mission.conftest import Fleet, wait_state
+from tests.mission.conftest import Fleet, closest_while_avoiding, wait_state
 
 S = MissionState
 
@@ -30,11 +29,7 @@ async def test_start_takeoff_avoid_arrive(fleet: Fleet) -> None:
     result = await fleet.send(CommandVerb.START, "uav1")
     assert result.accepted, result
     await wait_state(drone, S.AVOIDING, 5)
-    min_clearance = math.inf
-    while drone.state == S.AVOIDING:
-        x, y = drone.position()
-        min_clearance = min(min_clearance, math.hypot(x - 4.5, y))
-        await asyncio.sleep(0.02)
+    min_clearance = await closest_while_avoiding(drone, lambda x, y: math.hypot(x - 4.5, y))
     assert drone.state == S.ARRIVED, drone.service.reason
     x, y = drone.position()
     assert math.hypot(x - 9.0, y - 0.3) < 0.8
@@ -67,11 +62,7 @@ async def test_mapof_plus_routes_around_the_obstacle_and_arrives(fleet: Fleet) -
     await wait_state(drone, S.READY)
     assert (await fleet.send(CommandVerb.START, "uav1")).accepted
     await wait_state(drone, S.AVOIDING, 5)
-    min_clearance = math.inf
-    while drone.state == S.AVOIDING:
-        x, y = drone.position()
-        min_clearance = min(min_clearance, math.hypot(x - 4.5, y))
-        await asyncio.sleep(0.02)
+    min_clearance = await closest_while_avoiding(drone, lambda x, y: math.hypot(x - 4.5, y))
     assert drone.state == S.ARRIVED, drone.service.reason
     x, y = drone.position()
     assert math.hypot(x - 9.0, y - 0.3) < 0.8

@@ -11,7 +11,7 @@ from peers.config import SigningConfig
 from peers.peer_table import PeerTable
 from peers.testing import free_tcp_port, loopback_zenoh_config
 from peers.wire import CommandAck, CommandVerb, MissionCommand, MissionState
-from tests.mission.conftest import FLEET, FRAME, Fleet, wait_for, wait_state
+from tests.mission.conftest import FLEET, FRAME, Fleet, closest_while_avoiding, wait_for, wait_state
 
 S = MissionState
 V = CommandVerb
@@ -112,11 +112,7 @@ async def test_symmetric_crossing_deadlock_is_caught_as_stuck(fleet: Fleet) -> N
             await wait_for(lambda: "uav2" in drone.service.peer_table, 3, "mirror seen")
             assert (await fleet.send(V.START, "uav1")).accepted
             await wait_state(drone, S.AVOIDING, 5)
-            closest = math.inf
-            while drone.state == S.AVOIDING:
-                x, y = drone.position()
-                closest = min(closest, math.dist((x, y), (y, x)))
-                await asyncio.sleep(0.02)
+            closest = await closest_while_avoiding(drone, lambda x, y: math.dist((x, y), (y, x)))
         finally:
             stop.set()
             await mirror

@@ -9,7 +9,14 @@ import time
 from mapof_service.vehicle.protocol import FlightMode
 from peers.gcs import GeoObstacle
 from peers.wire import CommandVerb, MissionState
-from tests.mission.conftest import FRAME, Fleet, geo_goal, wait_for, wait_state
+from tests.mission.conftest import (
+    FRAME,
+    Fleet,
+    closest_while_avoiding,
+    geo_goal,
+    wait_for,
+    wait_state,
+)
 
 S = MissionState
 V = CommandVerb
@@ -153,10 +160,7 @@ async def test_set_obstacles_replaces_static_obstacles(fleet: Fleet) -> None:
     assert math.dist((obstacle.x_m, obstacle.y_m), (4.5, 0.0)) < 0.01 and obstacle.radius_m == 0.5
     assert (await fleet.send(V.START, "uav1")).accepted
     await wait_state(drone, S.AVOIDING, 5)
-    closest = math.inf
-    while drone.state == S.AVOIDING:
-        closest = min(closest, math.dist(drone.position(), (4.5, 0.0)))
-        await asyncio.sleep(0.02)
+    closest = await closest_while_avoiding(drone, lambda x, y: math.dist((x, y), (4.5, 0.0)))
     assert drone.state == S.ARRIVED, drone.service.reason
     assert closest > 2.0, closest  # r_m (2) + obstacle radius (0.5) + own radius, minus slack
 

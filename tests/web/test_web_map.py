@@ -7,7 +7,6 @@ import base64
 import json
 import math
 import os
-import shutil
 from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -21,27 +20,12 @@ from peers.testing import free_tcp_port
 from peers.web import WebMap
 from peers.wire import MissionState, UavStatus
 from tests.mission.conftest import FRAME, ORIGIN, Fleet, open_fleet, wait_for, wait_state
+from tests.web.conftest import chromium_page
 
 if TYPE_CHECKING:
     from playwright.async_api import Dialog, Page
 
-CHROMIUM = os.environ.get("MAPOF_CHROMIUM", "/usr/bin/chromium")
 SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "img" / "web-map.png"
-
-
-def _browser_or_skip() -> str:
-    """The Chromium binary; under CI=true a missing browser fails instead of skipping."""
-    path = CHROMIUM if os.path.exists(CHROMIUM) else shutil.which("chromium")
-    try:
-        import playwright  # noqa: F401
-    except ImportError:
-        path = None
-    if path is None:
-        message = f"no Chromium at {CHROMIUM} (or the playwright package is missing)"
-        if os.environ.get("CI") == "true":
-            pytest.fail(message + ": CI must run the browser test (.ci/run installs it)")
-        pytest.skip(message)
-    return path
 
 
 @pytest.fixture
@@ -284,11 +268,10 @@ async def _log_line(page: Page, contains: str, timeout_s: float = 10.0) -> str:
     raise AssertionError(f"no log line with {contains!r}: {texts}")
 
 
-async def test_chromium_map_draws_the_fleet_and_commands_it(tmp_path: Path) -> None:
+async def test_chromium_map_draws_the_fleet_and_commands_it(
+    tmp_path: Path, chromium: str
+) -> None:
     """In Chromium: positions within 0.1 m, a refusal's reason, Start (confirmed), Hold → BRAKE."""
-    chromium = _browser_or_skip()
-    from playwright.async_api import async_playwright
-
     async with open_fleet(tmp_path) as fleet:
         gcs = fleet.gcs
         assert gcs is not None
@@ -304,12 +287,7 @@ async def test_chromium_map_draws_the_fleet_and_commands_it(tmp_path: Path) -> N
             f"http://127.0.0.1:{tile_port}/{{z}}/{{x}}/{{y}}.png"))
         await web_map.start()
         try:
-            async with async_playwright() as runner:
-                browser = await runner.chromium.launch(executable_path=chromium,
-                                                       args=["--no-sandbox"])
-                page = await browser.new_page(viewport={"width": 1300, "height": 800})
-                page.set_default_timeout(15_000)
-                await page.goto(web_map.url)
+            async with chromium_page(chromium, web_map.url) as page:
                 await page.wait_for_function(
                     "document.querySelectorAll('g.drone').length === 2")
                 await _check_positions(page, fleet)
@@ -393,7 +371,6 @@ async def test_chromium_map_draws_the_fleet_and_commands_it(tmp_path: Path) -> N
                         else tmp_path / "web-map.png")
                 await page.screenshot(path=str(shot))
                 assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-                await browser.close()
             # The browser is gone: the server holds the GCS token, the drones notice nothing.
             await asyncio.sleep(1.5)  # > gcs_lost_grace_s (0.5 s)
             for drone in drones:

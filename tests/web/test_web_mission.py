@@ -10,7 +10,7 @@ from peers.gcs import GcsOrigin, MissionArguments
 from peers.web import WebMap
 from peers.wire import CommandVerb, MissionEnd, MissionState, MissionWaypoint
 from tests.mission.conftest import FRAME, ORIGIN, open_fleet, wait_for, wait_state
-from tests.web.test_web_map import _browser_or_skip
+from tests.web.conftest import chromium_page
 
 if TYPE_CHECKING:
     from playwright.async_api import Page
@@ -40,11 +40,10 @@ def _mission() -> MissionArguments:
     )
 
 
-async def test_chromium_draws_a_sent_missions_waypoints_and_its_progress(tmp_path: Path) -> None:
+async def test_chromium_draws_a_sent_missions_waypoints_and_its_progress(
+    tmp_path: Path, chromium: str
+) -> None:
     """A sent 3-waypoint mission: pushed frame and drawn diamonds at its points (0.1 m), 0/3→1/3."""
-    chromium = _browser_or_skip()
-    from playwright.async_api import async_playwright
-
     async with open_fleet(tmp_path) as fleet:
         gcs = fleet.gcs
         assert gcs is not None
@@ -64,12 +63,7 @@ async def test_chromium_draws_a_sent_missions_waypoints_and_its_progress(tmp_pat
             for sent, (x_m, y_m) in zip(status["mission_waypoints"], WAYPOINTS_M, strict=True):
                 assert abs(sent["x_m"] - x_m) < 0.1 and abs(sent["y_m"] - y_m) < 0.1, sent
 
-            async with async_playwright() as runner:
-                browser = await runner.chromium.launch(executable_path=chromium,
-                                                       args=["--no-sandbox"])
-                page = await browser.new_page(viewport={"width": 1300, "height": 800})
-                page.set_default_timeout(15_000)
-                await page.goto(web_map.url)
+            async with chromium_page(chromium, web_map.url) as page:
                 selector = "path.mission-waypoint[data-mission-waypoint-of=uav1]"
                 await _until(page, f"() => document.querySelectorAll('{selector}').length === 3",
                              "3 mission waypoints drawn")
@@ -106,6 +100,5 @@ async def test_chromium_draws_a_sent_missions_waypoints_and_its_progress(tmp_pat
                 assert reached == "true"
                 assert drone.service.machine.mission_progress is not None
                 assert drone.service.machine.mission_progress[0] >= 1
-                await browser.close()
         finally:
             await web_map.close()
