@@ -60,6 +60,10 @@ class SetpointSender:
     One send at a time, except that a velocity/position setpoint goes out beside a send still
     waiting on a round trip (an ``offboard.start``): the stream needs no ack, so it stays current
     while the start's ack is slow. Gotos (one DO_REPOSITION ack each) stay strictly serial.
+
+    The sender is one long-lived task that waits on a future between setpoints: a tick wakes it
+    with ``set_result`` instead of creating a task (a task per tick, with its coroutine, context
+    and done-callback round through the TaskGroup, cost ~35 µs of the tick on the test VM).
     """
 
     def __init__(
@@ -73,6 +77,10 @@ class SetpointSender:
         self._count = count
         self._next: SendSetpoint | None = None
         self._task: asyncio.Task[None] | None = None
+        self._idle: asyncio.Future[None] | None = None
+        """What the sender task awaits while it has nothing to send."""
+        self._sending = False
+        """The sender task is in a send (maybe waiting on a round trip)."""
         self._beside: asyncio.Task[None] | None = None
         self._tg: asyncio.TaskGroup | None = None
         self.sent = 0
@@ -83,6 +91,7 @@ class SetpointSender:
         self._tg = tg
         if tg is None:
             self.cancel()
+            self._stop_sender()
 
     def submit(self, effect: SendSetpoint) -> None:
         """Queue ``effect``; it replaces a setpoint still waiting."""
@@ -92,20 +101,46 @@ class SetpointSender:
         if self._tg is None:
             return
         if self._task is None or self._task.done():
-            self._task = self._tg.create_task(self._drain(), name="setpoint-sender")
-        elif not isinstance(effect.setpoint, GotoSetpoint) and (
-            self._beside is None or self._beside.done()
-        ):
+            self._task = self._tg.create_task(self._serve(), name="setpoint-sender")
+        elif self._sending:
             # The sender has been waiting on a round trip since an earlier tick.
-            self._beside = self._tg.create_task(self._drain(), name="setpoint-sender-beside")
+            if not isinstance(effect.setpoint, GotoSetpoint) and (
+                self._beside is None or self._beside.done()
+            ):
+                self._beside = self._tg.create_task(self._drain(), name="setpoint-sender-beside")
+        elif self._idle is not None and not self._idle.done():
+            self._idle.set_result(None)
+        # else: the sender is scheduled to run and takes ``_next`` then.
 
     def cancel(self) -> None:
         """Drop the waiting setpoint and abandon those in flight."""
         self._next = None
-        for task in (self._task, self._beside):
-            if task is not None and not task.done():
-                task.cancel()
-        self._task = self._beside = None
+        if self._sending:
+            self._stop_sender()
+        if self._beside is not None and not self._beside.done():
+            self._beside.cancel()
+        self._beside = None
+
+    def _stop_sender(self) -> None:
+        if self._task is not None and not self._task.done():
+            self._task.cancel()
+        self._task = None
+        self._sending = False
+
+    async def _serve(self) -> None:
+        loop = asyncio.get_running_loop()
+        while True:
+            if self._next is None:
+                idle = self._idle = loop.create_future()
+                try:
+                    await idle  # no timeout: woken by submit, or cancelled by attach(None)
+                finally:
+                    self._idle = None
+            self._sending = True
+            try:
+                await self._drain()
+            finally:
+                self._sending = False
 
     async def _drain(self) -> None:
         while (item := self._next) is not None:
