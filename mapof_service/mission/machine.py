@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from enum import StrEnum
 from typing import ClassVar, Final
 
@@ -201,6 +201,27 @@ class MachineState:
         if self.action is not None:
             return None
         return EXPECTED_MODES.get(self.mission)
+
+
+#: ``MachineState``'s field names, in order (the slots ``with_control`` copies).
+_STATE_FIELDS: Final = tuple(f.name for f in fields(MachineState))
+
+
+def with_control(m: MachineState, previous_law: LawResult, progress: Progress) -> MachineState:
+    """``replace(m, previous_law=previous_law, progress=progress)``: the tick's one state copy.
+
+    Sets the slots directly: ``dataclasses.replace`` also walks the 30 ``Field`` objects, builds
+    a keyword dict and calls ``__init__``, and on the 20 Hz tick, where every call runs cold,
+    that copy cost ~33 µs on the test VM (cold in isolation ~85 µs, this ~50 µs).
+    ``MachineState`` has no ``__post_init__`` and no init-only fields, so the value is the same
+    (tests/mission/test_machine.py pins it).
+    """
+    new = object.__new__(MachineState)
+    for name in _STATE_FIELDS:
+        object.__setattr__(new, name, getattr(m, name))
+    object.__setattr__(new, "previous_law", previous_law)
+    object.__setattr__(new, "progress", progress)
+    return new
 
 
 def initial_state(
@@ -1510,7 +1531,7 @@ def _control(run: _Run, tick: Tick, position: Vec2) -> None:
         )
     distance = math.hypot(goal.x - position.x, goal.y - position.y)
     progress = m.progress.update(now_s, distance, cfg.stuck_min_progress_m, excused(plus))
-    run.m = m = replace(m, previous_law=law, progress=progress)
+    run.m = m = with_control(m, law, progress)
     if distance <= cfg.arrival_tolerance_m:
         if not _waypoint_reached(run, distance):
             return

@@ -779,3 +779,30 @@ def test_importing_the_machine_loads_no_asyncio() -> None:
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             check=True, timeout=60, cwd=ROOT)
     assert result.stdout.strip() == ""
+
+
+def test_with_control_is_replace_of_previous_law_and_progress() -> None:
+    """The tick's slot copy equals dataclasses.replace, every other field carried over."""
+    from mapof_service.core.law import mapof_law
+    from mapof_service.mission.monitors import Progress
+
+    state = MachineState(CONFIG)
+    # A distinct non-default value in every field, so a field the copy missed shows.
+    for index, name in enumerate(machine._STATE_FIELDS):
+        default = getattr(state, name)
+        if name == "config":
+            continue
+        value: object = (
+            not default if isinstance(default, bool)
+            else default + index + 1 if isinstance(default, int | float)
+            else f"{name}-{index}" if isinstance(default, str)
+            else (name,) if isinstance(default, tuple | frozenset)
+            else object()
+        )
+        state = replace(state, **{name: value})
+    law = mapof_law(Vec2(0.0, 0.0), Vec2(10.0, 0.0), (), CONFIG.mapof, None)
+    progress = Progress.reset(5.0)
+    copied = machine.with_control(state, law, progress)
+    expected = replace(state, previous_law=law, progress=progress)
+    assert copied == expected and copied is not state
+    assert all(getattr(copied, name) is getattr(expected, name) for name in machine._STATE_FIELDS)
