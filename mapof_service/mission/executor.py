@@ -12,7 +12,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-from collections.abc import Callable
+import types
+from collections.abc import Callable, Coroutine, Generator
 from typing import Any
 
 from mapof_service.core.law import LawResult
@@ -52,6 +53,40 @@ S = MissionState
 
 #: Bound on one setpoint send (a goto's ack, an offboard (re)start), s.
 SETPOINT_SEND_TIMEOUT_S = 5.0
+
+
+async def _bounded(send: Coroutine[Any, Any, None]) -> None:
+    """``await send`` within :data:`SETPOINT_SEND_TIMEOUT_S`, the timer only if it has to wait.
+
+    A streamed setpoint (velocity, position) completes without suspending; only a round trip
+    (a goto's ack, an offboard (re)start) waits. So the first step runs at once, and only a
+    send that suspends gets its ``asyncio.timeout`` (a ``Timeout``, a timer handle, a heap push
+    and cancel per setpoint cost ~40 µs cold on the test VM, on every tick).
+    """
+    try:
+        awaiting = send.send(None)
+    except StopIteration:
+        return
+    async with asyncio.timeout(SETPOINT_SEND_TIMEOUT_S):
+        await _resume(send, awaiting)
+
+
+@types.coroutine
+def _resume(coro: Coroutine[Any, Any, None], awaiting: Any) -> Generator[Any, Any, None]:
+    """Drive the started ``coro`` on from the future it yielded (what ``await`` would do)."""
+    while True:
+        try:
+            value = yield awaiting
+        except BaseException as exc:  # CancelledError (the timeout), GeneratorExit: pass it in
+            try:
+                awaiting = coro.throw(exc)
+            except StopIteration:
+                return
+        else:
+            try:
+                awaiting = coro.send(value)
+            except StopIteration:
+                return
 
 
 class SetpointSender:
@@ -150,12 +185,11 @@ class SetpointSender:
                 self._count("setpoint_expired_unsent")
                 continue
             try:
-                async with asyncio.timeout(SETPOINT_SEND_TIMEOUT_S):
-                    # The same expiry binds the vehicle: its deadman stops the copter unless a
-                    # newer setpoint arrives before ``expires_s`` (issue 9).
-                    await self._vehicle.send_setpoint(
-                        item.setpoint, valid_for_s=item.expires_s - now_s
-                    )
+                # The same expiry binds the vehicle: its deadman stops the copter unless a
+                # newer setpoint arrives before ``expires_s`` (issue 9).
+                await _bounded(
+                    self._vehicle.send_setpoint(item.setpoint, valid_for_s=item.expires_s - now_s)
+                )
                 self.sent += 1
             except (VehicleError, TimeoutError) as exc:
                 self._count("setpoint_error")

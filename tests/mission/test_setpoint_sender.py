@@ -5,6 +5,9 @@ from __future__ import annotations
 import asyncio
 import time
 
+import pytest
+
+from mapof_service.mission import executor
 from mapof_service.mission.executor import SetpointSender
 from mapof_service.mission.machine import SendSetpoint
 from mapof_service.vehicle.protocol import Setpoint, VelocitySetpoint
@@ -96,3 +99,22 @@ async def test_stream_setpoints_go_beside_a_slow_round_trip_and_cancel_abandons_
         await _ticks(3)
         sender.attach(None)
     assert [north for north, _ in vehicle.sent] == [1.0, 2.0]
+
+
+async def test_a_send_waiting_past_the_timeout_is_abandoned_counted_and_the_next_goes_out(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A round trip longer than SETPOINT_SEND_TIMEOUT_S ends as setpoint_error; sending goes on."""
+    monkeypatch.setattr(executor, "SETPOINT_SEND_TIMEOUT_S", 0.05)
+    vehicle, counters = FakeVehicle(), {}
+    async with asyncio.timeout(5.0), asyncio.TaskGroup() as tg:
+        sender = _sender(vehicle, counters)
+        sender.attach(tg)
+        sender.submit(_effect(99.0))  # its "ack" never comes
+        await vehicle.waiting.wait()
+        await asyncio.sleep(0.15)
+        assert counters == {"setpoint_error": 1}
+        sender.submit(_effect(1.0))
+        await _ticks(3)
+        sender.attach(None)
+    assert [north for north, _ in vehicle.sent] == [1.0] and sender.sent == 1
