@@ -58,7 +58,6 @@ import math
 from collections.abc import Sequence
 from typing import Literal, NamedTuple
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from mapof_service.core.geometry import NonFiniteInputError, Obstacle, Vec2
@@ -298,8 +297,8 @@ class MapofPlusLaw:
         self.plus = plus
         self.uav_id = uav_id
         self.route: Route | None = None
-        self._route_xy = np.zeros((0, 2))
-        self._near = (np.zeros(0), np.zeros(0), np.zeros(0))
+        self._statics: tuple[_Disc, ...] = ()
+        self._near: list[tuple[float, float, float]] = []
         self._segment = 0
         self._on_route = False
         self._wedged = 0
@@ -308,18 +307,22 @@ class MapofPlusLaw:
         self._last_position = Vec2(0.0, 0.0)
         self._sides: dict[str, int] = {}
         self._peer_sides: dict[str, int] = {}
+        self._derive()
         self.set_static_obstacles(())
 
     # ----------------------------------------------------------------- set-up (off the loop)
 
     def set_static_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
-        """Install the static obstacles: arrays and clusters (union of overlapping circles)."""
+        """Install the static obstacles: discs and clusters (union of overlapping circles)."""
         self.obstacles = tuple(Obstacle(*o) for o in obstacles)
         count = len(self.obstacles)
-        data = np.array([tuple(o) for o in self.obstacles], dtype=float).reshape(-1, 3)
-        self._ox = data[:, 0].copy()
-        self._oy = data[:, 1].copy()
-        self._security = self.params.r_m + data[:, 2]
+        r_m, r_d = self.params.r_m, self.params.r_d
+        margin = self.plus.route_margin_m
+        # Everything the tick needs of a disc that depends on the obstacle set only.
+        self._statics = tuple(
+            _disc(f"s{i:04d}", float(x), float(y), r_m + float(radius), r_d, r_m, margin)
+            for i, (x, y, radius) in enumerate(self.obstacles)
+        )
         parent = list(range(count))
 
         def find(i: int) -> int:
@@ -329,10 +332,11 @@ class MapofPlusLaw:
             return i
 
         if self.plus.clusters:
+            discs = self._statics
             for i in range(count):
                 for j in range(i + 1, count):
-                    reach = self._security[i] + self._security[j]
-                    if math.hypot(self._ox[i] - self._ox[j], self._oy[i] - self._oy[j]) < reach:
+                    reach = discs[i].security_m + discs[j].security_m
+                    if math.hypot(discs[i].x - discs[j].x, discs[i].y - discs[j].y) < reach:
                         parent[find(i)] = find(j)
         self._cluster = [find(i) for i in range(count)]
         self._yield_discs = ()
@@ -346,11 +350,6 @@ class MapofPlusLaw:
         self.route = route if self.plus.route else None
         self._best_to_goal = math.inf
         self._wedged = 0
-        self._route_xy = (
-            np.array(self.route.points, dtype=float).reshape(-1, 2)
-            if self.route is not None
-            else np.zeros((0, 2))
-        )
         self._segment = 0
 
     def plan(self, start: Vec2, goal: Vec2) -> Route | None:
@@ -415,18 +414,25 @@ class MapofPlusLaw:
         """
         px, py = position
         vx, vy = velocity
-        if not all(math.isfinite(v) for v in (px, py, vx, vy, goal[0], goal[1])):
+        checksum = px + py + vx + vy + goal[0] + goal[1]
+        if checksum - checksum != 0.0:  # NaN/inf somewhere (or an overflow: checked one by one)
             for name, value in (("position", position), ("velocity", velocity), ("goal", goal)):
                 if not (math.isfinite(value[0]) and math.isfinite(value[1])):
                     raise NonFiniteInputError(name, tuple(value))
         plus = self.plus
+        if plus is not self._derived_plus or self.params is not self._derived_params:
+            self._derive()
         self._last_position = position
         predicted = [_predict(peer, self.params, plus) for peer in peers]
-        if self.obstacles:
-            # Offsets and distances to every static obstacle, once per evaluation.
-            off_x = px - self._ox
-            off_y = py - self._oy
-            self._near = (off_x, off_y, np.sqrt(off_x * off_x + off_y * off_y))
+        # Offsets and distances to every static obstacle, once per evaluation. Plain floats
+        # throughout the tick: on a handful of discs numpy's per-call cost (worse: a cold
+        # call's) dwarfs the arithmetic.
+        near: list[tuple[float, float, float]] = []
+        for disc in self._statics:
+            off_x = px - disc.x
+            off_y = py - disc.y
+            near.append((off_x, off_y, math.sqrt(off_x * off_x + off_y * off_y)))
+        self._near = near
 
         # 1. The target: the route's carrot, or the goal; held short of a hovering peer.
         mode: Mode = "goal"
@@ -446,7 +452,7 @@ class MapofPlusLaw:
         inside = self._inside_static(position)
         if inside is not None:
             region, mode = REGION_REPEL, "escape"
-            ox, oy = self._ox[inside], self._oy[inside]
+            ox, oy = self._statics[inside].x, self._statics[inside].y
             away = _unit(px - ox, py - oy, goal[1] - oy, ox - goal[0])
             aim = Vec2(px + away[0] * plus.lookahead_m, py + away[1] * plus.lookahead_m)
         else:
@@ -463,7 +469,7 @@ class MapofPlusLaw:
         # Speed: proportional to the distance left (to the hold-short point or the goal), with a
         # gain no larger than 1 / (4 τ) so that the lagging vehicle settles without overshoot
         # (critical damping of d'' τ + d' + k d = 0).
-        gain = min(plus.approach_gain_1_s, 0.25 / max(plus.response_lag_s, 1e-3))
+        gain = self._gain
         settle = target if mode == "hold_short" else goal
         speed = min(plus.max_speed_m_s, gain * math.hypot(settle[0] - px, settle[1] - py))
         direction = _unit(aim[0] - px, aim[1] - py, 0.0, 0.0)
@@ -518,7 +524,7 @@ class MapofPlusLaw:
         """Whether a moving peer shaped this command (see ``PlusCommand.giving_way``)."""
         plus = self.plus
         px, py = position
-        reach = 2.0 * self._filter_reach()
+        reach = 2.0 * self._reach
         for peer in peers:
             if peer.speed_m_s <= _MOVING_SPEED_M_S:
                 continue
@@ -529,6 +535,13 @@ class MapofPlusLaw:
                 if gap - plus.safety_margin_m <= reach:
                     return True
         return False
+
+    def _derive(self) -> None:
+        """Recompute what the tick derives from ``params`` and ``plus`` alone (once per pair)."""
+        plus = self.plus
+        self._derived_params, self._derived_plus = self.params, plus
+        self._gain = min(plus.approach_gain_1_s, 0.25 / max(plus.response_lag_s, 1e-3))
+        self._reach = self._filter_reach()
 
     def _filter_reach(self) -> float:
         """Gap, m, below which an obstacle enters the safety filter (peers: twice this)."""
@@ -548,13 +561,14 @@ class MapofPlusLaw:
         px, py = position
         best = (math.inf, self._segment, 0.0)
         last = len(points) - 2
-        for k in range(self._segment, min(self._segment + 4, last + 1)):
+        end = self._segment + 4 if self._segment + 4 < last + 1 else last + 1
+        for k in range(self._segment, end):
             ax, ay = points[k]
             bx, by = points[k + 1]
             dx, dy = bx - ax, by - ay
             length_sq = dx * dx + dy * dy
             t = 0.0 if length_sq == 0.0 else ((px - ax) * dx + (py - ay) * dy) / length_sq
-            t = min(1.0, max(0.0, t))
+            t = 0.0 if t <= 0.0 else 1.0 if t >= 1.0 else t  # min(1, max(0, t)): -0.0 → 0.0
             distance = math.hypot(ax + t * dx - px, ay + t * dy - py)
             if distance < best[0] - 1e-9:
                 best = (distance, k, t)
@@ -585,38 +599,49 @@ class MapofPlusLaw:
         if self._on_route:
             return carrot, False
         first = self._segment + 1
-        ahead = self._route_xy[first : first + _VISIBLE_AHEAD]
-        visible = self._furthest_visible(position, ahead)
+        visible = self._furthest_visible(position, points[first : first + _VISIBLE_AHEAD])
         if visible is not None and first + visible > k:
             carrot = points[first + visible]
         off_route = distance > self.plus.replan_deviation_m and visible is None
         return carrot, off_route
 
-    def _furthest_visible(self, position: Vec2, points: np.ndarray) -> int | None:
+    def _furthest_visible(self, position: Vec2, points: Sequence[Vec2]) -> int | None:
         """Index of the furthest of ``points`` whose segment from ``position`` is clear."""
-        if not len(points):
+        if not points:
             return None
-        if not self.obstacles:
+        if not self._statics:
             return len(points) - 1
         px, py = position
-        dx = points[:, 0:1] - px
-        dy = points[:, 1:2] - py
-        length_sq = dx * dx + dy * dy
+        segments = []
+        longest_sq = 0.0
+        for x, y in points:
+            dx, dy = x - px, y - py
+            length_sq = dx * dx + dy * dy
+            segments.append((dx, dy, length_sq))
+            longest_sq = max(longest_sq, length_sq)
         # Only discs within reach of the furthest candidate can cut a segment.
-        radius = self._security + 0.5 * self.plus.route_margin_m
-        off_x, off_y, distance = self._near
-        near = np.flatnonzero(distance < math.sqrt(float(length_sq.max())) + radius)
-        if not len(near):
+        reach = math.sqrt(longest_sq)
+        near = []
+        statics = self._statics
+        for i, (off_x, off_y, distance) in enumerate(self._near):
+            sight = statics[i].sight_m
+            if distance < reach + sight:
+                near.append((-off_x, -off_y, sight))
+        if not near:
             return len(points) - 1
-        wx = -off_x[near]
-        wy = -off_y[near]
-        t = np.clip((wx * dx + wy * dy) / np.maximum(length_sq, 1e-12), 0.0, 1.0)
-        qx = wx - t * dx
-        qy = wy - t * dy
-        limit = radius[near]
-        clear = ~((qx * qx + qy * qy) < limit * limit).any(axis=1)
-        indices = np.flatnonzero(clear)
-        return int(indices[-1]) if len(indices) else None
+        for index in range(len(points) - 1, -1, -1):
+            dx, dy, length_sq = segments[index]
+            length_sq = max(length_sq, 1e-12)
+            for wx, wy, limit in near:
+                t = (wx * dx + wy * dy) / length_sq
+                t = 0.0 if t <= 0.0 else 1.0 if t >= 1.0 else t
+                qx = wx - t * dx
+                qy = wy - t * dy
+                if qx * qx + qy * qy < limit * limit:
+                    break
+            else:
+                return index
+        return None
 
     def _hold_short(
         self, position: Vec2, goal: Vec2, peers: Sequence[_Predicted]
@@ -633,11 +658,15 @@ class MapofPlusLaw:
         return None
 
     def _inside_static(self, position: Vec2) -> int | None:
-        if not self.obstacles:
-            return None
-        depth = self._security - self._near[2]
-        index = int(depth.argmax())
-        return index if depth[index] > 0.0 else None
+        """The static disc the drone is deepest inside (the first of equals), if any."""
+        index = -1
+        deepest = -math.inf
+        near = self._near
+        for i in range(len(near)):
+            depth = self._statics[i].security_m - near[i][2]
+            if depth > deepest:
+                index, deepest = i, depth
+        return index if deepest > 0.0 else None
 
     def _avoid_static(
         self, position: Vec2, target: Vec2, hovering: Sequence[_Predicted]
@@ -648,13 +677,8 @@ class MapofPlusLaw:
         radius. Clusters are the connected overlaps of security circles; a cluster met on the
         way to the tangent point joins the first (so the aim is never into another circle).
         """
-        if hovering:
-            ox = np.concatenate((self._ox, [p.x for p in hovering]))
-            oy = np.concatenate((self._oy, [p.y for p in hovering]))
-            security = np.concatenate((self._security, [p.separation_m for p in hovering]))
-        elif self.obstacles:
-            ox, oy, security = self._ox, self._oy, self._security
-        else:
+        statics = self._statics
+        if not statics and not hovering:
             return None
         px, py = position
         tx, ty = target
@@ -662,54 +686,67 @@ class MapofPlusLaw:
         length_sq = dx * dx + dy * dy
         if length_sq == 0.0:
             return None
-        wx = ox - px
-        wy = oy - py
-        centre_sq = wx * wx + wy * wy
-        detect = self.params.r_d + (security - self.params.r_m)
-        in_range = centre_sq < detect * detect
-        first = _first_blocking(wx, wy, dx, dy, security, in_range)
+        # The discs within detection range, as (index, offset x, offset y, security); a
+        # hovering peer's index follows the statics'.
+        in_range: list[tuple[int, float, float, float]] = []
+        index = 0
+        for disc in statics:
+            wx = disc.x - px
+            wy = disc.y - py
+            if wx * wx + wy * wy < disc.detect_m * disc.detect_m:
+                in_range.append((index, wx, wy, disc.security_m))
+            index += 1
+        r_m, r_d = self.params.r_m, self.params.r_d
+        for peer in hovering:
+            wx = peer.x - px
+            wy = peer.y - py
+            detect = r_d + (peer.separation_m - r_m)
+            if wx * wx + wy * wy < detect * detect:
+                in_range.append((index, wx, wy, peer.separation_m))
+            index += 1
+        first = _first_blocking(in_range, dx, dy)
         if first < 0:
             return None
+        discs = statics
+        if hovering:
+            margin = self.plus.route_margin_m
+            discs = statics + tuple(
+                _disc("p" + p.uav_id, p.x, p.y, p.separation_m, r_d, r_m, margin)
+                for p in hovering
+            )
         heading = math.atan2(dy, dx)
-        members = self._cluster_members(first, ox, oy, security)
-        margin = self.plus.route_margin_m
-        static_count = len(self.obstacles)
+        members = self._cluster_members(first, discs)
         for _ in range(3):
             left, right = _angular_extent(
-                members, wx, wy, security + margin, heading, self.plus.tangent_cone
+                [discs[i] for i in members], px, py, heading, self.plus.tangent_cone
             )
-            key = min(
-                f"s{i:04d}" if i < static_count else f"p{hovering[i - static_count].uav_id}"
-                for i in members
-            )
+            key = min([discs[i].key for i in members])
             side = self._choose_side(key, left, right)
             angle = heading + (left if side == REGION_AVOID_P1 else right)
             reach = max(self.plus.lookahead_m, math.sqrt(length_sq))
             ax_, ay_ = math.cos(angle) * reach, math.sin(angle) * reach
-            outside = np.ones(len(security), dtype=bool)
-            outside[members] = False
-            other = _first_blocking(wx, wy, ax_, ay_, security, in_range & outside)
+            others = [entry for entry in in_range if entry[0] not in members]
+            other = _first_blocking(others, ax_, ay_)
             if other < 0 or not self.plus.clusters:
                 break
-            members = sorted(set(members) | set(self._cluster_members(other, ox, oy, security)))
+            members = sorted(set(members) | set(self._cluster_members(other, discs)))
         return Vec2(px + ax_, py + ay_), side, key
 
-    def _cluster_members(
-        self, first: int, ox: np.ndarray, oy: np.ndarray, security: np.ndarray
-    ) -> list[int]:
+    def _cluster_members(self, first: int, discs: Sequence[_Disc]) -> list[int]:
+        """Indices (ascending) of the cluster of ``discs[first]``: the connected overlaps."""
         if not self.plus.clusters:
             return [first]
-        static_count = len(self.obstacles)
-        if len(security) == static_count:
+        if len(discs) == len(self._statics):
             return self._members[self._cluster[first]]
         members = {first}
         frontier = [first]
         while frontier:
-            index = frontier.pop()
-            gap = np.hypot(ox - ox[index], oy - oy[index]) - security - security[index]
-            for raw in np.flatnonzero(gap < 0.0):
-                other = int(raw)
-                if other not in members:
+            seed = discs[frontier.pop()]
+            for other in range(len(discs)):
+                disc = discs[other]
+                # abs(complex) is the C library's hypot, as numpy's was: the same last bit.
+                gap = abs(complex(disc.x - seed.x, disc.y - seed.y)) - disc.security_m
+                if gap - seed.security_m < 0.0 and other not in members:
                     members.add(other)
                     frontier.append(other)
         return sorted(members)
@@ -848,23 +885,22 @@ class MapofPlusLaw:
         lag = plus.response_lag_s
         brake = plus.accel_limit_m_s2 * plus.braking_fraction
         vmax = plus.max_speed_m_s
-        reach = self._filter_reach()
+        reach = self._reach
         hard: list[tuple[float, float, float]] = []
         soft: list[tuple[float, float, float]] = []
         escaping = False
-        if self.obstacles:
-            off_x, off_y, distance = self._near
-            gap = distance - self._security - plus.static_margin_m
-            for index in np.flatnonzero(gap < reach).tolist():
-                d = float(distance[index])
-                if d > 0.0:
-                    nx, ny = float(off_x[index]) / d, float(off_y[index]) / d
-                else:
-                    nx, ny = 1.0, 0.0
-                h = float(gap[index])
-                allowed = _allowed_closing(h, lag, brake, vmax)
-                hard.append((nx, ny, -allowed))
-                escaping = escaping or h < 0.0
+        margin = plus.static_margin_m
+        for disc, (off_x, off_y, d) in zip(self._statics, self._near, strict=True):
+            h = d - disc.security_m - margin
+            if h >= reach:
+                continue
+            if d > 0.0:
+                nx, ny = off_x / d, off_y / d
+            else:
+                nx, ny = 1.0, 0.0
+            allowed = _allowed_closing(h, lag, brake, vmax)
+            hard.append((nx, ny, -allowed))
+            escaping = escaping or h < 0.0
         for peer in peers:
             dx = px - peer.x
             dy = py - peer.y
@@ -896,6 +932,32 @@ class MapofPlusLaw:
         return result, changed, escaping and changed
 
 
+class _Disc(NamedTuple):
+    """A disc the tick steers around (a static obstacle or a hovering peer), radii derived."""
+
+    key: str
+    """Its cluster key: ``s<index>`` a static obstacle, ``p<id>`` a hovering peer."""
+    x: float
+    y: float
+    security_m: float
+    """r_m + the obstacle's radius (a peer: its separation), metres."""
+    detect_m: float
+    """r_d + (security − r_m): the range from which it is avoided, metres."""
+    extent_m: float
+    """security + route_margin_m: the radius of the shadow steered around, metres."""
+    sight_m: float
+    """security + route_margin_m / 2: what a line of sight along the route must clear, metres."""
+
+
+def _disc(
+    key: str, x: float, y: float, security_m: float, r_d: float, r_m: float, margin_m: float
+) -> _Disc:
+    return _Disc(
+        key, x, y, security_m, r_d + (security_m - r_m), security_m + margin_m,
+        security_m + 0.5 * margin_m,
+    )
+
+
 class _Predicted(NamedTuple):
     uav_id: str
     x: float
@@ -914,7 +976,7 @@ def _predict(peer: PeerState, params: MapofParams, plus: MapofPlusParams) -> _Pr
     checksum = x + y + vx + vy + peer.age_s + peer.radius_m
     if checksum - checksum != 0.0:  # finite only if every term is
         raise NonFiniteInputError(f"peer {peer.uav_id}", tuple(peer))
-    age = max(0.0, peer.age_s)
+    age = peer.age_s if peer.age_s > 0.0 else 0.0  # max(0.0, age_s)
     separation = params.r_m + peer.radius_m
     if plus.peer_intent:
         # Advanced along its velocity by the message age; the radius grows by the uncertainty
@@ -929,45 +991,39 @@ def _predict(peer: PeerState, params: MapofParams, plus: MapofPlusParams) -> _Pr
     )
 
 
-def _first_blocking(
-    wx: np.ndarray,
-    wy: np.ndarray,
-    dx: float,
-    dy: float,
-    security: np.ndarray,
-    mask: np.ndarray,
-) -> int:
-    """Index of the first disc (offsets ``w`` from the drone) that the segment ``d`` cuts; -1."""
+def _first_blocking(discs: Sequence[tuple[int, float, float, float]], dx: float, dy: float) -> int:
+    """Index of the first disc that the segment ``d`` from the drone cuts; -1 if none.
+
+    ``discs`` are ``(index, offset x, offset y, radius)``, the offsets from the drone.
+    """
     length_sq = dx * dx + dy * dy
-    t = np.clip((wx * dx + wy * dy) / length_sq, 0.0, 1.0)
-    qx = wx - t * dx
-    qy = wy - t * dy
-    blocking = (qx * qx + qy * qy < security * security) & mask
-    if not blocking.any():
-        return -1
-    candidates = np.flatnonzero(blocking)
-    return int(candidates[np.argmin(t[candidates])])
+    first = -1
+    first_t = math.inf
+    for index, wx, wy, radius in discs:
+        t = (wx * dx + wy * dy) / length_sq
+        t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
+        qx = wx - t * dx
+        qy = wy - t * dy
+        if qx * qx + qy * qy < radius * radius and t < first_t:
+            first, first_t = index, t
+    return first
 
 
 def _angular_extent(
-    members: Sequence[int],
-    wx: np.ndarray,
-    wy: np.ndarray,
-    radius: np.ndarray,
-    heading: float,
-    tangent_cone: bool,
+    discs: Sequence[_Disc], px: float, py: float, heading: float, tangent_cone: bool
 ) -> tuple[float, float]:
     """Left and right edges (radians from ``heading``) of the discs' shadow seen from the drone.
 
-    The half-angle of each disc is the true tangent ``asin(R / D)`` (the paper's ``atan(R / D)``
-    with ``tangent_cone`` off; a right angle when the drone is inside the disc).
+    The shadow's radius is ``extent_m`` (security + route margin). The half-angle of each disc
+    is the true tangent ``asin(R / D)`` (the paper's ``atan(R / D)`` with ``tangent_cone``
+    off; a right angle when the drone is inside the disc).
     """
     left = -math.inf
     right = math.inf
-    for index in members:
-        ox, oy = float(wx[index]), float(wy[index])
+    for disc in discs:
+        ox, oy = disc.x - px, disc.y - py
         distance = math.hypot(ox, oy)
-        r = float(radius[index])
+        r = disc.extent_m
         if distance <= r:
             half = math.pi / 2.0
         elif tangent_cone:
