@@ -298,7 +298,8 @@ class MapofPlusLaw:
         self.uav_id = uav_id
         self.route: Route | None = None
         self._statics: tuple[_Disc, ...] = ()
-        self._near: list[tuple[float, float, float]] = []
+        self._near: list[tuple[float, float, float, float]] = []
+        """Per static disc this tick: offset of the drone from it (x, y), distance, security."""
         self._segment = 0
         self._on_route = False
         self._wedged = 0
@@ -423,15 +424,28 @@ class MapofPlusLaw:
         if plus is not self._derived_plus or self.params is not self._derived_params:
             self._derive()
         self._last_position = position
-        predicted = [_predict(peer, self.params, plus) for peer in peers]
-        # Offsets and distances to every static obstacle, once per evaluation. Plain floats
-        # throughout the tick: on a handful of discs numpy's per-call cost (worse: a cold
-        # call's) dwarfs the arithmetic.
-        near: list[tuple[float, float, float]] = []
+        predicted: list[_Predicted] = []
+        hovering: list[_Predicted] = []
+        terms, hover_speed = self._peer_terms, plus.hover_speed_m_s
+        for peer in peers:
+            predicted_peer = _predict(peer, terms)
+            predicted.append(predicted_peer)
+            if not predicted_peer.cooperative and predicted_peer.speed_m_s <= hover_speed:
+                hovering.append(predicted_peer)
+        # Offsets and distances to every static obstacle, once per evaluation, and the disc the
+        # drone is deepest inside (the first of equals), if any. Plain floats throughout the
+        # tick: on a handful of discs numpy's per-call cost (a cold call's above all) dwarfs
+        # the arithmetic.
+        near: list[tuple[float, float, float, float]] = []
+        inside: int | None = None
+        deepest = 0.0
         for disc in self._statics:
             off_x = px - disc.x
             off_y = py - disc.y
-            near.append((off_x, off_y, math.sqrt(off_x * off_x + off_y * off_y)))
+            distance = math.sqrt(off_x * off_x + off_y * off_y)
+            if disc.security_m - distance > deepest:
+                inside, deepest = len(near), disc.security_m - distance
+            near.append((off_x, off_y, distance, disc.security_m))
         self._near = near
 
         # 1. The target: the route's carrot, or the goal; held short of a hovering peer.
@@ -449,16 +463,12 @@ class MapofPlusLaw:
         region = REGION_ATTRACT
         cluster: str | None = None
         aim = target
-        inside = self._inside_static(position)
         if inside is not None:
             region, mode = REGION_REPEL, "escape"
             ox, oy = self._statics[inside].x, self._statics[inside].y
             away = _unit(px - ox, py - oy, goal[1] - oy, ox - goal[0])
             aim = Vec2(px + away[0] * plus.lookahead_m, py + away[1] * plus.lookahead_m)
         else:
-            hovering = [
-                p for p in predicted if not p.cooperative and p.speed_m_s <= plus.hover_speed_m_s
-            ]
             # On the route with no hovering peer, the way to the carrot is clear by construction.
             skip = self._on_route and target != goal and not hovering
             avoided = None if skip else self._avoid_static(position, target, hovering)
@@ -541,6 +551,10 @@ class MapofPlusLaw:
         plus = self.plus
         self._derived_params, self._derived_plus = self.params, plus
         self._gain = min(plus.approach_gain_1_s, 0.25 / max(plus.response_lag_s, 1e-3))
+        self._peer_terms = _PeerTerms(
+            self.params.r_m, plus.peer_intent, plus.position_uncertainty_m,
+            0.5 * plus.accel_limit_m_s2,
+        )
         self._reach = self._filter_reach()
 
     def _filter_reach(self) -> float:
@@ -623,7 +637,7 @@ class MapofPlusLaw:
         reach = math.sqrt(longest_sq)
         near = []
         statics = self._statics
-        for i, (off_x, off_y, distance) in enumerate(self._near):
+        for i, (off_x, off_y, distance, _) in enumerate(self._near):
             sight = statics[i].sight_m
             if distance < reach + sight:
                 near.append((-off_x, -off_y, sight))
@@ -656,17 +670,6 @@ class MapofPlusLaw:
                 ux, uy = _unit(goal[0] - peer.x, goal[1] - peer.y, px - peer.x, py - peer.y)
                 return Vec2(peer.x + ux * reach, peer.y + uy * reach), peer.uav_id
         return None
-
-    def _inside_static(self, position: Vec2) -> int | None:
-        """The static disc the drone is deepest inside (the first of equals), if any."""
-        index = -1
-        deepest = -math.inf
-        near = self._near
-        for i in range(len(near)):
-            depth = self._statics[i].security_m - near[i][2]
-            if depth > deepest:
-                index, deepest = i, depth
-        return index if deepest > 0.0 else None
 
     def _avoid_static(
         self, position: Vec2, target: Vec2, hovering: Sequence[_Predicted]
@@ -890,8 +893,8 @@ class MapofPlusLaw:
         soft: list[tuple[float, float, float]] = []
         escaping = False
         margin = plus.static_margin_m
-        for disc, (off_x, off_y, d) in zip(self._statics, self._near, strict=True):
-            h = d - disc.security_m - margin
+        for off_x, off_y, d, security in self._near:
+            h = d - security - margin
             if h >= reach:
                 continue
             if d > 0.0:
@@ -970,24 +973,43 @@ class _Predicted(NamedTuple):
     cooperative: bool
 
 
-def _predict(peer: PeerState, params: MapofParams, plus: MapofPlusParams) -> _Predicted:
+class _PeerTerms(NamedTuple):
+    """What predicting a peer takes from the parameters."""
+
+    r_m: float
+    peer_intent: bool
+    position_uncertainty_m: float
+    half_accel_m_s2: float
+    """Half the acceleration limit, m/s²."""
+
+
+_new_tuple = tuple.__new__
+"""Builds a NamedTuple from a tuple without its generated Python ``__new__`` (per peer, per
+tick)."""
+
+
+def _predict(peer: PeerState, terms: _PeerTerms) -> _Predicted:
     x, y = peer.position
     vx, vy = peer.velocity
-    checksum = x + y + vx + vy + peer.age_s + peer.radius_m
+    age = peer.age_s
+    radius = peer.radius_m
+    checksum = x + y + vx + vy + age + radius
     if checksum - checksum != 0.0:  # finite only if every term is
         raise NonFiniteInputError(f"peer {peer.uav_id}", tuple(peer))
-    age = peer.age_s if peer.age_s > 0.0 else 0.0  # max(0.0, age_s)
-    separation = params.r_m + peer.radius_m
-    if plus.peer_intent:
+    age = max(0.0, age)
+    r_m, peer_intent, uncertainty, half_accel = terms
+    separation = r_m + radius
+    if peer_intent:
         # Advanced along its velocity by the message age; the radius grows by the uncertainty
         # and by how far a change of velocity since the message could have taken it.
         x += vx * age
         y += vy * age
-        separation += plus.position_uncertainty_m + 0.5 * plus.accel_limit_m_s2 * age * age
+        separation += uncertainty + half_accel * age * age
     else:
         vx = vy = 0.0
-    return _Predicted(
-        peer.uav_id, x, y, vx, vy, math.hypot(vx, vy), separation, peer.cooperative
+    return _new_tuple(
+        _Predicted,
+        (peer.uav_id, x, y, vx, vy, math.hypot(vx, vy), separation, peer.cooperative),
     )
 
 
