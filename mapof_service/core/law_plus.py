@@ -432,21 +432,7 @@ class MapofPlusLaw:
             predicted.append(predicted_peer)
             if not predicted_peer.cooperative and predicted_peer.speed_m_s <= hover_speed:
                 hovering.append(predicted_peer)
-        # Offsets and distances to every static obstacle, once per evaluation, and the disc the
-        # drone is deepest inside (the first of equals), if any. Plain floats throughout the
-        # tick: on a handful of discs numpy's per-call cost (a cold call's above all) dwarfs
-        # the arithmetic.
-        near: list[tuple[float, float, float, float]] = []
-        inside: int | None = None
-        deepest = 0.0
-        for disc in self._statics:
-            off_x = px - disc.x
-            off_y = py - disc.y
-            distance = math.sqrt(off_x * off_x + off_y * off_y)
-            if disc.security_m - distance > deepest:
-                inside, deepest = len(near), disc.security_m - distance
-            near.append((off_x, off_y, distance, disc.security_m))
-        self._near = near
+        inside = self._offsets(px, py) if self._statics else None
 
         # 1. The target: the route's carrot, or the goal; held short of a hovering peer.
         mode: Mode = "goal"
@@ -528,6 +514,31 @@ class MapofPlusLaw:
             giving_way,
         )
 
+    def _static_constraints(self, hard: list[tuple[float, float, float]], reach: float) -> bool:
+        """Append the filter's constraint for each static disc within ``reach``; True: inside one.
+
+        A disc's constraint ``n·v >= b``: ``n`` the unit vector from the disc to the drone,
+        ``b`` minus the closing speed allowed at the gap (``static_margin_m`` beyond security).
+        """
+        plus = self.plus
+        lag = plus.response_lag_s
+        brake = plus.accel_limit_m_s2 * plus.braking_fraction
+        vmax = plus.max_speed_m_s
+        margin = plus.static_margin_m
+        escaping = False
+        for off_x, off_y, d, security in self._near:
+            h = d - security - margin
+            if h >= reach:
+                continue
+            if d > 0.0:
+                nx, ny = off_x / d, off_y / d
+            else:
+                nx, ny = 1.0, 0.0
+            allowed = _allowed_closing(h, lag, brake, vmax)
+            hard.append((nx, ny, -allowed))
+            escaping = escaping or h < 0.0
+        return escaping
+
     def _giving_way(
         self, position: Vec2, peers: Sequence[_Predicted], peer_id: str | None, filtered: bool
     ) -> bool:
@@ -565,6 +576,25 @@ class MapofPlusLaw:
         return plus.safety_margin_m + vmax * (plus.response_lag_s + 1.0) + vmax * vmax / brake
 
     # ------------------------------------------------------------------------ pieces
+
+    def _offsets(self, px: float, py: float) -> int | None:
+        """Fill ``_near`` for the drone at ``(px, py)``; the disc it is deepest inside, if any.
+
+        Plain floats here and in every per-tick helper: on a handful of discs numpy's per-call
+        cost (a cold call's above all) dwarfs the arithmetic. Of equally deep discs, the first.
+        """
+        near: list[tuple[float, float, float, float]] = []
+        inside: int | None = None
+        deepest = 0.0
+        for disc in self._statics:
+            off_x = px - disc.x
+            off_y = py - disc.y
+            distance = math.sqrt(off_x * off_x + off_y * off_y)
+            if disc.security_m - distance > deepest:
+                inside, deepest = len(near), disc.security_m - distance
+            near.append((off_x, off_y, distance, disc.security_m))
+        self._near = near
+        return inside
 
     def _carrot(self, position: Vec2, goal: Vec2) -> tuple[Vec2, bool]:
         route = self.route
@@ -892,18 +922,8 @@ class MapofPlusLaw:
         hard: list[tuple[float, float, float]] = []
         soft: list[tuple[float, float, float]] = []
         escaping = False
-        margin = plus.static_margin_m
-        for off_x, off_y, d, security in self._near:
-            h = d - security - margin
-            if h >= reach:
-                continue
-            if d > 0.0:
-                nx, ny = off_x / d, off_y / d
-            else:
-                nx, ny = 1.0, 0.0
-            allowed = _allowed_closing(h, lag, brake, vmax)
-            hard.append((nx, ny, -allowed))
-            escaping = escaping or h < 0.0
+        if self._statics:
+            escaping = self._static_constraints(hard, reach)
         for peer in peers:
             dx = px - peer.x
             dy = py - peer.y
