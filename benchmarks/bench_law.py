@@ -17,6 +17,8 @@ peers on the path, 0.7 m/s), configs/uav1.yaml's two statics with a hovering and
 cooperative peer, and 12 moving peers in a 30-obstacle field. With ``--against REV`` the law of
 git revision REV runs beside it on the same inputs, the order alternating per call (only the
 first call after the sleep counts as cold), and their commands must be equal.
+
+``--service-report FILE``: the figures benchmarks/law_cpu_hook/ wrote from a running service.
 """
 
 from __future__ import annotations
@@ -276,6 +278,18 @@ def bench_cpu(steps: int, against: str | None) -> None:
             print(f"{label:44s} {'cold' if cold else 'warm'}: " + "   ".join(figures))
 
 
+def service_report(path: Path) -> None:
+    """Print what benchmarks/law_cpu_hook/ measured in a running service."""
+    stats = json.loads(path.read_text())
+    print(f"{stats['ticks']} ticks, commands differing from {stats['against']}'s: "
+          f"{stats['differing']}; thread CPU µs per call, median / p90:")
+    for key in ("now_first", "other_first", "now_second", "other_second"):
+        values = sorted(v / 1e3 for v in stats[key])
+        name = key.replace("other", stats["against"])
+        print(f"  {name:24s} {statistics.median(values):7.1f} / {_percentile(values, 0.9):7.1f}"
+              f"  ({len(values)} calls)")
+
+
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--plus-only", action="store_true", help="only the mapof_plus figures")
@@ -283,8 +297,12 @@ if __name__ == "__main__":
                         help="only mapof_plus's thread CPU per call, cold and warm")
     parser.add_argument("--against", metavar="REV", help="with --cpu: also the law of git REV")
     parser.add_argument("--steps", type=int, default=200, help="with --cpu: calls per scene")
+    parser.add_argument("--service-report", metavar="FILE", type=Path,
+                        help="report benchmarks/law_cpu_hook/'s measurement of a running service")
     arguments = parser.parse_args()
-    if arguments.cpu:
+    if arguments.service_report is not None:
+        service_report(arguments.service_report)
+    elif arguments.cpu:
         bench_cpu(arguments.steps, arguments.against)
     else:
         if not arguments.plus_only:
