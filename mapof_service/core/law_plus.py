@@ -214,9 +214,9 @@ class PlusCommand(NamedTuple):
     """The cluster being avoided (key of its first member: ``s<index>`` static, ``p<id>`` a
     hovering peer), if any."""
     giving_way: bool = False
-    """A moving peer (faster than ``hover_speed_m_s``) shaped this command: the reciprocal
-    rule's conflict peer, or one within the safety filter's reach while the filter changed the
-    command. Time spent so is no deadlock: the stuck detector does not count it
+    """A moving peer (faster than 0.2 m/s, ``_MOVING_SPEED_M_S``) shaped this command: the
+    reciprocal rule's conflict peer, or one within the safety filter's reach while the filter
+    changed the command. Time spent so is no deadlock: the stuck detector does not count it
     (core/progress.py)."""
 
 
