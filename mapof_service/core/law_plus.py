@@ -297,7 +297,6 @@ class MapofPlusLaw:
         self.plus = plus
         self.uav_id = uav_id
         self.route: Route | None = None
-        self._statics: tuple[_Disc, ...] = ()
         self._near: list[tuple[float, float, float, float]] = []
         """Per static disc this tick: offset of the drone from it (x, y), distance, security."""
         self._segment = 0
@@ -308,6 +307,7 @@ class MapofPlusLaw:
         self._last_position = Vec2(0.0, 0.0)
         self._sides: dict[str, int] = {}
         self._peer_sides: dict[str, int] = {}
+        self._statics: tuple[_Disc, ...] = ()
         self._derive()
         self.set_static_obstacles(())
 
@@ -567,6 +567,12 @@ class MapofPlusLaw:
             0.5 * plus.accel_limit_m_s2,
         )
         self._reach = self._filter_reach()
+        # The discs' derived radii follow the parameters as they are now (security: r_m as of
+        # set_static_obstacles, as the clusters).
+        r_m, r_d, margin = self.params.r_m, self.params.r_d, plus.route_margin_m
+        self._statics = tuple(
+            _disc(d.key, d.x, d.y, d.security_m, r_d, r_m, margin) for d in self._statics
+        )
 
     def _filter_reach(self) -> float:
         """Gap, m, below which an obstacle enters the safety filter (peers: twice this)."""

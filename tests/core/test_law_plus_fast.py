@@ -252,3 +252,23 @@ def test_plain_float_helpers_command_as_the_numpy_ones_did(
         position = Vec2(position.x + 0.25 * velocity.x, position.y + 0.25 * velocity.y)
         states = [s._replace(position=Vec2(s.position.x + 0.25 * s.velocity.x,
                                            s.position.y + 0.25 * s.velocity.y)) for s in states]
+
+
+def test_replaced_parameters_reach_the_derived_radii() -> None:
+    """law.plus / law.params replaced after set-up: commands still equal the numpy ones."""
+    obstacles = [Obstacle(0.0, 0.4, 0.5), Obstacle(4.0, -3.0, 0.0)]
+    fast, reference = MapofPlusLaw(PARAMS, MapofPlusParams(), "uav1"), NumpyReferenceLaw(
+        PARAMS, MapofPlusParams(), "uav1"
+    )
+    for law in (fast, reference):
+        law.set_static_obstacles(obstacles)
+        law.plus = MapofPlusParams(route_margin_m=2.0, tangent_cone=False)
+        law.params = PARAMS.model_copy(update={"r_d": 9.0})
+    position, goal, modes = Vec2(-9.0, 0.0), Vec2(9.0, 0.0), set()
+    for _ in range(30):
+        expected = reference.command(position, Vec2(0.0, 0.0), goal)
+        assert fast.command(position, Vec2(0.0, 0.0), goal) == expected
+        modes.add(expected.mode)
+        step = expected.velocity
+        position = Vec2(position.x + 0.3 * step.x, position.y + 0.3 * step.y)
+    assert "avoid_static" in modes  # the replaced radii were used
