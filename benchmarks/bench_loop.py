@@ -93,11 +93,12 @@ def thread_snapshot(pid: int) -> dict[str, tuple[str, float, int]]:
 def thread_split(pid: int, before: dict[str, tuple[str, float, int]],
                  after: dict[str, tuple[str, float, int]], seconds: float) -> dict[str, Any]:
     """CPU % of one core and wake-ups/s per thread group: the event loop (the main thread),
-    Zenoh's runtime (rx-/tx-/net-/app-/acc- threads), every other thread (MAVSDK's C++ threads,
-    the pyo3 callback threads, recorder, watchdogs, executors; their names are all "python"),
-    and the busiest single threads."""
+    Zenoh's runtime (rx-/tx-/net-/app-/acc- threads), MAVSDK's C++ threads (``MavsdkVehicle``
+    names them mavsdk-core, mavsdk-callback), every other thread (the pyo3 callback threads,
+    recorder, deadman, watchdogs, executors; their names are all "python"), and the busiest
+    single threads."""
     groups: dict[str, list[float]] = {"event_loop": [0.0, 0.0], "zenoh": [0.0, 0.0],
-                                      "other": [0.0, 0.0]}
+                                      "mavsdk": [0.0, 0.0], "other": [0.0, 0.0]}
     threads = []
     for tid, (comm, cpu_s, switches) in after.items():
         cpu0, switches0 = before.get(tid, (comm, 0.0, 0))[1:]
@@ -105,6 +106,7 @@ def thread_split(pid: int, before: dict[str, tuple[str, float, int]],
         wakes = (switches - switches0) / seconds
         group = ("event_loop" if tid == str(pid)
                  else "zenoh" if comm.split("-")[0] in ("rx", "tx", "net", "app", "acc")
+                 else "mavsdk" if comm.startswith(("mavsdk-core", "mavsdk-callback"))
                  else "other")
         groups[group][0] += cpu_pct
         groups[group][1] += wakes
@@ -459,7 +461,8 @@ def main() -> int:
     th = result["threads"]
     print("threads, CPU % of one core (wake-ups/s): event loop "
           f"{th['event_loop']['cpu_percent']} ({th['event_loop']['wakeups_s']:g}), Zenoh "
-          f"{th['zenoh']['cpu_percent']} ({th['zenoh']['wakeups_s']:g}), others "
+          f"{th['zenoh']['cpu_percent']} ({th['zenoh']['wakeups_s']:g}), MAVSDK "
+          f"{th['mavsdk']['cpu_percent']} ({th['mavsdk']['wakeups_s']:g}), others "
           f"{th['other']['cpu_percent']} ({th['other']['wakeups_s']:g})")
     print(f"RSS MiB: {result['rss_mib']} (peak {result['rss_peak_mib']})   (target ≤ 150)")
     print(json.dumps(result))

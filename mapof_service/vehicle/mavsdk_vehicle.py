@@ -23,10 +23,12 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import ctypes
 import enum
 import functools
 import logging
 import math
+import os
 import threading
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable
@@ -115,6 +117,66 @@ _PARAM_ABSENT_RESULTS = frozenset({"DOES_NOT_EXIST", "TIMEOUT"})
 _EKF_MAX_AGE_S = 5.0
 #: Time allowed to write the original parameters back in ``close()``, s.
 _RESTORE_BUDGET_S = 3.0
+
+
+_thread_state_kept = threading.local()
+#: ``comm`` names (what top -H, /proc and benchmarks/bench_loop.py show) of MAVSDK's C++ threads.
+MAVSDK_THREAD_NAME = "mavsdk-core"
+MAVSDK_CALLBACK_THREAD_NAME = "mavsdk-callback"
+
+
+def _thread_ids() -> set[int]:
+    """The thread ids of this process (Linux /proc; empty elsewhere)."""
+    try:
+        return {int(tid) for tid in os.listdir("/proc/self/task")}
+    except OSError:
+        return set()
+
+
+def _name_thread(tid: int, name: str) -> None:
+    """Set a thread's ``comm`` name (15 characters; best effort, Linux only)."""
+    with contextlib.suppress(OSError):
+        Path(f"/proc/self/task/{tid}/comm").write_text(name[:15])
+
+
+def name_foreign_threads(before: set[int]) -> int:
+    """Name the threads started since ``before`` that Python did not start: MAVSDK's.
+
+    They inherit the process name (``python``), so per-thread CPU cannot tell them from the
+    interpreter's; returns how many were named.
+    """
+    python = {t.native_id for t in threading.enumerate()}
+    new = _thread_ids() - before - python
+    for tid in new:
+        _name_thread(tid, MAVSDK_THREAD_NAME)
+    return len(new)
+
+
+def keep_thread_state() -> bool:
+    """Keep the calling foreign thread's Python thread state alive between ctypes callbacks.
+
+    A ctypes callback from a thread Python did not start (MAVSDK's callback thread) runs inside
+    ``PyGILState_Ensure``/``Release``: a thread without a Python thread state of its own gets a
+    fresh one for each callback and loses it after (allocation, an mmap'ed frame stack, page
+    faults, ~30 times a second here). One extra ``PyGILState_Ensure``, never released, keeps the
+    count above zero, so later callbacks on that thread only take the GIL. Call it from the
+    callback (GIL held); True the first time on a foreign thread (a ``threading.local`` flag: it
+    lives exactly as long as the kept thread state), False on threads Python started (tests'
+    fakes call back from those). The state goes with the thread or the interpreter.
+    """
+    if getattr(_thread_state_kept, "done", False):
+        return False
+    _thread_state_kept.done = True
+    native_id = threading.get_native_id()
+    started_by_python = any(
+        t.native_id == native_id and not isinstance(t, threading._DummyThread)
+        for t in threading.enumerate()
+    )
+    if started_by_python:  # its thread state lives as long as it does already
+        return False
+    ctypes.pythonapi.PyGILState_Ensure()
+    _name_thread(native_id, MAVSDK_CALLBACK_THREAD_NAME)
+    return True
 
 
 @dataclass(frozen=True, slots=True)
@@ -319,6 +381,9 @@ class MavsdkVehicleCounters:
     stream_drops_refused: int = 0
     """Setpoints refused because MAVSDK dropped our running offboard stream (it saw a mode other
     than GUIDED before our HEARTBEAT handler did): no restart over a pilot's mode."""
+    callback_thread_states_kept: int = 0
+    """MAVSDK callback threads whose Python thread state is kept between callbacks (1 after the
+    first callback: ``keep_thread_state``)."""
 
 
 @dataclass
@@ -495,6 +560,7 @@ class MavsdkVehicle:
         self._executor = ThreadPoolExecutor(
             max_workers=self._executor_workers, thread_name_prefix="mavsdk-cmd"
         )
+        threads_before = _thread_ids()
         try:
             async with asyncio.timeout(timeout_s + self.command_timeout_s):
                 link = await self._link_opener(
@@ -508,6 +574,7 @@ class MavsdkVehicle:
             self._executor.shutdown(wait=False, cancel_futures=True)
             self._executor = None
             raise
+        name_foreign_threads(threads_before)
         self._link = link
         self._state = _State(connected=bool(link.is_connected()))
         self._setpoint_expired = False
@@ -587,6 +654,8 @@ class MavsdkVehicle:
 
         def callback(item: Any, user_data: Any) -> None:
             del user_data
+            if keep_thread_state():
+                self.counters.callback_thread_states_kept += 1
             if self._closing:
                 return
             try:

@@ -125,6 +125,18 @@ async def test_connect_and_wait_ready_waits_out_the_not_ready_period() -> None:
         assert vehicle.counters.rate_request_failures == 0
 
 
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="thread names need Linux /proc")
+async def test_mavsdk_callback_thread_keeps_one_thread_state_and_threads_are_named() -> None:
+    """MAVSDK's callback thread gets one kept Python thread state, not one per callback; named."""
+    async with connected() as (_sim, vehicle):
+        await eventually(lambda: vehicle._state.heartbeat_count >= 2, 10.0, "two heartbeats")
+        # ~20 positions and a dozen 1-2 Hz callbacks a second: all on one kept thread state.
+        assert vehicle.counters.callback_thread_states_kept == 1
+        names = [Path(t, "comm").read_text().strip() for t in Path("/proc/self/task").iterdir()]
+        assert names.count("mavsdk-callback") == 1
+        assert "mavsdk-core" in names  # its I/O thread
+
+
 async def test_ready_only_once_the_ekf_allows_guided_arming() -> None:
     """Health and armable come first (the SITL gap); ready and arming only with the EKF's position.
 

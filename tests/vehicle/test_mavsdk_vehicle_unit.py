@@ -1386,3 +1386,15 @@ async def test_unix_epoch_stream_failure_restarts(
             break
     assert v.telemetry().fcu_unix_time_s == pytest.approx(1_800_000_000.0)
     await v.close()
+
+
+def test_keep_thread_state_leaves_python_threads_alone() -> None:
+    """keep_thread_state pins nothing on threads Python started (their state lives anyway)."""
+    from mapof_service.vehicle.mavsdk_vehicle import keep_thread_state
+
+    results: list[bool] = []
+    worker = threading.Thread(target=lambda: results.append(keep_thread_state()))
+    worker.start()
+    worker.join()
+    assert results == [False]
+    assert keep_thread_state() is False
