@@ -198,6 +198,22 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument("--rate-hz", type=float, default=100.0, help="physics rate, Hz")
     group.add_argument(
+        "--position-rate",
+        type=float,
+        default=10.0,
+        metavar="HZ",
+        help="GLOBAL_POSITION_INT and LOCAL_POSITION_NED before any SET_MESSAGE_INTERVAL, as the "
+        "port's SRn_POSITION would send them (default 10; 0 = stock ArduPilot: only when asked)",
+    )
+    group.add_argument(
+        "--status-rate",
+        type=float,
+        default=2.0,
+        metavar="HZ",
+        help="SYS_STATUS, EXTENDED_SYS_STATE, BATTERY_STATUS, GPS_RAW_INT and ATTITUDE before any "
+        "SET_MESSAGE_INTERVAL (default 2; 0 = only when asked)",
+    )
+    group.add_argument(
         "--param-generation",
         choices=("both", "4.6", "4.7"),
         default="both",
@@ -280,6 +296,8 @@ def _build(args: argparse.Namespace) -> list[CopterSimulator]:
             "seed": args.seed + index,
             "battery_drain_percent_per_min": args.battery_drain,
             "rate_hz": args.rate_hz,
+            "position_rate_hz": args.position_rate,
+            "status_rate_hz": args.status_rate,
             "param_generation": args.param_generation,
             "ack_delay_s": args.ack_delay,
         }

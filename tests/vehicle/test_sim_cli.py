@@ -133,3 +133,15 @@ def test_negative_home_and_start_are_accepted_as_the_help_shows() -> None:
     ]
     port = str(free_udp_port())
     assert main([*argv, "--port", port, "--duration", "0.2", "--status-period", "0"]) == 0
+
+
+def test_stream_rate_options_set_the_initial_stream_rates() -> None:
+    """--position-rate / --status-rate set the streams sent before any SET_MESSAGE_INTERVAL."""
+    from mapof_service.commands.sim_vehicle import _build
+
+    args = build_parser().parse_args(["sim-vehicle", "--position-rate", "0", "--status-rate", "5"])
+    rates = _build(args)[0].stream_rates_hz()
+    assert "GLOBAL_POSITION_INT" not in rates and "LOCAL_POSITION_NED" not in rates  # stock SRn=0
+    assert rates["SYS_STATUS"] == 5.0 and rates["ATTITUDE"] == 5.0
+    defaults = _build(build_parser().parse_args(["sim-vehicle"]))[0].stream_rates_hz()
+    assert defaults["GLOBAL_POSITION_INT"] == 10.0 and defaults["SYS_STATUS"] == 2.0
