@@ -125,6 +125,11 @@ async def test_connect_and_wait_ready_waits_out_the_not_ready_period() -> None:
         assert vehicle.counters.rate_request_failures == 0
 
 
+def thread_names() -> list[str]:
+    """The ``comm`` names of this process's threads (Linux /proc)."""
+    return [Path(t, "comm").read_text().strip() for t in Path("/proc/self/task").iterdir()]
+
+
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="thread names need Linux /proc")
 async def test_mavsdk_callback_thread_keeps_one_thread_state_and_threads_are_named() -> None:
     """MAVSDK's callback thread gets one kept Python thread state, not one per callback; named."""
@@ -132,7 +137,7 @@ async def test_mavsdk_callback_thread_keeps_one_thread_state_and_threads_are_nam
         await eventually(lambda: vehicle._state.heartbeat_count >= 2, 10.0, "two heartbeats")
         # ~20 positions and a dozen 1-2 Hz callbacks a second: all on one kept thread state.
         assert vehicle.counters.callback_thread_states_kept == 1
-        names = [Path(t, "comm").read_text().strip() for t in Path("/proc/self/task").iterdir()]
+        names = thread_names()
         assert names.count("mavsdk-callback") == 1
         assert "mavsdk-core" in names  # its I/O thread
 
