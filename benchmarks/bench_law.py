@@ -281,11 +281,14 @@ def bench_cpu(steps: int, against: str | None) -> None:
 def service_report(path: Path) -> None:
     """Print what benchmarks/law_cpu_hook/ measured in a running service."""
     stats = json.loads(path.read_text())
-    print(f"{stats['ticks']} ticks, commands differing from {stats['against']}'s: "
+    against = stats["against"] or "no other law"
+    print(f"{stats['ticks']} ticks, commands differing from {against}'s: "
           f"{stats['differing']}; thread CPU µs per call, median / p90:")
     for key in ("now_first", "other_first", "now_second", "other_second"):
         values = sorted(v / 1e3 for v in stats[key])
-        name = key.replace("other", stats["against"])
+        if not values:
+            continue
+        name = key.replace("other", against)
         print(f"  {name:24s} {statistics.median(values):7.1f} / {_percentile(values, 0.9):7.1f}"
               f"  ({len(values)} calls)")
 

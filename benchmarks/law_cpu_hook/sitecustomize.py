@@ -5,7 +5,8 @@ Put this folder on ``PYTHONPATH`` with ``LAW_CPU_AGAINST=REV`` (a git revision) 
 laws on the same inputs, the order alternating per tick, and writes to FILE (every 100 ticks)
 each variant's thread CPU per call as the first law of its tick (cold: the service's own tick
 code ran just before, after ~50 ms of sleep) and as the second, and how many commands differed.
-The service flies the current law's command. Report: ``python benchmarks/bench_law.py
+The service flies the current law's command. Without ``LAW_CPU_AGAINST`` only the service's
+own law is timed (one law per tick, as deployed). Report: ``python benchmarks/bench_law.py
 --service-report FILE``. Usage in docs/service.md ("Round 3", "The law").
 """
 
@@ -14,24 +15,24 @@ from __future__ import annotations
 import os
 import sys
 
-if os.environ.get("LAW_CPU_OUT") and os.environ.get("LAW_CPU_AGAINST") and "run" in sys.argv:
+if os.environ.get("LAW_CPU_OUT") and "run" in sys.argv:
     import json
     import time
     from pathlib import Path
     from typing import Any
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from bench_law import _law_at
-
+    # sitecustomize runs before ``-m`` puts the working directory on sys.path: import the
+    # service's checkout (bench_loop.py starts it in its repository), not an installed copy.
+    sys.path.insert(0, os.getcwd())
     import mapof_service.core.law_plus as current
 
-    _other = _law_at(os.environ["LAW_CPU_AGAINST"])
+    _against = os.environ.get("LAW_CPU_AGAINST")
     _law = current.MapofPlusLaw
     _init, _set_obstacles, _set_route, _command = (
         _law.__init__, _law.set_static_obstacles, _law.set_route, _law.command
     )
     _stats: dict[str, Any] = {
-        "against": os.environ["LAW_CPU_AGAINST"], "ticks": 0, "differing": 0,
+        "against": _against, "ticks": 0, "differing": 0,
         "now_first": [], "now_second": [], "other_first": [], "other_second": [],
     }
 
@@ -74,7 +75,23 @@ if os.environ.get("LAW_CPU_OUT") and os.environ.get("LAW_CPU_AGAINST") and "run"
             Path(os.environ["LAW_CPU_OUT"]).write_text(json.dumps(_stats))
         return result
 
-    _law.__init__ = _paired_init  # type: ignore[method-assign]
-    _law.set_static_obstacles = _paired_set_obstacles  # type: ignore[method-assign]
-    _law.set_route = _paired_set_route  # type: ignore[method-assign]
-    _law.command = _paired_command  # type: ignore[method-assign]
+    def _timed_command(self: Any, position: Any, velocity: Any, goal: Any, peers: Any = ()) -> Any:
+        _stats["ticks"] += 1
+        began = time.thread_time_ns()
+        result = _command(self, position, velocity, goal, peers)
+        _stats["now_first"].append(time.thread_time_ns() - began)
+        if _stats["ticks"] % 100 == 0:
+            Path(os.environ["LAW_CPU_OUT"]).write_text(json.dumps(_stats))
+        return result
+
+    if _against:
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+        from bench_law import _law_at
+
+        _other = _law_at(_against)
+        _law.__init__ = _paired_init  # type: ignore[method-assign]
+        _law.set_static_obstacles = _paired_set_obstacles  # type: ignore[method-assign]
+        _law.set_route = _paired_set_route  # type: ignore[method-assign]
+        _law.command = _paired_command  # type: ignore[method-assign]
+    else:
+        _law.command = _timed_command  # type: ignore[method-assign]
