@@ -281,6 +281,8 @@ class MissionService:
             else None
         )
         self._plus_key: tuple[object, ...] | None = None
+        self._grown_key: tuple[tuple[Obstacle, ...], tuple[Obstacle, ...]] | None = None
+        self._grown: tuple[Obstacle, ...] = ()
         self._route_job: asyncio.Future[Route | None] | None = None
 
     # ------------------------------------------------------------------ the machine's view
@@ -579,8 +581,7 @@ class MissionService:
         self, now_s: float
     ) -> tuple[list[Obstacle], frozenset[str], tuple[Orphan, ...], list[PeerState]]:
         own = self.config.control.vehicle_radius_m
-        statics = self.machine.all_static_obstacles
-        out = [Obstacle(o.x_m, o.y_m, o.radius_m + own) for o in statics]
+        out = list(self._grown_statics())
         stale: list[str] = []
         orphans: list[Orphan] = []
         peers: list[PeerState] = []
@@ -607,6 +608,22 @@ class MissionService:
                 )
         return out, frozenset(stale), tuple(orphans), peers
 
+    def _grown_statics(self) -> tuple[Obstacle, ...]:
+        """The static obstacles and exclusion zones grown by our own radius (local frame).
+
+        Rebuilt only when the machine's obstacle tuples change (``set_obstacles``, a mission),
+        not per tick: with a few hundred obstacles that was a few hundred objects every tick.
+        """
+        m = self.machine
+        key = self._grown_key
+        if key is None or key[0] is not m.static_obstacles or key[1] is not m.fence_obstacles:
+            own = self.config.control.vehicle_radius_m
+            self._grown = tuple(
+                Obstacle(o.x_m, o.y_m, o.radius_m + own) for o in m.all_static_obstacles
+            )
+            self._grown_key = (m.static_obstacles, m.fence_obstacles)
+        return self._grown
+
     def _plus_command(
         self, position: Vec2, telemetry: Telemetry, peers: list[PeerState]
     ) -> PlusCommand | None:
@@ -617,8 +634,7 @@ class MissionService:
         statics = self.machine.all_static_obstacles
         key = (goal, statics)
         if key != self._plus_key:
-            own = self.config.control.vehicle_radius_m
-            law.set_static_obstacles([Obstacle(o.x_m, o.y_m, o.radius_m + own) for o in statics])
+            law.set_static_obstacles(list(self._grown_statics()))
             law.set_route(None)
             self._plus_key = key
             self._plan_route(position, goal, key, replace_running=True)
