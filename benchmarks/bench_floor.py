@@ -174,19 +174,23 @@ async def floor_process(args: argparse.Namespace) -> None:
     state_json = make_state(FLEET, "uav1", state=MissionState.AVOIDING).model_dump_json().encode()
     print(json.dumps({"ready": True, "threads": {str(k): v for k, v in labels.items()}}),
           flush=True)
-    ticks = expiries = 0
+    ticks = expiries = setpoint_ns = put_ns = 0
     next_s = loop.time()
     while not stop.is_set():
         ticks += 1
         if vehicle is not None:
+            started_ns = time.thread_time_ns()
             heading = vehicle.telemetry().heading_deg
             try:
                 await vehicle.send_setpoint(VelocitySetpoint(0.0, 0.5, 0.0, heading))
+                setpoint_ns += time.thread_time_ns() - started_ns
             except VehicleRefused:  # the deadman ended a late setpoint (a profiler paused us)
                 expiries += 1
                 await vehicle.set_guided()
         if publisher is not None:
+            started_ns = time.thread_time_ns()
             publisher.put(state_json)
+            put_ns += time.thread_time_ns() - started_ns
             if ticks % 10 == 0 and status_publisher is not None:
                 status_publisher.put(b'{"status":"floor"}')
             if args.state_handler == "ring":
@@ -207,8 +211,11 @@ async def floor_process(args: argparse.Namespace) -> None:
             entity.undeclare()
     if session is not None:
         session.close()  # type: ignore[no-untyped-call]
+    # Thread CPU per call on the loop (each after ~50 ms of sleep, i.e. cold), µs.
     print(json.dumps({"ticks": ticks, "states_received": received,
-                      "setpoint_expiries": expiries}), flush=True)
+                      "setpoint_expiries": expiries,
+                      "telemetry_and_send_setpoint_us": round(setpoint_ns / max(1, ticks) / 1e3, 1),
+                      "state_put_us": round(put_ns / max(1, ticks) / 1e3, 1)}), flush=True)
 
 
 # ---------------------------------------------------------------------- the parent

@@ -28,6 +28,8 @@ period figures must not move; the health file's ``state_oversized`` counter is p
 Usage: ``python benchmarks/bench_loop.py [--seconds 60] [--vehicle simulated|mavlink]
 [--output-mode velocity] [--ack-delay 1 --restarts 4] [--flood-rate 20 --flood-bytes 1000000]``.
 Targets (issue 4): p99 period error ≤ 2 ms, CPU ≤ 3 % of one core, RSS ≤ 150 MB.
+``benchmarks/bench_floor.py`` measures the same MAVSDK link and Zenoh topology without the
+service's logic (the floor under these figures).
 """
 
 from __future__ import annotations
