@@ -8,6 +8,7 @@ only a fallback until the first autopilot HEARTBEAT has been seen. Pure function
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 
 from mapof_service.vehicle.protocol import FlightMode
@@ -29,6 +30,8 @@ _MODE_BY_NUMBER: Mapping[int, FlightMode] = {n: m for m, n in COPTER_MODE_NUMBER
 
 #: MAVLink constants used by the mode helpers.
 MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_DO_REPOSITION = 192
+MAV_FRAME_GLOBAL_INT = 5
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAVLINK_MSG_ID_SYS_STATUS = 1
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
@@ -100,7 +103,12 @@ def parse_heartbeat(fields_json: str) -> tuple[int, int, int, int]:
 
 
 def set_mode_command_fields(
-    mode: FlightMode, *, armed: bool, target_system: int, target_component: int
+    mode: FlightMode,
+    *,
+    armed: bool,
+    target_system: int,
+    target_component: int,
+    confirmation: int = 0,
 ) -> str:
     """Return the COMMAND_LONG ``fields_json`` of DO_SET_MODE to ArduCopter ``mode``.
 
@@ -108,15 +116,40 @@ def set_mode_command_fields(
     """
     if mode not in COPTER_MODE_NUMBERS:
         raise ValueError(f"mode={mode!s} has no ArduCopter custom_mode number")
+    return custom_mode_command_fields(
+        COPTER_MODE_NUMBERS[mode],
+        armed=armed,
+        target_system=target_system,
+        target_component=target_component,
+        confirmation=confirmation,
+    )
+
+
+def custom_mode_command_fields(
+    custom_mode: int,
+    *,
+    armed: bool,
+    target_system: int,
+    target_component: int,
+    confirmation: int = 0,
+) -> str:
+    """Return the COMMAND_LONG ``fields_json`` of DO_SET_MODE to ArduCopter ``custom_mode``.
+
+    Any mode number (a pilot's SMART_RTL has no ``FlightMode`` of ours). ``confirmation``: 0 for
+    the first send, +1 for each re-send (MAVLink's command protocol). Raises ``ValueError`` for a
+    negative number.
+    """
+    if custom_mode < 0:
+        raise ValueError(f"custom_mode={custom_mode!r} must be >= 0")
     base_mode = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
     return json.dumps(
         {
             "target_system": target_system,
             "target_component": target_component,
             "command": MAV_CMD_DO_SET_MODE,
-            "confirmation": 0,
+            "confirmation": confirmation,
             "param1": float(base_mode),
-            "param2": float(COPTER_MODE_NUMBERS[mode]),
+            "param2": float(custom_mode),
             "param3": 0.0,
             "param4": 0.0,
             "param5": 0.0,
@@ -124,6 +157,62 @@ def set_mode_command_fields(
             "param7": 0.0,
         }
     )
+
+
+def reposition_command_fields(
+    lat_deg: float,
+    lon_deg: float,
+    alt_amsl_m: float,
+    yaw_deg: float,
+    *,
+    target_system: int,
+    target_component: int,
+) -> str:
+    """Return the COMMAND_INT ``fields_json`` of DO_REPOSITION to a geodetic target (AMSL).
+
+    As MAVSDK's ``goto_location`` sends it (frame GLOBAL_INT, x/y = deg·1e7, z = AMSL m, yaw in
+    rad, default speed) but with ``param2 = 0``: without ``MAV_DO_REPOSITION_FLAGS_CHANGE_MODE``
+    ArduCopter answers DENIED outside GUIDED (``handle_command_int_do_reposition``), so a goto
+    can never take GUIDED from a pilot. Raises ``ValueError`` for a non-finite coordinate.
+    """
+    if not all(math.isfinite(v) for v in (lat_deg, lon_deg, alt_amsl_m)):
+        raise ValueError(
+            f"reposition target lat_deg={lat_deg!r} lon_deg={lon_deg!r} "
+            f"alt_amsl_m={alt_amsl_m!r} must be finite"
+        )
+    return json.dumps(
+        {
+            "target_system": target_system,
+            "target_component": target_component,
+            "command": MAV_CMD_DO_REPOSITION,
+            "frame": MAV_FRAME_GLOBAL_INT,
+            "current": 0,
+            "autocontinue": 0,
+            "param1": -1.0,  # ground speed: the autopilot's default
+            "param2": 0.0,  # flags: no CHANGE_MODE
+            "param3": 0.0,
+            "param4": math.radians(yaw_deg) if math.isfinite(yaw_deg) else 0.0,
+            "x": round(lat_deg * 1e7),
+            "y": round(lon_deg * 1e7),
+            "z": float(alt_amsl_m),
+        }
+    )
+
+
+def ack_command_result(fields_json: str) -> tuple[int, int] | None:
+    """Return ``(command, result)`` of a COMMAND_ACK ``fields_json``; ``None`` if unreadable."""
+    try:
+        fields = json.loads(fields_json)
+    except json.JSONDecodeError:
+        return None
+    if not isinstance(fields, dict):
+        return None
+    command, result = fields.get("command"), fields.get("result")
+    if not (isinstance(command, int) and isinstance(result, int)):
+        return None
+    if isinstance(command, bool) or isinstance(result, bool) or command < 0 or result < 0:
+        return None
+    return command, result
 
 
 def message_interval_command_fields(

@@ -117,6 +117,17 @@ _PARAM_ABSENT_RESULTS = frozenset({"DOES_NOT_EXIST", "TIMEOUT"})
 _EKF_MAX_AGE_S = 5.0
 #: Time allowed to write the original parameters back in ``close()``, s.
 _RESTORE_BUDGET_S = 3.0
+#: Our DO_SET_MODE is sent at most this many times (MAVSDK's own retry count)...
+_MODE_SENDS = 4
+#: ... and re-sent only after a HEARTBEAT received this long after the send still shows the mode
+#: from before (no ack meanwhile): MAVSDK's re-send interval, s.
+_MODE_RESEND_S = 0.5
+#: A GUIDED seen this long after our last GUIDED request went out counts as caused by it: a
+#: command can sit in a radio's queue, and MAVSDK's last retry (offboard.start, takeoff) goes out
+#: 1.5 s after its first send; plus a HEARTBEAT period (1 s) to show it, s.
+LATE_GUIDED_WINDOW_S = 5.0
+_GUIDED_NUMBER = mavsdk_modes.COPTER_MODE_NUMBERS[FlightMode.GUIDED]
+_BRAKE_NUMBER = mavsdk_modes.COPTER_MODE_NUMBERS[FlightMode.BRAKE]
 
 
 _thread_state_kept = threading.local()
@@ -384,6 +395,15 @@ class MavsdkVehicleCounters:
     callback_thread_states_kept: int = 0
     """MAVSDK callback threads whose Python thread state is kept between callbacks (1 after the
     first callback: ``keep_thread_state``)."""
+    mode_requests_abandoned: int = 0
+    """Our DO_SET_MODE not re-sent because a newer HEARTBEAT showed another mode (a pilot's)."""
+    guided_while_stood_down: int = 0
+    """HEARTBEATs entering GUIDED after a mode the service did not command (a pilot's, an
+    autopilot failsafe's) with no ``set_guided()`` since: a late command, or someone else's."""
+    pilot_mode_restores: int = 0
+    """Times the adapter put back the pilot's mode after a GUIDED it caused (once a stand-down)."""
+    bad_command_acks: int = 0
+    """Autopilot COMMAND_ACKs whose fields could not be read (dropped)."""
 
 
 @dataclass
@@ -400,6 +420,7 @@ class _State:
     velocity_down_m_s: float = math.nan
     heading_deg: float = math.nan
     heartbeat_mode: FlightMode | None = None
+    heartbeat_custom_mode: int | None = None
     mavsdk_mode: FlightMode = FlightMode.UNKNOWN
     mavsdk_mode_name: str = "UNKNOWN"
     armed: bool = False
@@ -422,6 +443,17 @@ class _State:
     )
     status_text_count: int = 0
     changed: asyncio.Event = field(default_factory=asyncio.Event)
+
+
+@dataclass
+class _StandDown:
+    """A mode the service did not command, seen since the caller's last ``set_guided()``."""
+
+    mode: FlightMode
+    custom_mode: int
+    """ArduCopter's mode number (restorable even when ``mode`` is ``OTHER``)."""
+    restored: bool = False
+    """The adapter already put this mode back once after a GUIDED it caused."""
 
 
 def _finite(value: Any) -> bool:
@@ -543,6 +575,18 @@ class MavsdkVehicle:
         # Bumped by every action of the caller that decides the mode (set_guided, hold, land,
         # rtl, emergency hold, close): a deadman stop decided before one of them is stale.
         self._command_generation = 0
+        # COMMAND_ACKs from the autopilot: command id -> (how many so far, last MAV_RESULT).
+        self._acks: dict[int, tuple[int, int]] = {}
+        # The pilot-wins watch (docs/service.md, Failsafes): the mode number of our last mode
+        # command, the mode a request of ours started from (while it runs), the caller's first
+        # set_guided() seen, when our last GUIDED request went out, and the mode the service
+        # did not command seen since the last set_guided().
+        self._commanded_custom: int | None = None
+        self._request_start_custom: int | None = None
+        self._guided_requested = False
+        self._guided_sent_s = -math.inf
+        self._stand_down: _StandDown | None = None
+        self._restore_task: asyncio.Task[None] | None = None
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -579,6 +623,9 @@ class MavsdkVehicle:
         self._state = _State(connected=bool(link.is_connected()))
         self._setpoint_expired = False
         self._mode_command_hb = 0
+        self._acks = {}
+        self._stand_down = None
+        self._guided_requested = False
         self._deadman.start()
         self._start_streams(link)
         _log.info("connected to autopilot system_id=%d on %s", link.system_id, self.url)
@@ -603,6 +650,7 @@ class MavsdkVehicle:
         messages: tuple[tuple[str, str, Callable[[Any], None]], ...] = (
             ("heartbeat", "HEARTBEAT", self._on_heartbeat),
             ("ekf_status", "EKF_STATUS_REPORT", self._on_ekf_status),
+            ("command_ack", "COMMAND_ACK", self._on_command_ack),
         )
         if link.kinematics_callbacks is not None:
             # One callback per GLOBAL_POSITION_INT, not three: MAVSDK stores the message's
@@ -961,7 +1009,115 @@ class MavsdkVehicle:
         mode = mavsdk_modes.mode_from_custom_mode(custom_mode)
         if mode is not s.heartbeat_mode:
             _log.info("flight mode %s -> %s (custom_mode %d)", s.heartbeat_mode, mode, custom_mode)
+        previous = s.heartbeat_custom_mode
         s.heartbeat_mode = mode
+        s.heartbeat_custom_mode = custom_mode
+        self._watch_mode(mode, custom_mode, previous)
+
+    def _watch_mode(self, mode: FlightMode, custom_mode: int, previous: int | None) -> None:
+        """The last guard of "a pilot's mode switch always wins" (runs on every HEARTBEAT).
+
+        After the caller's first ``set_guided()``, a mode we did not command (not our last mode
+        command, not the mode a request of ours started from, not GUIDED) is a stand-down: a
+        pilot's switch or an autopilot failsafe. GUIDED entered after one with no
+        ``set_guided()`` since is counted and logged; if our last GUIDED request went out within
+        ``LATE_GUIDED_WINDOW_S`` (a command of ours that landed late), the stand-down's mode is
+        put back, once per stand-down.
+        """
+        if not self._guided_requested:
+            return
+        stand_down = self._stand_down
+        if custom_mode == _GUIDED_NUMBER:
+            if stand_down is None or previous == _GUIDED_NUMBER:
+                return
+            self.counters.guided_while_stood_down += 1
+            since_s = self._clock() - self._guided_sent_s
+            ours = since_s <= LATE_GUIDED_WINDOW_S
+            restore = ours and not stand_down.restored
+            _log.warning(
+                "event=guided_while_stood_down count=%d stood_down_mode=%s: GUIDED with no "
+                "set_guided() since; %s",
+                self.counters.guided_while_stood_down,
+                stand_down.mode,
+                (
+                    f"our GUIDED request went out {since_s:.1f} s ago (late): restoring "
+                    f"{stand_down.mode}"
+                    if restore
+                    else (
+                        "ours, but the pilot's mode was restored once already: left alone"
+                        if ours
+                        else "no request of ours in flight: someone else's, left alone"
+                    )
+                ),
+            )
+            if restore:
+                stand_down.restored = True
+                self._schedule_restore(stand_down)
+            return
+        if custom_mode in (self._commanded_custom, self._request_start_custom):
+            return
+        if stand_down is None or stand_down.custom_mode != custom_mode:
+            _log.warning(
+                "event=stand_down_seen mode=%s custom_mode=%d: not commanded by the service; "
+                "no GUIDED of ours from now until set_guided()",
+                mode,
+                custom_mode,
+            )
+            self._stand_down = _StandDown(
+                mode, custom_mode, restored=stand_down.restored if stand_down else False
+            )
+
+    def _schedule_restore(self, stand_down: _StandDown) -> None:
+        """Put ``stand_down``'s mode back from the event loop (called on MAVSDK's thread)."""
+        loop = self._loop
+        if loop is None:
+            return
+
+        def spawn() -> None:
+            if self._closing or self._link is None or self._stand_down is not stand_down:
+                return  # closed, or the caller's set_guided() came first
+            task = asyncio.create_task(
+                self._restore_pilot_mode(stand_down), name="mavsdk-restore-mode"
+            )
+            self._restore_task = task
+            self._tasks.add(task)
+            task.add_done_callback(self._tasks.discard)
+
+        with contextlib.suppress(RuntimeError):  # the loop closed meanwhile
+            loop.call_soon_threadsafe(spawn)
+
+    async def _restore_pilot_mode(self, stand_down: _StandDown) -> None:
+        link = self._link
+        if link is None:
+            return
+        self.counters.pilot_mode_restores += 1
+        _log.warning(
+            "event=pilot_mode_restored mode=%s custom_mode=%d restores=%d",
+            stand_down.mode,
+            stand_down.custom_mode,
+            self.counters.pilot_mode_restores,
+        )
+        try:
+            await self._set_mode(link, stand_down.mode, custom_mode=stand_down.custom_mode)
+        except VehicleError as exc:
+            _log.error("restoring the pilot's mode %s failed: %s", stand_down.mode, exc)
+
+    def _on_command_ack(self, message: Any) -> None:
+        """Count the autopilot's COMMAND_ACKs per command (our own DO_SET_MODE waits on them)."""
+        if message.system_id != self.system_id or message.component_id != AUTOPILOT_COMPONENT_ID:
+            return
+        parsed = mavsdk_modes.ack_command_result(message.fields_json)
+        if parsed is None:
+            self.counters.bad_command_acks += 1
+            _log.warning(
+                "dropped COMMAND_ACK (%d so far): %r",
+                self.counters.bad_command_acks,
+                message.fields_json,
+            )
+            return
+        command, result = parsed
+        count, _ = self._acks.get(command, (0, -1))
+        self._acks[command] = (count + 1, result)
 
     def _on_ekf_status(self, message: Any) -> None:
         """Cache the autopilot's EKF_STATUS_REPORT flags (the readiness signal) with a stamp."""
@@ -1185,8 +1341,10 @@ class MavsdkVehicle:
             error = type(error)(error.action, error.result, detail)
         raise error from cause
 
-    def _note_mode_command(self) -> None:
+    def _note_mode_command(self, custom_mode: int) -> None:
+        """A mode command of ours (ArduCopter number ``custom_mode``) is about to go out."""
         self._mode_command_hb = self._state.heartbeat_count
+        self._commanded_custom = custom_mode
 
     def _heading_or_zero(self) -> float:
         heading = self._state.heading_deg
@@ -1206,10 +1364,17 @@ class MavsdkVehicle:
     async def set_guided(self) -> None:
         """Switch to GUIDED with DO_SET_MODE (allowed while disarmed) and wait to see it.
 
-        Also the caller's acknowledgement of a setpoint expiry: setpoints flow again after it.
+        Also the caller's acknowledgement of a setpoint expiry: setpoints flow again after it,
+        and of a stand-down: GUIDED is the caller's again. The request is re-sent only while no
+        newer HEARTBEAT shows another mode (``_set_mode``); cancelling the caller stops it.
         """
         link = self._require_alive("set_guided")
         self._command_generation += 1
+        self._stand_down = None  # the caller takes GUIDED back: a pilot's mode seen before is over
+        self._guided_requested = True
+        restore = self._restore_task
+        if restore is not None and not restore.done():
+            restore.cancel()  # a pilot's mode being restored: the caller's resume comes after
         if not self._deadman_idle.is_set():
             # The deadman's stop is still in MAVSDK's queue: let it land before GUIDED, or
             # offboard.start would wait behind it on the tick path.
@@ -1220,35 +1385,158 @@ class MavsdkVehicle:
         if s.heartbeat_mode is FlightMode.GUIDED and s.heartbeat_count > self._mode_command_hb + 1:
             # GUIDED, shown by the second HEARTBEAT (1 Hz) after our last mode command: that
             # command (hold, land … possibly cancelled before its ack) has landed by then.
+            self._commanded_custom = _GUIDED_NUMBER
             return
         await self._set_mode(link, FlightMode.GUIDED)
 
-    async def _set_mode(self, link: MavsdkLink, mode: FlightMode) -> None:
+    async def _set_mode(
+        self,
+        link: MavsdkLink,
+        mode: FlightMode,
+        *,
+        custom_mode: int | None = None,
+        confirm: bool = True,
+    ) -> None:
+        """Send DO_SET_MODE ourselves (MavlinkDirect, no MAVSDK retry) and wait for its answer.
 
-        action = f"set_mode({mode})"
-        fields = mavsdk_modes.set_mode_command_fields(
-            mode,
-            armed=self._state.armed,
-            target_system=link.system_id,
-            target_component=AUTOPILOT_COMPONENT_ID,
-        )
-        self._note_mode_command()
-        await self._send_command_long(action, fields)
-        acked_at = self._state.heartbeat_count
-        # A HEARTBEAT sent after the ack: an older one may still show the mode from before.
-        if not await self._wait_for(
-            lambda: self._state.heartbeat_count > acked_at and self._state.heartbeat_mode is mode,
-            self.mode_confirm_timeout_s,
-        ):
-            raise VehicleTimeout(
-                action, "NOT_CONFIRMED", f"accepted, but heartbeats still show {self._mode()}"
+        ``custom_mode``: the ArduCopter number (default: ``mode``'s). Re-sent (at most
+        ``_MODE_SENDS`` sends) only when no COMMAND_ACK came and a HEARTBEAT received at least
+        ``_MODE_RESEND_S`` after the send still shows the mode from before: a HEARTBEAT showing
+        another mode (a pilot's switch) ends the request with ``VehicleRefused`` MODE_CHANGED,
+        no HEARTBEAT at all with ``VehicleTimeout`` (never re-sent blind), and cancelling the
+        caller ends it at once. MAVSDK's own ``send_command`` would re-send every 0.5 s, 4 sends,
+        whatever the mode meanwhile. ``confirm``: after the ACCEPTED ack, wait for a HEARTBEAT
+        showing the mode. A GUIDED request also ends (``VehicleRefused`` PILOT_MODE) once a mode
+        we did not command was seen meanwhile (``_watch_mode``), also MODE_CHANGED.
+        """
+        number = mavsdk_modes.COPTER_MODE_NUMBERS[mode] if custom_mode is None else custom_mode
+        action = f"set_mode({mode})" if custom_mode is None else f"set_mode({mode}={number})"
+        s = self._state
+        start = s.heartbeat_custom_mode
+        before_us = self._commanded_custom  # our previous mode command: its HEARTBEAT is ours
+        self._note_mode_command(number)
+        self._request_start_custom = start
+        try:
+            for attempt in range(_MODE_SENDS):
+                acks_before = self._ack_count(mavsdk_modes.MAV_CMD_DO_SET_MODE)
+                heartbeats_before = s.heartbeat_count
+                sent_s = self._clock()
+                if number == _GUIDED_NUMBER:
+                    self._guided_sent_s = sent_s
+                fields = mavsdk_modes.custom_mode_command_fields(
+                    number,
+                    armed=s.armed,
+                    target_system=link.system_id,
+                    target_component=AUTOPILOT_COMPONENT_ID,
+                    confirmation=attempt,
+                )
+                await self._send_message(action, "COMMAND_LONG", fields)
+
+                def answered(acks: int = acks_before, heartbeats: int = heartbeats_before,
+                             resend_s: float = sent_s + _MODE_RESEND_S) -> bool:
+                    if self._ack_count(mavsdk_modes.MAV_CMD_DO_SET_MODE) > acks:
+                        return True
+                    if s.heartbeat_count <= heartbeats:
+                        return False
+                    changed = s.heartbeat_custom_mode != self._request_start_custom
+                    return changed or s.heartbeat_stamp_s >= resend_s
+
+                if not await self._wait_for(answered, self.mode_confirm_timeout_s):
+                    raise VehicleTimeout(
+                        action,
+                        "NO_ANSWER",
+                        f"no COMMAND_ACK and no HEARTBEAT within {self.mode_confirm_timeout_s} s "
+                        f"of send {attempt + 1}: not re-sent blind",
+                    )
+                self._refuse_after_stand_down(action, number)
+                if self._ack_count(mavsdk_modes.MAV_CMD_DO_SET_MODE) > acks_before:
+                    result = self._acks[mavsdk_modes.MAV_CMD_DO_SET_MODE][1]
+                    if result != 0:
+                        name = mavsdk_modes.MAV_RESULT_NAMES.get(result, f"MAV_RESULT_{result}")
+                        raise VehicleError(action, name, "COMMAND_ACK not ACCEPTED")
+                    break
+                current = s.heartbeat_custom_mode
+                if current == number:
+                    return  # it landed; its ack was lost
+                if start is None:  # no HEARTBEAT before the request: this one shows "before"
+                    start = self._request_start_custom = current
+                elif current not in (start, before_us):
+                    self.counters.mode_requests_abandoned += 1
+                    shown = mavsdk_modes.mode_from_custom_mode(-1 if current is None else current)
+                    _log.warning(
+                        "event=mode_request_abandoned action=%s: a newer HEARTBEAT shows %s "
+                        "(not ours): not re-sent",
+                        action,
+                        shown,
+                    )
+                    raise VehicleRefused(
+                        action, "MODE_CHANGED", f"a newer HEARTBEAT shows {shown}: not re-sent"
+                    )
+                _log.info("%s: no ack, the HEARTBEAT still shows the mode before: re-sending",
+                          action)
+            else:
+                raise VehicleTimeout(action, "NO_ACK", f"no COMMAND_ACK after {_MODE_SENDS} sends")
+            if not confirm:
+                return
+            acked_at = s.heartbeat_count
+            # A HEARTBEAT after the ack, or after the send when it shows a change: one from
+            # before may still show the mode from before (GUIDED, with a BRAKE of ours landing).
+            since = acked_at if start == number else heartbeats_before
+            confirmed = await self._wait_for(
+                lambda: (
+                    (s.heartbeat_count > since and s.heartbeat_custom_mode == number)
+                    or (number == _GUIDED_NUMBER and self._stand_down is not None)
+                ),
+                self.mode_confirm_timeout_s,
             )
+            self._refuse_after_stand_down(action, number)
+            if not confirmed:
+                raise VehicleTimeout(
+                    action, "NOT_CONFIRMED", f"accepted, but heartbeats still show {self._mode()}"
+                )
+        finally:
+            self._request_start_custom = None
+
+    def _refuse_after_stand_down(self, action: str, number: int) -> None:
+        """A GUIDED request ends once a mode we did not command was seen (the pilot wins)."""
+        stand_down = self._stand_down
+        if number == _GUIDED_NUMBER and stand_down is not None:
+            self.counters.mode_requests_abandoned += 1
+            _log.warning(
+                "event=mode_request_abandoned action=%s: %s (not ours) seen meanwhile",
+                action,
+                stand_down.mode,
+            )
+            raise VehicleRefused(
+                action,
+                "MODE_CHANGED",
+                f"{stand_down.mode} (not commanded by the service) was seen meanwhile",
+            )
+
+    def _ack_count(self, command: int) -> int:
+        return self._acks.get(command, (0, -1))[0]
+
+    async def _send_message(self, action: str, message_name: str, fields_json: str) -> None:
+        """Put one message on the link (MavlinkDirect ``send_message``: no ack, no re-send)."""
+        link = self._require_link(action)
+        message = MavlinkMessage(
+            message_name, 0, 0, link.system_id, AUTOPILOT_COMPONENT_ID, fields_json
+        )
+        await self._call(action, link.mavlink_direct.send_message, message)
 
     async def _send_command_long(self, action: str, fields_json: str) -> None:
         """Send a COMMAND_LONG through MavlinkDirect; raise unless the ack says ACCEPTED."""
+        await self._send_command(action, "COMMAND_LONG", fields_json)
+
+    async def _send_command(self, action: str, message_name: str, fields_json: str) -> None:
+        """Send a COMMAND_LONG/INT through MavlinkDirect; raise unless the ack says ACCEPTED.
+
+        MAVSDK waits for the ack and re-sends the command (0.5 s × 4): only for commands that are
+        harmless to repeat whatever the mode meanwhile.
+        """
         link = self._require_link(action)
         command = MavlinkMessage(
-            "COMMAND_LONG", 0, 0, link.system_id, AUTOPILOT_COMPONENT_ID, fields_json
+            message_name, 0, 0, link.system_id, AUTOPILOT_COMPONENT_ID, fields_json
         )
         ack = await self._call(action, link.mavlink_direct.send_command, command)
         result, result_name = mavsdk_modes.ack_result(getattr(ack, "fields_json", ""))
@@ -1302,6 +1590,16 @@ class MavsdkVehicle:
             raise VehicleRefused("takeoff", f"MODE_{self._mode()}", "takeoff needs GUIDED")
         if s.in_air:
             raise VehicleRefused("takeoff", "IN_AIR", "already flying")
+        # MAVSDK's takeoff() first sends its own DO_SET_MODE GUIDED (re-sent 0.5 s × 4, whatever
+        # the mode meanwhile) when *its* mode view is not GUIDED yet: wait for it to catch up.
+        if not await self._wait_for(
+            lambda: self._state.mavsdk_mode_name == "OFFBOARD", self.mode_confirm_timeout_s
+        ):
+            raise VehicleRefused(
+                "takeoff",
+                f"MAVSDK_MODE_{self._state.mavsdk_mode_name}",
+                "MAVSDK does not see GUIDED yet: its takeoff() would send its own mode change",
+            )
         await self._call("set_takeoff_altitude", link.action.set_takeoff_altitude, altitude_rel_m)
         await self._call("takeoff", link.action.takeoff)
 
@@ -1384,6 +1682,14 @@ class MavsdkVehicle:
             return
         self.counters.offboard_restarts += 1
         _log.info("offboard stream (re)started (%d)", self.counters.offboard_restarts)
+        if self._state.heartbeat_mode is FlightMode.GUIDED:
+            # A HEARTBEAT shows GUIDED: ArduCopter follows the stream as it is; start() would only
+            # add a DO_SET_MODE GUIDED that MAVSDK re-sends unacked (0.5 s × 4) and that could
+            # land after a pilot's switch.
+            self._stream_running = True
+            self._deadman.arm(valid)
+            return
+        self._guided_sent_s = self._clock()  # start() sends DO_SET_MODE GUIDED
         # A (re)starting setpoint takes effect with GUIDED, i.e. with start()'s round trip (which
         # can wait behind another mode command): valid from the ack; the backstop bounds a start
         # that hangs.
@@ -1409,22 +1715,31 @@ class MavsdkVehicle:
                 f"alt_amsl_m={setpoint.alt_amsl_m} is below home ({home[2]:.1f} m AMSL)",
             )
         if link.offboard_sync.is_active():
-            # A streamed setpoint would fight DO_REPOSITION: stop it (BRAKE); goto re-enters GUIDED.
-            self._note_mode_command()
+            # A streamed setpoint would fight DO_REPOSITION: stop it (BRAKE), then take GUIDED
+            # back with our own guarded request (the DO_REPOSITION below cannot take it).
+            self._note_mode_command(_BRAKE_NUMBER)
             self._stream_running = False
             await self._call("offboard.stop", link.offboard.stop)
+            await self._set_mode(link, FlightMode.GUIDED, confirm=False)
         # A DO_REPOSITION target is not streamed: ArduPilot holds it like a position target, no
         # re-sending to stop (bounded by the service's clamp, as after a kill). The deadman
         # guards streams only; a goto replaces the stream, so nothing is left to expire.
         del valid_for_s
         self._deadman.disarm()
-        await self._call(
+        # Our own DO_REPOSITION without CHANGE_MODE (MAVSDK's goto_location sets the flag, which
+        # ArduCopter obeys from any mode): outside GUIDED it is DENIED, so this command, and
+        # every re-send of it MAVSDK makes, can never take GUIDED from a pilot.
+        await self._send_command(
             "goto_location",
-            link.action.goto_location,
-            setpoint.lat_deg,
-            setpoint.lon_deg,
-            setpoint.alt_amsl_m,
-            setpoint.yaw_deg if math.isfinite(setpoint.yaw_deg) else self._heading_or_zero(),
+            "COMMAND_INT",
+            mavsdk_modes.reposition_command_fields(
+                setpoint.lat_deg,
+                setpoint.lon_deg,
+                setpoint.alt_amsl_m,
+                setpoint.yaw_deg if math.isfinite(setpoint.yaw_deg) else self._heading_or_zero(),
+                target_system=link.system_id,
+                target_component=AUTOPILOT_COMPONENT_ID,
+            ),
         )
 
     # ------------------------------------------------------------------ stopping
@@ -1440,12 +1755,12 @@ class MavsdkVehicle:
             _log.warning("hold: zeroing the streamed setpoint failed: %s", exc)
         if link.offboard_sync.is_active():
             try:
-                self._note_mode_command()
+                self._note_mode_command(_BRAKE_NUMBER)
                 await self._call("offboard.stop", link.offboard.stop)
                 return
             except VehicleError as exc:
                 _log.warning("hold: offboard.stop failed (%s); trying action.hold", exc)
-        self._note_mode_command()
+        self._note_mode_command(_BRAKE_NUMBER)
         await self._call("hold", link.action.hold)
 
     async def land(self) -> None:
@@ -1454,7 +1769,7 @@ class MavsdkVehicle:
         self._deadman.disarm()
         self._command_generation += 1
         self._zero_stream_if_active(link, "land")
-        self._note_mode_command()
+        self._note_mode_command(mavsdk_modes.COPTER_MODE_NUMBERS[FlightMode.LAND])
         await self._call("land", link.action.land)
 
     async def rtl(self) -> None:
@@ -1463,7 +1778,7 @@ class MavsdkVehicle:
         self._deadman.disarm()
         self._command_generation += 1
         self._zero_stream_if_active(link, "rtl")
-        self._note_mode_command()
+        self._note_mode_command(mavsdk_modes.COPTER_MODE_NUMBERS[FlightMode.RTL])
         await self._call("return_to_launch", link.action.return_to_launch)
 
     def _zero_stream_if_active(self, link: MavsdkLink, action: str) -> None:
@@ -1574,13 +1889,13 @@ class MavsdkVehicle:
             try:
                 if link.offboard_sync.is_active():
                     try:
-                        self._note_mode_command()
+                        self._note_mode_command(_BRAKE_NUMBER)
                         link.offboard_sync.stop()
                         _log.warning("emergency hold: offboard stopped (BRAKE)")
                         return
                     except MavsdkError as exc:
                         _log.error("emergency hold: offboard.stop failed (%s); trying hold", exc)
-                self._note_mode_command()
+                self._note_mode_command(_BRAKE_NUMBER)
                 link.action_sync.hold()
                 _log.warning("emergency hold: BRAKE commanded")
             except MavsdkError as exc:

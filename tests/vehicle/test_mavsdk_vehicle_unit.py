@@ -148,6 +148,20 @@ class Fakes:
     clock: FakeClock
     mode: FlightMode = FlightMode.STABILIZE
     armed: bool = False
+    answer_modes: bool = True
+    """The fake autopilot acts on, acks and shows our DO_SET_MODE (False: they are lost)."""
+
+    def ack(self, command: int, result: int) -> None:
+        """Push one autopilot COMMAND_ACK (to us, 1/191)."""
+        body = json.dumps({"command": command, "result": result})
+        self.mav.push("COMMAND_ACK", MavlinkMessage("COMMAND_ACK", 1, 1, 1, 191, body))
+
+    def mode_commands(self) -> list[dict[str, Any]]:
+        """The DO_SET_MODE fields we sent ourselves (send_message), in order."""
+        return [
+            json.loads(c.args[0].fields_json)
+            for c in self.mavlink_direct.send_message.await_args_list
+        ]
 
     def heartbeat(
         self,
@@ -249,16 +263,29 @@ def make_fakes() -> Fakes:
         FakeClock(),
     )
 
-    # The autopilot side of DO_SET_MODE: accept, then the next heartbeat shows the new mode.
+    # The autopilot side of a command MAVSDK sends and acks (SET_MESSAGE_INTERVAL, and the
+    # goto's DO_REPOSITION: accepted in GUIDED only, as it carries no CHANGE_MODE flag).
     async def send_command(message: MavlinkMessage) -> MavlinkMessage:
         fields = json.loads(message.fields_json)
-        if fields["command"] == mavsdk_modes.MAV_CMD_DO_SET_MODE:
-            number = int(fields["param2"])
-            fakes.heartbeat(mavsdk_modes.mode_from_custom_mode(number))
+        result = 0
+        if fields["command"] == mavsdk_modes.MAV_CMD_DO_REPOSITION:
+            assert message.message_name == "COMMAND_INT"
+            result = 0 if fakes.mode is FlightMode.GUIDED or int(fields["param2"]) & 1 else 2
         else:
             assert fields["command"] == mavsdk_modes.MAV_CMD_SET_MESSAGE_INTERVAL
-        ack = json.dumps({"command": 176, "result": 0})
+        ack = json.dumps({"command": fields["command"], "result": result})
         return MavlinkMessage("COMMAND_ACK", 1, 1, 1, 191, ack)
+
+    # The autopilot side of our own DO_SET_MODE (send_message, no MAVSDK retry): accept, ack,
+    # then the next heartbeat shows the new mode (``mode_acks`` False: the command is lost).
+    async def send_message(message: MavlinkMessage) -> None:
+        fields = json.loads(message.fields_json)
+        assert message.message_name == "COMMAND_LONG"
+        assert fields["command"] == mavsdk_modes.MAV_CMD_DO_SET_MODE
+        if not fakes.answer_modes:
+            return
+        fakes.ack(mavsdk_modes.MAV_CMD_DO_SET_MODE, 0)
+        fakes.heartbeat(mavsdk_modes.mode_from_custom_mode(int(fields["param2"])))
 
     async def arm() -> None:
         fakes.heartbeat(armed=True)
@@ -276,6 +303,7 @@ def make_fakes() -> Fakes:
         offboard_sync.is_active.return_value = False
 
     mavlink_direct.send_command.side_effect = send_command
+    mavlink_direct.send_message.side_effect = send_message
     action.arm.side_effect = arm
     offboard.start.side_effect = start
     offboard.stop.side_effect = stop
@@ -587,7 +615,7 @@ async def test_wait_ready_timeout_names_what_is_missing(vehicle: MavsdkVehicle) 
 async def test_set_guided_sends_do_set_mode_and_waits(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
     """set_guided sends COMMAND_LONG DO_SET_MODE(1, 4) to 1/1 and returns once GUIDED is seen."""
     await vehicle.set_guided()
-    (message,), _ = fakes.mavlink_direct.send_command.await_args
+    (message,), _ = fakes.mavlink_direct.send_message.await_args
     assert message.message_name == "COMMAND_LONG"
     assert (message.target_system_id, message.target_component_id) == (1, 1)
     fields = json.loads(message.fields_json)
@@ -599,40 +627,209 @@ async def test_set_guided_when_guided_sends_nothing(vehicle: MavsdkVehicle, fake
     """set_guided in GUIDED is a no-op (no command on the link)."""
     fakes.heartbeat(FlightMode.GUIDED)
     await settle()
-    fakes.mavlink_direct.send_command.reset_mock()
     await vehicle.set_guided()
-    fakes.mavlink_direct.send_command.assert_not_awaited()
+    fakes.mavlink_direct.send_message.assert_not_awaited()
 
 
 async def test_set_guided_denied_maps_result(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
     """A DENIED COMMAND_ACK raises VehicleError with the action and the MAV_RESULT name."""
-    fakes.mavlink_direct.send_command.side_effect = None
-    fakes.mavlink_direct.send_command.return_value = MavlinkMessage(
-        "COMMAND_ACK", 1, 1, 1, 191, json.dumps({"command": 176, "result": 2})
-    )
+
+    async def deny(_message: MavlinkMessage) -> None:
+        fakes.ack(mavsdk_modes.MAV_CMD_DO_SET_MODE, 2)
+
+    fakes.mavlink_direct.send_message.side_effect = deny
     with pytest.raises(VehicleError) as err:
         await vehicle.set_guided()
     assert (err.value.action, err.value.result) == ("set_mode(GUIDED)", "DENIED")
 
 
-async def test_set_guided_without_ack_is_no_ack(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
-    """An empty ack (MavlinkDirect's 'no final ack') raises VehicleError NO_ACK."""
-    fakes.mavlink_direct.send_command.side_effect = None
-    fakes.mavlink_direct.send_command.return_value = MavlinkMessage()
-    with pytest.raises(VehicleError) as err:
-        await vehicle.set_guided()
-    assert err.value.result == "NO_ACK"
-
-
 async def test_set_guided_unconfirmed_times_out(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
     """An accepted mode change that heartbeats never show raises VehicleTimeout NOT_CONFIRMED."""
-    fakes.mavlink_direct.send_command.side_effect = None
-    fakes.mavlink_direct.send_command.return_value = MavlinkMessage(
-        "COMMAND_ACK", 1, 1, 1, 191, json.dumps({"command": 176, "result": 0})
-    )
+
+    async def accept_only(_message: MavlinkMessage) -> None:
+        fakes.ack(mavsdk_modes.MAV_CMD_DO_SET_MODE, 0)
+
+    fakes.mavlink_direct.send_message.side_effect = accept_only
     with pytest.raises(VehicleTimeout) as err:
         await vehicle.set_guided()
     assert err.value.result == "NOT_CONFIRMED"
+
+
+async def _lost_set_guided(vehicle: MavsdkVehicle, fakes: Fakes) -> asyncio.Task[None]:
+    """Start set_guided() from BRAKE with the autopilot deaf to it; return after its first send."""
+    fakes.heartbeat(FlightMode.BRAKE, armed=True)
+    await settle()
+    fakes.answer_modes = False
+    task = asyncio.create_task(vehicle.set_guided())
+    await settle()
+    assert len(fakes.mode_commands()) == 1
+    return task
+
+
+async def test_set_guided_not_resent_once_a_heartbeat_shows_another_mode(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """No ack, then a HEARTBEAT shows a pilot's LOITER: the GUIDED request is never re-sent."""
+    task = await _lost_set_guided(vehicle, fakes)
+    fakes.clock.now_s += 0.6  # past MAVSDK's re-send interval
+    fakes.heartbeat(FlightMode.LOITER)
+    with pytest.raises(VehicleRefused) as err:
+        await task
+    assert err.value.result == "MODE_CHANGED"
+    assert len(fakes.mode_commands()) == 1
+    assert vehicle.counters.mode_requests_abandoned == 1
+
+
+async def test_set_guided_resent_while_heartbeats_show_the_mode_before(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """No ack and a HEARTBEAT >= 0.5 s later still shows BRAKE: re-sent (confirmation 1)."""
+    task = await _lost_set_guided(vehicle, fakes)
+    fakes.heartbeat(FlightMode.BRAKE)  # too soon after the send to judge it lost
+    await settle()
+    assert len(fakes.mode_commands()) == 1
+    fakes.clock.now_s += 0.6
+    fakes.heartbeat(FlightMode.BRAKE)
+    await settle()
+    assert [f["confirmation"] for f in fakes.mode_commands()] == [0, 1]
+    fakes.ack(mavsdk_modes.MAV_CMD_DO_SET_MODE, 0)
+    fakes.heartbeat(FlightMode.GUIDED)
+    await task
+    assert vehicle.telemetry().mode is FlightMode.GUIDED
+
+
+async def test_cancelled_set_guided_sends_nothing_more(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """The caller cancels (its machine stood down): no re-send follows, whatever heartbeats say."""
+    task = await _lost_set_guided(vehicle, fakes)
+    task.cancel()
+    with pytest.raises(asyncio.CancelledError):
+        await task
+    for _ in range(3):
+        fakes.clock.now_s += 0.6
+        fakes.heartbeat(FlightMode.BRAKE)
+        await settle()
+    assert len(fakes.mode_commands()) == 1
+
+
+async def test_set_guided_without_ack_gives_up_after_four_sends(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """Every send lost (heartbeats keep showing BRAKE): four sends, then VehicleTimeout NO_ACK."""
+    task = await _lost_set_guided(vehicle, fakes)
+    for _ in range(4):
+        fakes.clock.now_s += 0.6
+        fakes.heartbeat(FlightMode.BRAKE)
+        await settle()
+    with pytest.raises(VehicleTimeout) as err:
+        await task
+    assert err.value.result == "NO_ACK"
+    assert [f["confirmation"] for f in fakes.mode_commands()] == [0, 1, 2, 3]
+
+
+async def test_set_guided_without_any_answer_is_not_resent_blind(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """No ack and no HEARTBEAT at all (dead downlink): one send, then VehicleTimeout NO_ANSWER."""
+    task = await _lost_set_guided(vehicle, fakes)
+    with pytest.raises(VehicleTimeout) as err:
+        await task
+    assert err.value.result == "NO_ANSWER"
+    assert len(fakes.mode_commands()) == 1
+
+
+# ---------------------------------------------------------------- the pilot-wins watch
+
+
+async def _stood_down(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """Flying in GUIDED (the caller's set_guided), then a pilot's switch to LOITER."""
+    fakes.heartbeat(FlightMode.BRAKE, armed=True)
+    await settle()
+    await vehicle.set_guided()
+    fakes.heartbeat(FlightMode.LOITER)
+    await settle()
+
+
+async def test_late_guided_of_ours_after_a_pilot_switch_is_undone_once(
+    vehicle: MavsdkVehicle, fakes: Fakes, caplog: pytest.LogCaptureFixture
+) -> None:
+    """GUIDED after the pilot's LOITER, our request just sent: counted, LOITER restored once."""
+    await _stood_down(vehicle, fakes)
+    assert len(fakes.mode_commands()) == 1
+    with caplog.at_level(logging.WARNING):
+        fakes.heartbeat(FlightMode.GUIDED)  # our GUIDED request landed late
+        await settle()
+        await settle()
+    commands = fakes.mode_commands()
+    assert [f["param2"] for f in commands] == [4.0, 5.0]  # GUIDED, then the pilot's LOITER
+    assert vehicle.telemetry().mode is FlightMode.LOITER
+    assert vehicle.counters.guided_while_stood_down == 1
+    assert vehicle.counters.pilot_mode_restores == 1
+    assert any("event=guided_while_stood_down" in r.getMessage() for r in caplog.records)
+    fakes.heartbeat(FlightMode.GUIDED)  # a second late one: reported, not undone again
+    await settle()
+    await settle()
+    assert len(fakes.mode_commands()) == 2
+    assert vehicle.counters.guided_while_stood_down == 2
+    assert vehicle.counters.pilot_mode_restores == 1
+
+
+async def test_guided_after_a_stand_down_not_caused_by_us_is_only_reported(
+    vehicle: MavsdkVehicle, fakes: Fakes, caplog: pytest.LogCaptureFixture
+) -> None:
+    """GUIDED long after our last request (someone else's): counted and logged, left alone."""
+    await _stood_down(vehicle, fakes)
+    fakes.clock.now_s += 60.0
+    with caplog.at_level(logging.WARNING):
+        fakes.heartbeat(FlightMode.GUIDED)
+        await settle()
+        await settle()
+    assert len(fakes.mode_commands()) == 1
+    assert vehicle.counters.guided_while_stood_down == 1
+    assert vehicle.counters.pilot_mode_restores == 0
+    assert any("someone else's" in r.getMessage() for r in caplog.records)
+
+
+async def test_guided_after_the_callers_resume_is_not_a_late_command(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """set_guided() after the stand-down (a GCS resume): its GUIDED is not counted nor undone."""
+    await _stood_down(vehicle, fakes)
+    await vehicle.set_guided()
+    await settle()
+    assert vehicle.telemetry().mode is FlightMode.GUIDED
+    assert vehicle.counters.guided_while_stood_down == 0
+    assert [f["param2"] for f in fakes.mode_commands()] == [4.0, 4.0]
+
+
+async def test_our_own_hold_is_not_a_stand_down(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """BRAKE commanded by us (hold), then GUIDED: no stand-down, nothing reported or restored."""
+    await _guided_in_air(fakes)
+    await vehicle.set_guided()
+    await vehicle.hold()
+    fakes.heartbeat(FlightMode.BRAKE)
+    fakes.heartbeat(FlightMode.GUIDED)
+    await settle()
+    assert vehicle.counters.guided_while_stood_down == 0
+    assert vehicle.counters.pilot_mode_restores == 0
+
+
+async def test_set_guided_ends_when_a_pilot_mode_shows_before_its_confirmation(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """Acked, but the next HEARTBEAT shows a pilot's LOITER: VehicleRefused MODE_CHANGED."""
+    fakes.heartbeat(FlightMode.BRAKE, armed=True)
+    await settle()
+
+    async def accept_then_pilot(_message: MavlinkMessage) -> None:
+        fakes.ack(mavsdk_modes.MAV_CMD_DO_SET_MODE, 0)
+        fakes.heartbeat(FlightMode.LOITER)
+
+    fakes.mavlink_direct.send_message.side_effect = accept_then_pilot
+    with pytest.raises(VehicleRefused) as err:
+        await vehicle.set_guided()
+    assert err.value.result == "MODE_CHANGED"
 
 
 @pytest.mark.parametrize("mode", sorted(NO_ARM_MODES))
@@ -647,6 +844,7 @@ async def test_arm_refused_in_no_arm_modes(
     fakes.action.arm.assert_not_called()
     # only connect's SYS_STATUS and EKF_STATUS_REPORT rates
     assert fakes.mavlink_direct.send_command.await_count == 2
+    fakes.mavlink_direct.send_message.assert_not_awaited()
 
 
 async def test_arm_sets_guided_before_arm(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
@@ -656,9 +854,9 @@ async def test_arm_sets_guided_before_arm(vehicle: MavsdkVehicle, fakes: Fakes) 
     names = [
         c[0]
         for c in fakes.manager.mock_calls
-        if c[0] in {"mavlink_direct.send_command", "action.arm"}
+        if c[0] in {"mavlink_direct.send_message", "action.arm"}
     ]
-    assert names == ["mavlink_direct.send_command", "action.arm"]
+    assert names == ["mavlink_direct.send_message", "action.arm"]
     assert vehicle.telemetry().armed is True
 
 
@@ -836,18 +1034,43 @@ async def _guided_in_air(fakes: Fakes) -> None:
     await settle()
 
 
-async def test_velocity_setpoint_then_start(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
-    """The first velocity setpoint is set, then offboard started (set before start, notes §2)."""
+async def _guided_in_air_mavsdk_view_only(fakes: Fakes) -> None:
+    """In the air in GUIDED as MAVSDK's telemetry shows it, before any HEARTBEAT of ours."""
+    fakes.tel.push("flight_mode", MavsdkFlightMode.OFFBOARD)
+    fakes.tel.push("armed", True)
+    fakes.tel.push("in_air", True)
+    fakes.tel.push("heading", Heading(90.0))
+    fakes.ready()
+    await settle()
+
+
+async def test_stream_in_guided_starts_without_offboard_start(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """A HEARTBEAT shows GUIDED: the first setpoint streams alone, no start() (a GUIDED switch)."""
     await _guided_in_air(fakes)
     await vehicle.send_setpoint(VelocitySetpoint(1.0, 2.0, 0.0, 90.0))
-    names = [
-        c[0]
-        for c in fakes.manager.mock_calls
-        if c[0] in {"offboard_sync.set_velocity_ned", "offboard.start"}
-    ]
-    assert names == ["offboard_sync.set_velocity_ned", "offboard.start"]
+    fakes.offboard.start.assert_not_awaited()
     sent = fakes.offboard_sync.set_velocity_ned.call_args.args[0]
     assert (sent.north_m_s, sent.east_m_s, sent.down_m_s, sent.yaw_deg) == (1.0, 2.0, 0.0, 90.0)
+    assert vehicle.counters.offboard_restarts == 1
+
+
+async def test_velocity_setpoint_then_start_before_any_heartbeat(fakes: Fakes) -> None:
+    """Only MAVSDK's view shows GUIDED: the setpoint is set, then offboard started (notes §2)."""
+    v = unconnected_vehicle(fakes)
+    await v.connect(timeout_s=1.0)
+    try:
+        await _guided_in_air_mavsdk_view_only(fakes)
+        await v.send_setpoint(VelocitySetpoint(1.0, 2.0, 0.0, 90.0))
+        names = [
+            c[0]
+            for c in fakes.manager.mock_calls
+            if c[0] in {"offboard_sync.set_velocity_ned", "offboard.start"}
+        ]
+        assert names == ["offboard_sync.set_velocity_ned", "offboard.start"]
+    finally:
+        await v.close()
 
 
 async def test_offboard_drop_is_not_restarted_until_set_guided(
@@ -856,31 +1079,36 @@ async def test_offboard_drop_is_not_restarted_until_set_guided(
     """MAVSDK drops our running stream (a mode it saw, ours not yet): refused, no GUIDED start."""
     await _guided_in_air(fakes)
     await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
-    fakes.offboard_sync.is_active.return_value = True
     await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
-    assert fakes.offboard.start.await_count == 1
     # MAVSDK's offboard watchdog saw a LOITER HEARTBEAT; our HEARTBEAT handler still says GUIDED.
     fakes.offboard_sync.is_active.return_value = False
     fakes.manager.reset_mock()
     with pytest.raises(VehicleRefused) as refused:
         await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
     assert refused.value.result == "STREAM_DROPPED"
-    fakes.offboard.start.assert_not_awaited()  # start() would send DO_SET_MODE GUIDED
     fakes.offboard_sync.set_velocity_ned.assert_not_called()
     assert vehicle.counters.stream_drops_refused == 1
     await vehicle.set_guided()  # the caller takes GUIDED itself: the stream may start again
     await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
-    fakes.offboard.start.assert_awaited_once()
+    fakes.offboard_sync.set_velocity_ned.assert_called_once()
+    fakes.offboard.start.assert_not_awaited()  # start() would send DO_SET_MODE GUIDED
     assert vehicle.counters.offboard_restarts == 2
 
 
-async def test_offboard_start_error_mapped(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+async def test_offboard_start_error_mapped(fakes: Fakes) -> None:
     """An OffboardError from start() becomes VehicleError('offboard.start', result)."""
-    await _guided_in_air(fakes)
-    fakes.offboard.start.side_effect = OffboardError(OffboardResult.NO_SETPOINT_SET, "start()")
-    with pytest.raises(VehicleError) as err:
-        await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
-    assert (err.value.action, err.value.result) == ("offboard.start", "NO_SETPOINT_SET")
+    v = unconnected_vehicle(fakes)
+    await v.connect(timeout_s=1.0)
+    try:
+        await _guided_in_air_mavsdk_view_only(fakes)
+        fakes.offboard.start.side_effect = OffboardError(
+            OffboardResult.NO_SETPOINT_SET, "start()"
+        )
+        with pytest.raises(VehicleError) as err:
+            await v.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
+        assert (err.value.action, err.value.result) == ("offboard.start", "NO_SETPOINT_SET")
+    finally:
+        await v.close()
 
 
 async def test_position_setpoint_is_rel_home(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
@@ -914,11 +1142,39 @@ async def test_non_finite_setpoint_rejected(vehicle: MavsdkVehicle, fakes: Fakes
     fakes.offboard_sync.set_velocity_ned.assert_not_called()
 
 
-async def test_goto_uses_amsl_altitude(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
-    """A goto setpoint is one goto_location(lat, lon, AMSL, yaw) round trip."""
+def _repositions(fakes: Fakes) -> list[dict[str, Any]]:
+    return [
+        json.loads(c.args[0].fields_json)
+        for c in fakes.mavlink_direct.send_command.await_args_list
+        if json.loads(c.args[0].fields_json)["command"] == mavsdk_modes.MAV_CMD_DO_REPOSITION
+    ]
+
+
+async def test_goto_is_do_reposition_without_change_mode(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """A goto is one COMMAND_INT DO_REPOSITION (AMSL, deg·1e7) with flags 0: no CHANGE_MODE."""
     await _guided_in_air(fakes)
     await vehicle.send_setpoint(GotoSetpoint(47.4, 8.5, HOME[2] + 5.0, 90.0))
-    fakes.action.goto_location.assert_awaited_once_with(47.4, 8.5, HOME[2] + 5.0, 90.0)
+    (fields,) = _repositions(fakes)
+    assert (fields["frame"], fields["param2"], fields["x"], fields["y"], fields["z"]) == (
+        5, 0.0, 474000000, 85000000, HOME[2] + 5.0
+    )
+    assert fields["param4"] == pytest.approx(1.5707963, rel=1e-6)  # yaw in rad, as MAVSDK's
+    fakes.action.goto_location.assert_not_called()  # MAVSDK's sets CHANGE_MODE
+    fakes.mavlink_direct.send_message.assert_not_awaited()  # no mode change of its own
+
+
+async def test_goto_landing_after_a_pilot_switch_is_denied(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """The pilot switched to LOITER (our HEARTBEAT not yet in): the goto is DENIED, no GUIDED."""
+    await _guided_in_air(fakes)
+    fakes.mode = FlightMode.LOITER  # the autopilot's mode; the HEARTBEAT is still on its way
+    with pytest.raises(VehicleError) as err:
+        await vehicle.send_setpoint(GotoSetpoint(47.4, 8.5, HOME[2] + 5.0, 90.0))
+    assert (err.value.action, err.value.result) == ("goto_location", "DENIED")
+    assert fakes.mode_commands() == []
 
 
 async def test_goto_below_home_refused(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
@@ -927,18 +1183,23 @@ async def test_goto_below_home_refused(vehicle: MavsdkVehicle, fakes: Fakes) -> 
     with pytest.raises(VehicleRefused) as err:
         await vehicle.send_setpoint(GotoSetpoint(47.4, 8.5, 5.0, 90.0))
     assert err.value.result == "BELOW_HOME"
-    fakes.action.goto_location.assert_not_called()
+    assert _repositions(fakes) == []
 
 
 async def test_goto_stops_offboard_stream_first(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
-    """A goto while offboard streams stops the stream first (it would fight DO_REPOSITION)."""
+    """A goto while offboard streams: stop (BRAKE), our guarded GUIDED request, DO_REPOSITION."""
     await _guided_in_air(fakes)
     await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
+    fakes.manager.reset_mock()
     await vehicle.send_setpoint(GotoSetpoint(47.4, 8.5, HOME[2] + 5.0, 90.0))
     names = [
-        c[0] for c in fakes.manager.mock_calls if c[0] in {"offboard.stop", "action.goto_location"}
+        c[0]
+        for c in fakes.manager.mock_calls
+        if c[0] in {"offboard.stop", "mavlink_direct.send_message", "mavlink_direct.send_command"}
     ]
-    assert names == ["offboard.stop", "action.goto_location"]
+    assert names == ["offboard.stop", "mavlink_direct.send_message", "mavlink_direct.send_command"]
+    assert [f["param2"] for f in fakes.mode_commands()] == [4.0]
+    assert len(_repositions(fakes)) == 1
 
 
 # ---------------------------------------------------------------- stopping
@@ -1082,7 +1343,8 @@ async def test_close_stops_streams_and_destroys(fakes: Fakes) -> None:
     v = unconnected_vehicle(fakes)
     await v.connect(timeout_s=1.0)
     await settle()
-    assert fakes.tel.open_streams == 11 and fakes.mav.open_streams == 2  # HEARTBEAT, EKF
+    # HEARTBEAT, EKF_STATUS_REPORT, COMMAND_ACK
+    assert fakes.tel.open_streams == 11 and fakes.mav.open_streams == 3
     fakes.offboard_sync.is_active.return_value = True
     await v.close()
     assert fakes.tel.open_streams == 0 and fakes.mav.open_streams == 0
