@@ -575,8 +575,9 @@ class MavsdkVehicle:
         # Bumped by every action of the caller that decides the mode (set_guided, hold, land,
         # rtl, emergency hold, close): a deadman stop decided before one of them is stale.
         self._command_generation = 0
-        # COMMAND_ACKs from the autopilot: command id -> (how many so far, last MAV_RESULT).
-        self._acks: dict[int, tuple[int, int]] = {}
+        # COMMAND_ACKs from the autopilot: command id -> (how many so far, last MAV_RESULT, the
+        # HEARTBEAT count when it came).
+        self._acks: dict[int, tuple[int, int, int]] = {}
         # The pilot-wins watch (docs/service.md, Failsafes): the mode number of our last mode
         # command, the mode a request of ours started from (while it runs), the caller's first
         # set_guided() seen, when our last GUIDED request went out, and the mode the service
@@ -1116,8 +1117,8 @@ class MavsdkVehicle:
             )
             return
         command, result = parsed
-        count, _ = self._acks.get(command, (0, -1))
-        self._acks[command] = (count + 1, result)
+        count = self._ack_count(command)
+        self._acks[command] = (count + 1, result, self._state.heartbeat_count)
 
     def _on_ekf_status(self, message: Any) -> None:
         """Cache the autopilot's EKF_STATUS_REPORT flags (the readiness signal) with a stamp."""
@@ -1450,7 +1451,7 @@ class MavsdkVehicle:
                     )
                 self._refuse_after_stand_down(action, number)
                 if self._ack_count(mavsdk_modes.MAV_CMD_DO_SET_MODE) > acks_before:
-                    result = self._acks[mavsdk_modes.MAV_CMD_DO_SET_MODE][1]
+                    _, result, acked_at = self._acks[mavsdk_modes.MAV_CMD_DO_SET_MODE]
                     if result != 0:
                         name = mavsdk_modes.MAV_RESULT_NAMES.get(result, f"MAV_RESULT_{result}")
                         raise VehicleError(action, name, "COMMAND_ACK not ACCEPTED")
@@ -1478,13 +1479,10 @@ class MavsdkVehicle:
                 raise VehicleTimeout(action, "NO_ACK", f"no COMMAND_ACK after {_MODE_SENDS} sends")
             if not confirm:
                 return
-            acked_at = s.heartbeat_count
-            # A HEARTBEAT after the ack, or after the send when it shows a change: one from
-            # before may still show the mode from before (GUIDED, with a BRAKE of ours landing).
-            since = acked_at if start == number else heartbeats_before
+            # A HEARTBEAT after the ack: an older one may still show the mode from before.
             confirmed = await self._wait_for(
                 lambda: (
-                    (s.heartbeat_count > since and s.heartbeat_custom_mode == number)
+                    (s.heartbeat_count > acked_at and s.heartbeat_custom_mode == number)
                     or (number == _GUIDED_NUMBER and self._stand_down is not None)
                 ),
                 self.mode_confirm_timeout_s,
@@ -1514,7 +1512,7 @@ class MavsdkVehicle:
             )
 
     def _ack_count(self, command: int) -> int:
-        return self._acks.get(command, (0, -1))[0]
+        return self._acks.get(command, (0, -1, 0))[0]
 
     async def _send_message(self, action: str, message_name: str, fields_json: str) -> None:
         """Put one message on the link (MavlinkDirect ``send_message``: no ack, no re-send)."""

@@ -1,0 +1,106 @@
+"""A pilot's mode switch always wins: a command of ours still on the link never keeps GUIDED.
+
+Real mavsdk, ``MavsdkVehicle`` and the project's MAVLink simulator (ArduCopter semantics:
+DO_REPOSITION without CHANGE_MODE is DENIED outside GUIDED, DO_SET_MODE from any mode). The
+simulator's link faults hold our command back while ``force_mode`` plays the pilot's switch, so
+the command lands after it: the window docs/service.md (Failsafes) describes.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Callable
+
+import pytest
+
+from mapof_service.vehicle.protocol import (
+    FlightMode,
+    GotoSetpoint,
+    VehicleError,
+    VehicleRefused,
+)
+from mapof_service.vehicle.sim import CopterSimulator
+from tests.vehicle.test_mavsdk_vehicle_integration import connected, eventually, offset, take_off
+
+pytestmark = pytest.mark.timeout(90)
+
+
+async def holds_for(predicate: Callable[[], bool], duration_s: float, what: str) -> None:
+    """Fail naming ``what`` if ``predicate`` stops holding within ``duration_s`` (50 ms polls)."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + duration_s
+    while loop.time() < deadline:
+        assert predicate(), f"no longer true: {what}"
+        await asyncio.sleep(0.05)
+
+
+def guided_entries(sim: CopterSimulator) -> int:
+    """How many times the simulated copter entered GUIDED."""
+    return sim.snapshot().counters.get("mode_GUIDED", 0)
+
+
+async def test_a_goto_landing_after_the_pilots_switch_is_denied() -> None:
+    """A goto held back 0.4 s lands after the pilot's LOITER: DENIED, the copter stays LOITER."""
+    async with connected() as (sim, vehicle):
+        await take_off(sim, vehicle, 3.0)
+        lat, lon = offset(vehicle, 10.0, 0.0)
+        home_amsl = vehicle.telemetry().home_alt_amsl_m
+        assert home_amsl is not None
+        entries = guided_entries(sim)
+        sim.latency_spike(2.0, 0.4)
+        goto = asyncio.create_task(
+            vehicle.send_setpoint(GotoSetpoint(lat, lon, home_amsl + 3.0, 0.0), valid_for_s=30.0)
+        )
+        await asyncio.sleep(0.1)  # the DO_REPOSITION is on its way (our view: still GUIDED)
+        sim.force_mode("LOITER")
+        with pytest.raises(VehicleError) as err:
+            await goto
+        assert (err.value.action, err.value.result) == ("goto_location", "DENIED")
+        await holds_for(lambda: sim.snapshot().mode == "LOITER", 2.5, "the pilot's LOITER")
+        assert guided_entries(sim) == entries
+        assert sim.snapshot().counters.get("commands_refused", 0) >= 1
+        await eventually(
+            lambda: vehicle.telemetry().mode is FlightMode.LOITER, 3.0, "LOITER seen"
+        )
+        assert vehicle.counters.guided_while_stood_down == 0
+
+
+async def test_a_lost_guided_request_is_not_resent_over_the_pilots_switch() -> None:
+    """set_guided's first DO_SET_MODE is lost, the pilot picks LOITER: no re-send, LOITER stays."""
+    async with connected() as (sim, vehicle):
+        await take_off(sim, vehicle, 3.0)
+        await vehicle.hold()
+        await eventually(lambda: vehicle.telemetry().mode is FlightMode.BRAKE, 3.0, "BRAKE")
+        entries = guided_entries(sim)
+        sim.silence_uplink(0.3)
+        resume = asyncio.create_task(vehicle.set_guided())
+        await asyncio.sleep(0.1)
+        sim.force_mode("LOITER")
+        with pytest.raises(VehicleRefused) as err:
+            await resume
+        assert err.value.result == "MODE_CHANGED"
+        # MAVSDK's own send_command would have re-sent it 0.5 s later, into GUIDED.
+        await holds_for(lambda: sim.snapshot().mode == "LOITER", 2.5, "the pilot's LOITER")
+        assert guided_entries(sim) == entries
+        assert vehicle.counters.mode_requests_abandoned == 1
+
+
+async def test_a_late_guided_of_ours_is_undone_once_the_pilots_mode_is_seen() -> None:
+    """Our GUIDED lands 1.2 s late, after the pilot's LOITER: counted, LOITER restored, once."""
+    async with connected() as (sim, vehicle):
+        await take_off(sim, vehicle, 3.0)
+        await vehicle.hold()
+        await eventually(lambda: vehicle.telemetry().mode is FlightMode.BRAKE, 3.0, "BRAKE")
+        entries = guided_entries(sim)
+        sim.latency_spike(6.0, 1.2)  # > a HEARTBEAT period: one shows LOITER before ours lands
+        resume = asyncio.create_task(vehicle.set_guided())
+        await asyncio.sleep(0.1)
+        sim.force_mode("LOITER")
+        await eventually(lambda: guided_entries(sim) > entries, 4.0, "our late GUIDED landing")
+        with pytest.raises(VehicleRefused) as err:
+            await resume
+        assert err.value.result == "MODE_CHANGED"
+        await eventually(lambda: sim.snapshot().mode == "LOITER", 8.0, "LOITER restored")
+        await holds_for(lambda: sim.snapshot().mode == "LOITER", 3.0, "the pilot's LOITER")
+        assert vehicle.counters.guided_while_stood_down >= 1
+        assert vehicle.counters.pilot_mode_restores == 1
