@@ -1022,7 +1022,8 @@ class MavsdkVehicle:
         command, not the mode a request of ours started from, not GUIDED) is a stand-down: a
         pilot's switch or an autopilot failsafe. GUIDED entered after one with no
         ``set_guided()`` since is counted and logged; if our last GUIDED request went out within
-        ``LATE_GUIDED_WINDOW_S`` (a command of ours that landed late), the stand-down's mode is
+        ``LATE_GUIDED_WINDOW_S`` (a command of ours that landed late), the mode the HEARTBEAT
+        before showed (the pilot's, or a hold/land/rtl the service was told to command since) is
         put back, once per stand-down.
         """
         if not self._guided_requested:
@@ -1035,6 +1036,8 @@ class MavsdkVehicle:
             since_s = self._clock() - self._guided_sent_s
             ours = since_s <= LATE_GUIDED_WINDOW_S
             restore = ours and not stand_down.restored
+            back = stand_down.custom_mode if previous is None else previous
+            back_mode = mavsdk_modes.mode_from_custom_mode(back)
             _log.warning(
                 "event=guided_while_stood_down count=%d stood_down_mode=%s: GUIDED with no "
                 "set_guided() since; %s",
@@ -1042,7 +1045,7 @@ class MavsdkVehicle:
                 stand_down.mode,
                 (
                     f"our GUIDED request went out {since_s:.1f} s ago (late): restoring "
-                    f"{stand_down.mode}"
+                    f"{back_mode} (custom_mode {back})"
                     if restore
                     else (
                         "ours, but the pilot's mode was restored once already: left alone"
@@ -1053,7 +1056,7 @@ class MavsdkVehicle:
             )
             if restore:
                 stand_down.restored = True
-                self._schedule_restore(stand_down)
+                self._schedule_restore(stand_down, back_mode, back)
             return
         if custom_mode in (self._commanded_custom, self._request_start_custom):
             return
@@ -1068,8 +1071,8 @@ class MavsdkVehicle:
                 mode, custom_mode, restored=stand_down.restored if stand_down else False
             )
 
-    def _schedule_restore(self, stand_down: _StandDown) -> None:
-        """Put ``stand_down``'s mode back from the event loop (called on MAVSDK's thread)."""
+    def _schedule_restore(self, stand_down: _StandDown, mode: FlightMode, custom_mode: int) -> None:
+        """Put ``custom_mode`` back from the event loop (called on MAVSDK's thread)."""
         loop = self._loop
         if loop is None:
             return
@@ -1078,7 +1081,7 @@ class MavsdkVehicle:
             if self._closing or self._link is None or self._stand_down is not stand_down:
                 return  # closed, or the caller's set_guided() came first
             task = asyncio.create_task(
-                self._restore_pilot_mode(stand_down), name="mavsdk-restore-mode"
+                self._restore_pilot_mode(mode, custom_mode), name="mavsdk-restore-mode"
             )
             self._restore_task = task
             self._tasks.add(task)
@@ -1087,21 +1090,21 @@ class MavsdkVehicle:
         with contextlib.suppress(RuntimeError):  # the loop closed meanwhile
             loop.call_soon_threadsafe(spawn)
 
-    async def _restore_pilot_mode(self, stand_down: _StandDown) -> None:
+    async def _restore_pilot_mode(self, mode: FlightMode, custom_mode: int) -> None:
         link = self._link
         if link is None:
             return
         self.counters.pilot_mode_restores += 1
         _log.warning(
             "event=pilot_mode_restored mode=%s custom_mode=%d restores=%d",
-            stand_down.mode,
-            stand_down.custom_mode,
+            mode,
+            custom_mode,
             self.counters.pilot_mode_restores,
         )
         try:
-            await self._set_mode(link, stand_down.mode, custom_mode=stand_down.custom_mode)
+            await self._set_mode(link, mode, custom_mode=custom_mode)
         except VehicleError as exc:
-            _log.error("restoring the pilot's mode %s failed: %s", stand_down.mode, exc)
+            _log.error("restoring the pilot's mode %s failed: %s", mode, exc)
 
     def _on_command_ack(self, message: Any) -> None:
         """Count the autopilot's COMMAND_ACKs per command (our own DO_SET_MODE waits on them)."""

@@ -775,6 +775,20 @@ async def test_late_guided_of_ours_after_a_pilot_switch_is_undone_once(
     assert vehicle.counters.pilot_mode_restores == 1
 
 
+async def test_late_guided_after_a_commanded_hold_restores_that_hold(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """Stood down, then the GCS's hold (BRAKE), then our late GUIDED: BRAKE is put back."""
+    await _stood_down(vehicle, fakes)
+    await vehicle.hold()
+    fakes.heartbeat(FlightMode.BRAKE)
+    fakes.heartbeat(FlightMode.GUIDED)
+    await settle()
+    await settle()
+    assert [f["param2"] for f in fakes.mode_commands()] == [4.0, 17.0]
+    assert vehicle.counters.pilot_mode_restores == 1
+
+
 async def test_guided_after_a_stand_down_not_caused_by_us_is_only_reported(
     vehicle: MavsdkVehicle, fakes: Fakes, caplog: pytest.LogCaptureFixture
 ) -> None:
