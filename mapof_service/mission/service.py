@@ -59,7 +59,14 @@ from mapof_service.vehicle.protocol import (
     VehicleError,
 )
 from peers.peer_table import PeerTable
-from peers.wire import CommandAck, MissionCommand, MissionState, UavState, UavStateEncoder
+from peers.wire import (
+    CommandAck,
+    LocalPoint,
+    MissionCommand,
+    MissionState,
+    UavState,
+    UavStateEncoder,
+)
 
 _log = logging.getLogger(__name__)
 
@@ -283,6 +290,10 @@ class MissionService:
         self._plus_key: tuple[object, ...] | None = None
         self._grown_key: tuple[tuple[Obstacle, ...], tuple[Obstacle, ...]] | None = None
         self._grown: tuple[Obstacle, ...] = ()
+        self._status_route_key: Sequence[Vec2] | None = None
+        self._status_route_points: list[LocalPoint] = []
+        self._status_waypoints_key: tuple[machine.MissionPoint, ...] | None = None
+        self._status_waypoint_points: list[LocalPoint] = []
         self._route_job: asyncio.Future[Route | None] | None = None
 
     # ------------------------------------------------------------------ the machine's view
@@ -761,27 +772,46 @@ class MissionService:
             log_event(_log, "status_failed", logging.WARNING, error=str(exc))
 
     def _status_display(self, goal: Vec2 | None, route: Sequence[Vec2] = ()) -> dict[str, Any]:
-        """The status fields a map needs: origin, r_m / r_d, goal, route, mission k/n and points."""
+        """The status fields a map needs: origin, r_m / r_d, goal, route, mission k/n and points.
+
+        The route's and the mission's points are built as ``LocalPoint`` models once per route
+        and per mission, not per status: pydantic takes model instances as they are, and a
+        256-waypoint mission cost ~0.5 ms of dicts and their validation per status (2 Hz).
+        """
         origin = self.config.origin
-        step = max(1, math.ceil(len(route) / 64))  # at most 64 points, the last one kept
-        points = list(route[::step])[:63]
-        if route and points[-1] != route[-1]:
-            points.append(route[-1])
         progress = self.machine.mission_progress
         return {
-            "route": [{"x_m": p.x, "y_m": p.y} for p in points],
+            "route": self._status_route(route),
             "origin_lat_deg": origin.lat_deg, "origin_lon_deg": origin.lon_deg,
             "origin_alt_amsl_m": origin.alt_amsl_m,
             "r_m_m": self.config.mapof.r_m, "r_d_m": self.config.mapof.r_d,
             "goal": None if goal is None else {"x_m": goal.x, "y_m": goal.y},
             "mission_reached": progress[0] if progress is not None else None,
             "mission_count": progress[1] if progress is not None else None,
-            # Millimetres are plenty for a display and keep 256 points at ~10 KB.
-            "mission_waypoints": [
-                {"x_m": round(w.goal.x, 3), "y_m": round(w.goal.y, 3)}
-                for w in self.machine.waypoints
-            ],
+            "mission_waypoints": self._status_waypoints(),
         }
+
+    def _status_route(self, route: Sequence[Vec2]) -> list[LocalPoint]:
+        """At most 64 of the route's points (the last one kept), built once per route."""
+        if route is not self._status_route_key:
+            step = max(1, math.ceil(len(route) / 64))
+            points = list(route[::step])[:63]
+            if route and points[-1] != route[-1]:
+                points.append(route[-1])
+            self._status_route_points = [LocalPoint(x_m=p.x, y_m=p.y) for p in points]
+            self._status_route_key = route
+        return self._status_route_points
+
+    def _status_waypoints(self) -> list[LocalPoint]:
+        """The mission's waypoints for the display, built once per mission."""
+        waypoints = self.machine.waypoints
+        if waypoints is not self._status_waypoints_key:
+            # Millimetres are plenty for a display and keep 256 points at ~10 KB.
+            self._status_waypoint_points = [
+                LocalPoint(x_m=round(w.goal.x, 3), y_m=round(w.goal.y, 3)) for w in waypoints
+            ]
+            self._status_waypoints_key = waypoints
+        return self._status_waypoint_points
 
     def _periodic(self, now_s: float) -> None:
         if self._hooks is not None:

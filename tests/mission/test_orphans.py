@@ -104,6 +104,12 @@ async def test_one_shot_commands_neither_arm_nor_trip_the_gcs_failsafe(
     assert status.state == S.AVOIDING and status.region is not None and status.goal_distance_m
     assert status.temporary_target is not None and status.waypoint_index is not None
     assert status.counters["state_published"] > 0
+    plus = drone.service._plus  # the status shows the route being flown, its last point kept
+    assert plus is not None and plus.route is not None
+    flown = [(p.x, p.y) for p in plus.route.points]
+    shown = [(p.x_m, p.y_m) for p in status.route]
+    assert 2 <= len(shown) <= min(64, len(flown)) and shown[-1] == flown[-1]
+    assert shown[0] == flown[0] and set(shown) <= set(flown)
     supervisor = GcsClient(loopback_zenoh_config(None, [fleet.ports[0]]), fleet=FLEET,
                            gcs_id="supervisor", signer=None, supervising=True)
     async with supervisor:
