@@ -150,17 +150,28 @@ def _name_thread(tid: int, name: str) -> None:
         Path(f"/proc/self/task/{tid}/comm").write_text(name[:15])
 
 
+def _comm(tid: int) -> str | None:
+    try:
+        return Path(f"/proc/self/task/{tid}/comm").read_text().strip()
+    except OSError:
+        return None
+
+
 def name_foreign_threads(before: set[int]) -> int:
     """Name the threads started since ``before`` that Python did not start: MAVSDK's.
 
     They inherit the process name (``python``), so per-thread CPU cannot tell them from the
-    interpreter's; returns how many were named.
+    interpreter's. Threads that named themselves (Zenoh's ``rx-0`` …, started meanwhile by a peer
+    connecting) keep their names. Returns how many were named.
     """
     python = {t.native_id for t in threading.enumerate()}
-    new = _thread_ids() - before - python
-    for tid in new:
-        _name_thread(tid, MAVSDK_THREAD_NAME)
-    return len(new)
+    inherited = _comm(os.getpid())
+    named = 0
+    for tid in _thread_ids() - before - python:
+        if inherited is not None and _comm(tid) == inherited:
+            _name_thread(tid, MAVSDK_THREAD_NAME)
+            named += 1
+    return named
 
 
 def keep_thread_state() -> bool:

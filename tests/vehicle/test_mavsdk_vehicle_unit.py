@@ -15,6 +15,7 @@ from collections import defaultdict
 from collections.abc import AsyncIterator, Callable
 from concurrent.futures import Executor
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 from unittest.mock import AsyncMock, MagicMock, call
 
@@ -1674,3 +1675,41 @@ def test_keep_thread_state_leaves_python_threads_alone() -> None:
     worker.join()
     assert results == [False]
     assert keep_thread_state() is False
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="thread names need Linux /proc")
+def test_only_unnamed_foreign_threads_are_named_mavsdk() -> None:
+    """New threads Python does not know get "mavsdk-core" unless they named themselves (rx-0 …)."""
+    import _thread
+
+    from mapof_service.vehicle.mavsdk_vehicle import (
+        MAVSDK_THREAD_NAME,
+        _comm,
+        _name_thread,
+        _thread_ids,
+        name_foreign_threads,
+    )
+
+    before = _thread_ids()
+    release = threading.Event()
+    started: list[tuple[int, threading.Event]] = []
+
+    def raw_thread(name: str | None, ready: threading.Event) -> None:
+        # Started with _thread: no threading.Thread object, as for MAVSDK's C++ threads.
+        if name is not None:
+            _name_thread(threading.get_native_id(), name)
+        started.append((threading.get_native_id(), ready))
+        ready.set()
+        release.wait(5)
+
+    events = [threading.Event(), threading.Event()]
+    _thread.start_new_thread(raw_thread, ("rx-9", events[0]))
+    _thread.start_new_thread(raw_thread, (None, events[1]))
+    try:
+        assert all(event.wait(5) for event in events)
+        tids = {ready: tid for tid, ready in started}
+        assert name_foreign_threads(before) == 1
+        assert _comm(tids[events[0]]) == "rx-9"
+        assert _comm(tids[events[1]]) == MAVSDK_THREAD_NAME
+    finally:
+        release.set()
