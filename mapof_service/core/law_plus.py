@@ -270,6 +270,27 @@ def plan_route(
     return Route(tuple(points), path.length_m, goal)
 
 
+def plan_route_yielding(
+    start: Vec2,
+    goal: Vec2,
+    static_obstacles: Sequence[Obstacle],
+    yield_discs: Sequence[Obstacle],
+    params: MapofParams,
+    plus: MapofPlusParams,
+) -> tuple[Route | None, bool]:
+    """``plan_route`` around the statics and the peers yielded to; (route, yield discs dropped).
+
+    When the yielded-to peers' discs close every way to the goal (the goal inside one, or the
+    corridor shut), the route is planned around the statics alone and the second value is True:
+    the caller then drops those discs (``MapofPlusLaw.drop_yield_discs``) so the leg keeps a
+    route instead of flying on the reactive layers only.
+    """
+    route = plan_route(start, goal, (*static_obstacles, *yield_discs), params, plus)
+    if route is not None or not yield_discs:
+        return route, False
+    return plan_route(start, goal, static_obstacles, params, plus), True
+
+
 def _outside_discs(point: Vec2, discs: Sequence[Disc]) -> tuple[float, float]:
     x, y = point
     for _ in range(4):
@@ -355,10 +376,12 @@ class MapofPlusLaw:
 
     def plan(self, start: Vec2, goal: Vec2) -> Route | None:
         """Plan and install the route from ``start`` to ``goal`` (synchronous; for simulations)."""
-        route = plan_route(start, goal, self.planning_obstacles, self.params, self.plus)
-        if route is None and self._yield_discs:  # the peer's disc closes every way: drop it
-            self._yield_discs = ()
-            route = plan_route(start, goal, self.obstacles, self.params, self.plus)
+        yielded = self._yield_discs
+        route, dropped = plan_route_yielding(
+            start, goal, self.obstacles, yielded, self.params, self.plus
+        )
+        if dropped:
+            self.drop_yield_discs(yielded)
         self.set_route(route)
         return route
 
@@ -366,6 +389,20 @@ class MapofPlusLaw:
     def planning_obstacles(self) -> tuple[Obstacle, ...]:
         """What a re-plan routes around: the statics and any peer yielded to in a deadlock."""
         return self.obstacles + self._yield_discs
+
+    @property
+    def yield_discs(self) -> tuple[Obstacle, ...]:
+        """The discs of the peers this drone yields to in a corridor deadlock (often none)."""
+        return self._yield_discs
+
+    def drop_yield_discs(self, planned_with: tuple[Obstacle, ...]) -> None:
+        """Forget the yielded-to discs a re-plan could not route around (if still the same).
+
+        ``planned_with`` is what the re-plan saw; a later deadlock may have replaced them while
+        it ran off the loop, and those newer discs are kept.
+        """
+        if self._yield_discs == planned_with:
+            self._yield_discs = ()
 
     def _yield_if_deadlocked(self, to_goal_m: float, peers: Sequence[_Predicted]) -> bool:
         """Corridor deadlock: no progress among static obstacles, a cooperating peer in the way.

@@ -27,7 +27,13 @@ from mapof_service.config import ServiceConfig, make_peer_table, plus_params
 from mapof_service.core.frames import LocalFrame, is_valid_fix
 from mapof_service.core.geometry import Obstacle, Vec2
 from mapof_service.core.law import LawResult
-from mapof_service.core.law_plus import MapofPlusLaw, PeerState, PlusCommand, Route, plan_route
+from mapof_service.core.law_plus import (
+    MapofPlusLaw,
+    PeerState,
+    PlusCommand,
+    Route,
+    plan_route_yielding,
+)
 from mapof_service.logs import log_event
 from mapof_service.mission import machine, records
 from mapof_service.mission.autopilot_setup import configure_autopilot
@@ -294,7 +300,7 @@ class MissionService:
         self._status_route_points: list[LocalPoint] = []
         self._status_waypoints_key: tuple[machine.MissionPoint, ...] | None = None
         self._status_waypoint_points: list[LocalPoint] = []
-        self._route_job: asyncio.Future[Route | None] | None = None
+        self._route_job: asyncio.Future[tuple[Route | None, bool]] | None = None
 
     # ------------------------------------------------------------------ the machine's view
 
@@ -665,14 +671,20 @@ class MissionService:
             if not replace_running:
                 return
             self._route_job.cancel()
+        yielded = law.yield_discs
         job = asyncio.get_running_loop().run_in_executor(
-            None, plan_route, start, goal, law.planning_obstacles, law.params, law.plus
+            None, plan_route_yielding, start, goal, law.obstacles, yielded, law.params, law.plus
         )
         self._route_job = job
         self.executor.count("route_plan")
-        job.add_done_callback(lambda done: self._install_route(done, key))
+        job.add_done_callback(lambda done: self._install_route(done, key, yielded))
 
-    def _install_route(self, job: asyncio.Future[Route | None], key: tuple[object, ...]) -> None:
+    def _install_route(
+        self,
+        job: asyncio.Future[tuple[Route | None, bool]],
+        key: tuple[object, ...],
+        yielded: tuple[Obstacle, ...],
+    ) -> None:
         if job.cancelled():
             return
         error = job.exception()
@@ -680,9 +692,12 @@ class MissionService:
             self.executor.count("route_plan_error")
             log_event(_log, "route_plan_failed", logging.ERROR, error=repr(error))
             return
-        route = job.result()
+        route, yield_dropped = job.result()
         if self._plus is None or key != self._plus_key:
             return  # planned for a goal or obstacle set that has changed since
+        if yield_dropped:  # the yielded-to peers shut every way: route around the statics
+            self._plus.drop_yield_discs(yielded)
+            self.executor.count("route_yield_dropped")
         self._plus.set_route(route)
         log_event(
             _log,

@@ -22,6 +22,7 @@ from mapof_service.core.law_plus import (
     _solve,
     acting_distance_m,
     plan_route,
+    plan_route_yielding,
 )
 from mapof_service.core.shortest_path import Disc, shortest_path_length
 
@@ -90,6 +91,38 @@ def test_goal_inside_a_circle_is_refused_and_has_no_route() -> None:
     verdict = check_goal(goal, obstacles, PARAMS.r_m)
     assert not verdict.valid and "obstacle 0" in verdict.reason
     assert plan_route(Vec2(-10.0, 0.0), goal, obstacles, PARAMS, MapofPlusParams()) is None
+
+
+def test_a_yielded_peer_shutting_the_goal_drops_out_of_the_re_plan() -> None:
+    """A yielded-to peer's disc over the goal: the re-plan routes round the statics alone and
+    says so; with a way left round the peer the route keeps it as an obstacle."""
+    statics = [Obstacle(0.0, 0.0)]
+    goal = Vec2(12.0, 0.0)
+    over_goal = (Obstacle(12.0, 0.0, 1.0),)
+    route, dropped = plan_route_yielding(
+        Vec2(-12.0, 0.0), goal, statics, over_goal, PARAMS, MapofPlusParams()
+    )
+    assert dropped and route is not None
+    assert route == plan_route(Vec2(-12.0, 0.0), goal, statics, PARAMS, MapofPlusParams())
+    beside = (Obstacle(6.0, 0.0, 1.0),)
+    route, dropped = plan_route_yielding(
+        Vec2(-12.0, 0.0), goal, statics, beside, PARAMS, MapofPlusParams()
+    )
+    assert not dropped and route is not None
+    assert route == plan_route(Vec2(-12.0, 0.0), goal, [*statics, *beside], PARAMS,
+                               MapofPlusParams())
+
+
+def test_dropping_yield_discs_keeps_newer_ones() -> None:
+    """drop_yield_discs forgets only the discs a re-plan saw: a newer deadlock's discs stay."""
+    law = MapofPlusLaw(PARAMS, MapofPlusParams(), "uav1")
+    law.set_static_obstacles([Obstacle(0.0, 0.0)])
+    first = (Obstacle(12.0, 0.0, 1.0),)
+    law._yield_discs = first  # as _yield_if_deadlocked sets it
+    law.drop_yield_discs((Obstacle(3.0, 3.0, 1.0),))
+    assert law.yield_discs == first
+    law.drop_yield_discs(first)
+    assert law.yield_discs == () and law.planning_obstacles == law.obstacles
 
 
 def test_peer_right_on_top_escapes() -> None:

@@ -8,9 +8,10 @@ from pathlib import Path
 import pytest
 
 from mapof_service.cli import main
+from mapof_service.core.geometry import Obstacle, Vec2
 from mapof_service.mission.recorder import read_records
 from peers.wire import CommandVerb, MissionState
-from tests.mission.conftest import Fleet, closest_while_avoiding, wait_state
+from tests.mission.conftest import Fleet, closest_while_avoiding, wait_for, wait_state
 
 S = MissionState
 
@@ -69,6 +70,30 @@ async def test_mapof_plus_routes_around_the_obstacle_and_arrives(fleet: Fleet) -
     assert min_clearance > config.mapof.r_m + config.control.vehicle_radius_m - 0.1
     assert drone.service.counters.get("route_plan", 0) >= 1
 
+
+
+async def test_a_re_plan_the_yielded_peer_shuts_keeps_a_route(fleet: Fleet) -> None:
+    """A re-plan off the loop whose yielded-to peer's disc covers the goal installs the route
+    round the statics alone (and drops that disc), not no route for the rest of the leg."""
+    config = fleet.config(
+        "uav1", start=(0.0, 0.0), goal=(9.0, 0.3),
+        obstacles=[{"x_m": 4.5, "y_m": 0.0, "radius_m": 0.0}],
+    )
+    drone = await fleet.launch(config)
+    await wait_state(drone, S.READY)
+    assert (await fleet.send(CommandVerb.START, "uav1")).accepted
+    await wait_state(drone, S.AVOIDING, 5)
+    law = drone.service._plus
+    assert law is not None
+    await wait_for(lambda: law.route is not None, 5, "the first route")
+    law._yield_discs = (Obstacle(9.0, 0.3, 1.0),)  # as a corridor deadlock would set it
+    law.set_route(None)
+    x, y = drone.position()
+    drone.service._plan_route(Vec2(x, y), Vec2(9.0, 0.3), drone.service._plus_key,
+                              replace_running=True)
+    await wait_for(lambda: law.route is not None, 5, "the re-planned route")
+    assert law.yield_discs == ()
+    assert drone.service.counters.get("route_yield_dropped", 0) == 1
 
 
 def test_plot_refuses_a_log_without_ticks(
