@@ -40,21 +40,21 @@ def guided_entries(sim: CopterSimulator) -> int:
 
 
 async def test_a_goto_landing_after_the_pilots_switch_is_denied() -> None:
-    """A goto held back 0.4 s lands after the pilot's LOITER: DENIED, the copter stays LOITER."""
+    """A goto held back 0.8 s lands after the pilot's LOITER: DENIED, the copter stays LOITER."""
     async with connected() as (sim, vehicle):
         await take_off(sim, vehicle, 3.0)
         lat, lon = offset(vehicle, 10.0, 0.0)
         home_amsl = vehicle.telemetry().home_alt_amsl_m
         assert home_amsl is not None
         entries = guided_entries(sim)
-        sim.latency_spike(2.0, 0.4)
-        goto = asyncio.create_task(
-            vehicle.send_setpoint(GotoSetpoint(lat, lon, home_amsl + 3.0, 0.0), valid_for_s=30.0)
-        )
-        await asyncio.sleep(0.1)  # the DO_REPOSITION is on its way (our view: still GUIDED)
+        # The pilot's switch, then our goto: the HEARTBEAT showing LOITER is 0.8 s away, so our
+        # view is still GUIDED, and the DO_REPOSITION lands 0.8 s after it left.
+        sim.latency_spike(3.0, 0.8)
         sim.force_mode("LOITER")
         with pytest.raises(VehicleError) as err:
-            await goto
+            await vehicle.send_setpoint(
+                GotoSetpoint(lat, lon, home_amsl + 3.0, 0.0), valid_for_s=30.0
+            )
         assert (err.value.action, err.value.result) == ("goto_location", "DENIED")
         await holds_for(lambda: sim.snapshot().mode == "LOITER", 2.5, "the pilot's LOITER")
         assert guided_entries(sim) == entries
@@ -72,14 +72,15 @@ async def test_a_lost_guided_request_is_not_resent_over_the_pilots_switch() -> N
         await vehicle.hold()
         await eventually(lambda: vehicle.telemetry().mode is FlightMode.BRAKE, 3.0, "BRAKE")
         entries = guided_entries(sim)
-        sim.silence_uplink(0.3)
+        sim.silence_uplink(1.0)  # the first send and a re-send within 1 s would be lost
         resume = asyncio.create_task(vehicle.set_guided())
         await asyncio.sleep(0.1)
         sim.force_mode("LOITER")
         with pytest.raises(VehicleRefused) as err:
             await resume
         assert err.value.result == "MODE_CHANGED"
-        # MAVSDK's own send_command would have re-sent it 0.5 s later, into GUIDED.
+        # MAVSDK's own send_command re-sends every 0.5 s, whatever the mode: its send at 1.0 or
+        # 1.5 s would land in GUIDED.
         await holds_for(lambda: sim.snapshot().mode == "LOITER", 2.5, "the pilot's LOITER")
         assert guided_entries(sim) == entries
         assert vehicle.counters.mode_requests_abandoned == 1
@@ -92,10 +93,11 @@ async def test_a_late_guided_of_ours_is_undone_once_the_pilots_mode_is_seen() ->
         await vehicle.hold()
         await eventually(lambda: vehicle.telemetry().mode is FlightMode.BRAKE, 3.0, "BRAKE")
         entries = guided_entries(sim)
-        sim.latency_spike(6.0, 1.2)  # > a HEARTBEAT period: one shows LOITER before ours lands
-        resume = asyncio.create_task(vehicle.set_guided())
-        await asyncio.sleep(0.1)
+        # The pilot's switch, then our resume: ours lands 1.2 s after it left, more than a
+        # HEARTBEAT period after the switch, so one HEARTBEAT shows LOITER before it.
+        sim.latency_spike(6.0, 1.2)
         sim.force_mode("LOITER")
+        resume = asyncio.create_task(vehicle.set_guided())
         await eventually(lambda: guided_entries(sim) > entries, 4.0, "our late GUIDED landing")
         with pytest.raises(VehicleRefused) as err:
             await resume
