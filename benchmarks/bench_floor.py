@@ -46,16 +46,12 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 
 from bench_loop import (  # noqa: E402
     FLEET,
-    ORIGIN,
     free_udp_port,
+    peer_sessions,
     publish_peer,
-    refuse,
+    spawn_sim_vehicle,
 )
 
-from peers.bus import FleetBus  # noqa: E402
-from peers.config import SigningConfig  # noqa: E402
-from peers.gcs import GcsClient  # noqa: E402
-from peers.peer_table import PeerTable  # noqa: E402
 from peers.testing import free_tcp_port, loopback_zenoh_config, make_state  # noqa: E402
 from peers.wire import MissionState  # noqa: E402
 
@@ -273,21 +269,9 @@ async def parent(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
     mavlink_port = free_udp_port()
     simulator = None
     if "mavsdk" in parts:
-        home = f"{ORIGIN['lat_deg']},{ORIGIN['lon_deg']},{ORIGIN['alt_amsl_m']}"
-        simulator = await asyncio.create_subprocess_exec(
-            sys.executable, "-m", "mapof_service", "sim-vehicle", "--port", str(mavlink_port),
-            f"--home={home}", "--start", "0,0", "--ready-after", "1",
-            *args.sim_arg,
-            cwd=REPO, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL,
-        )
+        simulator = await spawn_sim_vehicle(mavlink_port, *args.sim_arg)
     stop_peers = asyncio.Event()
-    signing = SigningConfig(insecure=True)
-    buses = [
-        FleetBus(loopback_zenoh_config(port), fleet=FLEET, uav_id=uav_id, signing=signing,
-                 command_handler=refuse, peer_table=PeerTable(FLEET, uav_id))
-        for uav_id, port in (("uav2", p2), ("uav3", p3))
-    ]
-    gcs = GcsClient(loopback_zenoh_config(gcs_port), fleet=FLEET, gcs_id="gcs", signer=None)
+    buses, gcs = peer_sessions(p2, p3, gcs_port)
     child_env = dict(os.environ)
     if args.zenoh_runtime is not None:
         child_env["ZENOH_RUNTIME"] = args.zenoh_runtime

@@ -226,6 +226,28 @@ async def publish_peer(bus: FleetBus, uav_id: str, x_m: float, y_m: float,
     return seq
 
 
+async def spawn_sim_vehicle(mavlink_port: int, *extra: str) -> asyncio.subprocess.Process:
+    """``mapof-service sim-vehicle`` on ``mavlink_port`` at the bench's home, ready after 1 s."""
+    home = f"{ORIGIN['lat_deg']},{ORIGIN['lon_deg']},{ORIGIN['alt_amsl_m']}"
+    return await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "mapof_service", "sim-vehicle", "--port", str(mavlink_port),
+        f"--home={home}", "--start", "0,0", "--ready-after", "1", *extra,
+        cwd=REPO, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL,
+    )
+
+
+def peer_sessions(p2: int, p3: int, gcs_port: int) -> tuple[list[FleetBus], GcsClient]:
+    """The two peer drones' buses (uav2 listening on p2, uav3 on p3) and the GCS (gcs_port)."""
+    signing = SigningConfig(insecure=True)
+    buses = [
+        FleetBus(loopback_zenoh_config(port), fleet=FLEET, uav_id=uav_id, signing=signing,
+                 command_handler=refuse, peer_table=PeerTable(FLEET, uav_id))
+        for uav_id, port in (("uav2", p2), ("uav3", p3))
+    ]
+    return buses, GcsClient(loopback_zenoh_config(gcs_port), fleet=FLEET, gcs_id="gcs",
+                            signer=None)
+
+
 async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
     gcs_port, p2, p3, p1 = (free_tcp_port() for _ in range(4))
     mavlink_port = free_udp_port() if args.vehicle == "mavlink" else None
@@ -234,21 +256,9 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
                                mavlink_port=mavlink_port, law=args.law)
     simulator = None
     if mavlink_port is not None:
-        home = f"{ORIGIN['lat_deg']},{ORIGIN['lon_deg']},{ORIGIN['alt_amsl_m']}"
-        simulator = await asyncio.create_subprocess_exec(
-            sys.executable, "-m", "mapof_service", "sim-vehicle", "--port", str(mavlink_port),
-            "--home", home, "--start", "0,0", "--ready-after", "1",
-            "--ack-delay", str(args.ack_delay),
-            cwd=REPO, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL,
-        )
+        simulator = await spawn_sim_vehicle(mavlink_port, "--ack-delay", str(args.ack_delay))
     stop_peers = asyncio.Event()
-    signing = SigningConfig(insecure=True)
-    buses = [
-        FleetBus(loopback_zenoh_config(port), fleet=FLEET, uav_id=uav_id, signing=signing,
-                 command_handler=refuse, peer_table=PeerTable(FLEET, uav_id))
-        for uav_id, port in (("uav2", p2), ("uav3", p3))
-    ]
-    gcs = GcsClient(loopback_zenoh_config(gcs_port), fleet=FLEET, gcs_id="gcs", signer=None)
+    buses, gcs = peer_sessions(p2, p3, gcs_port)
     async with gcs, buses[0], buses[1]:
         # Peers on the flight path (x east): one just off the line, one further on.
         publishers = [
