@@ -1411,6 +1411,7 @@ class MavsdkVehicle:
         *,
         custom_mode: int | None = None,
         confirm: bool = True,
+        action: str | None = None,
     ) -> None:
         """Send DO_SET_MODE ourselves (MavlinkDirect, no MAVSDK retry) and wait for its answer.
 
@@ -1422,10 +1423,12 @@ class MavsdkVehicle:
         caller ends it at once. MAVSDK's own ``send_command`` would re-send every 0.5 s, 4 sends,
         whatever the mode meanwhile. ``confirm``: after the ACCEPTED ack, wait for a HEARTBEAT
         showing the mode. A GUIDED request also ends (``VehicleRefused`` PILOT_MODE) once a mode
-        we did not command was seen meanwhile (``_watch_mode``), also MODE_CHANGED.
+        we did not command was seen meanwhile (``_watch_mode``), also MODE_CHANGED. ``action``:
+        the name errors carry (default ``set_mode(MODE)``).
         """
         number = mavsdk_modes.COPTER_MODE_NUMBERS[mode] if custom_mode is None else custom_mode
-        action = f"set_mode({mode})" if custom_mode is None else f"set_mode({mode}={number})"
+        if action is None:
+            action = f"set_mode({mode})" if custom_mode is None else f"set_mode({mode}={number})"
         s = self._state
         start = s.heartbeat_custom_mode
         before_us = self._commanded_custom  # our previous mode command: its HEARTBEAT is ours
@@ -1727,11 +1730,12 @@ class MavsdkVehicle:
                 f"alt_amsl_m={setpoint.alt_amsl_m} is below home ({home[2]:.1f} m AMSL)",
             )
         if link.offboard_sync.is_active():
-            # A streamed setpoint would fight DO_REPOSITION: stop it (BRAKE), then take GUIDED
-            # back with our own guarded request (the DO_REPOSITION below cannot take it).
-            self._note_mode_command(_BRAKE_NUMBER)
+            # A streamed setpoint would fight DO_REPOSITION: stop it (BRAKE, our guarded request:
+            # MAVSDK drops its stream on the HEARTBEAT showing it), then take GUIDED back with
+            # our own guarded request (the DO_REPOSITION below cannot take it).
             self._stream_running = False
-            await self._call("offboard.stop", link.offboard.stop)
+            await self._set_mode(link, FlightMode.BRAKE, action="goto_location")
+            await self._wait_stream_dropped(link, "goto_location")
             await self._set_mode(link, FlightMode.GUIDED, confirm=False)
         # A DO_REPOSITION target is not streamed: ArduPilot holds it like a position target, no
         # re-sending to stop (bounded by the service's clamp, as after a kill). The deadman
@@ -1757,7 +1761,13 @@ class MavsdkVehicle:
     # ------------------------------------------------------------------ stopping
 
     async def hold(self) -> None:
-        """Zero the streamed setpoint, then BRAKE (``offboard.stop`` when streaming, else hold)."""
+        """Zero the streamed setpoint, then BRAKE with our own guarded DO_SET_MODE.
+
+        As ``_set_mode``: re-sent only while the HEARTBEAT still shows the mode from before, so
+        a late send never replaces a pilot's mode; MAVSDK drops its setpoint stream itself on
+        the first HEARTBEAT outside GUIDED (what ``offboard.stop`` did, without its re-sent
+        DO_SET_MODE). Returns on the ACCEPTED ack (or a HEARTBEAT showing BRAKE).
+        """
         link = self._require_link("hold")
         self._deadman.disarm()
         self._command_generation += 1
@@ -1765,33 +1775,44 @@ class MavsdkVehicle:
             self._zero_velocity(link)
         except VehicleError as exc:
             _log.warning("hold: zeroing the streamed setpoint failed: %s", exc)
-        if link.offboard_sync.is_active():
-            try:
-                self._note_mode_command(_BRAKE_NUMBER)
-                await self._call("offboard.stop", link.offboard.stop)
-                return
-            except VehicleError as exc:
-                _log.warning("hold: offboard.stop failed (%s); trying action.hold", exc)
-        self._note_mode_command(_BRAKE_NUMBER)
-        await self._call("hold", link.action.hold)
+        self._stream_running = False
+        await self._set_mode(link, FlightMode.BRAKE, confirm=False, action="hold")
 
     async def land(self) -> None:
-        """Land at the current position (NAV_LAND; the copter disarms itself after touchdown)."""
+        """Land at the current position: our own guarded DO_SET_MODE LAND.
+
+        ArduCopter handles MAV_CMD_NAV_LAND (what MAVSDK's ``land()`` sends, re-sent unacked)
+        as ``set_mode(LAND, GCS_COMMAND)``: the same as DO_SET_MODE LAND. The copter disarms
+        itself after touchdown.
+        """
         link = self._require_link("land")
         self._deadman.disarm()
         self._command_generation += 1
         self._zero_stream_if_active(link, "land")
-        self._note_mode_command(mavsdk_modes.COPTER_MODE_NUMBERS[FlightMode.LAND])
-        await self._call("land", link.action.land)
+        self._stream_running = False
+        await self._set_mode(link, FlightMode.LAND, confirm=False, action="land")
 
     async def rtl(self) -> None:
-        """Return to launch at the configured RTL altitude."""
+        """Return to launch at the configured RTL altitude: our own guarded DO_SET_MODE RTL.
+
+        MAVSDK's ``return_to_launch()`` sends DO_SET_MODE RTL too, but re-sent unacked whatever
+        the mode meanwhile.
+        """
         link = self._require_link("rtl")
         self._deadman.disarm()
         self._command_generation += 1
         self._zero_stream_if_active(link, "rtl")
-        self._note_mode_command(mavsdk_modes.COPTER_MODE_NUMBERS[FlightMode.RTL])
-        await self._call("return_to_launch", link.action.return_to_launch)
+        self._stream_running = False
+        await self._set_mode(link, FlightMode.RTL, confirm=False, action="rtl")
+
+    async def _wait_stream_dropped(self, link: MavsdkLink, action: str) -> None:
+        """Wait until MAVSDK stopped its setpoint stream (it does on a HEARTBEAT outside GUIDED)."""
+        if not await self._wait_for(
+            lambda: not link.offboard_sync.is_active(), self.mode_confirm_timeout_s
+        ):
+            raise VehicleTimeout(
+                action, "STREAM_NOT_STOPPED", "MAVSDK still streams setpoints after BRAKE"
+            )
 
     def _zero_stream_if_active(self, link: MavsdkLink, action: str) -> None:
         try:

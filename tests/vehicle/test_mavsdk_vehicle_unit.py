@@ -190,6 +190,8 @@ class Fakes:
             }
         )
         self.mav.push("HEARTBEAT", MavlinkMessage("HEARTBEAT", system_id, component_id, 0, 0, body))
+        if self.mode is not FlightMode.GUIDED and system_id == 1 and component_id == 1:
+            self.offboard_sync.is_active.return_value = False  # MAVSDK's offboard watchdog
         self.tel.push("flight_mode", MAVSDK_VIEW.get(self.mode, MavsdkFlightMode.UNKNOWN))
         self.tel.push("armed", self.armed)
 
@@ -786,7 +788,8 @@ async def test_late_guided_after_a_commanded_hold_restores_that_hold(
     fakes.heartbeat(FlightMode.GUIDED)
     await settle()
     await settle()
-    assert [f["param2"] for f in fakes.mode_commands()] == [4.0, 17.0]
+    # GUIDED, the hold's own BRAKE, then the restored BRAKE
+    assert [f["param2"] for f in fakes.mode_commands()] == [4.0, 17.0, 17.0]
     assert vehicle.counters.pilot_mode_restores == 1
 
 
@@ -960,15 +963,20 @@ async def test_blocked_sync_call_times_out_on_own_executor(fakes: Fakes) -> None
     release = threading.Event()
     threads: list[str] = []
 
-    class StuckAction:
-        def hold(self) -> None:
+    class StuckDirect:
+        def send_message(self, _message: MavlinkMessage) -> None:
             threads.append(threading.current_thread().name)
             release.wait(5.0)
+
+        def send_command(self, message: MavlinkMessage) -> MavlinkMessage:
+            command = json.loads(message.fields_json)["command"]
+            ack = json.dumps({"command": command, "result": 0})
+            return MavlinkMessage("COMMAND_ACK", 1, 1, 1, 191, ack)
 
     async def opener(
         url: str, system_id: int, component_id: int, timeout_s: float, executor: Executor
     ) -> MavsdkLink:
-        fakes.link.action = ExecutorPort(StuckAction(), executor)
+        fakes.link.mavlink_direct = ExecutorPort(StuckDirect(), executor)
         return fakes.link
 
     v = MavsdkVehicle("udpin://127.0.0.1:1", command_timeout_s=0.2, link_opener=opener)
@@ -1202,7 +1210,7 @@ async def test_goto_below_home_refused(vehicle: MavsdkVehicle, fakes: Fakes) -> 
 
 
 async def test_goto_stops_offboard_stream_first(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
-    """A goto while offboard streams: stop (BRAKE), our guarded GUIDED request, DO_REPOSITION."""
+    """A goto while streaming: our BRAKE (MAVSDK drops the stream), our GUIDED, DO_REPOSITION."""
     await _guided_in_air(fakes)
     await vehicle.send_setpoint(VelocitySetpoint(1.0, 0.0, 0.0, 90.0))
     fakes.manager.reset_mock()
@@ -1212,90 +1220,140 @@ async def test_goto_stops_offboard_stream_first(vehicle: MavsdkVehicle, fakes: F
         for c in fakes.manager.mock_calls
         if c[0] in {"offboard.stop", "mavlink_direct.send_message", "mavlink_direct.send_command"}
     ]
-    assert names == ["offboard.stop", "mavlink_direct.send_message", "mavlink_direct.send_command"]
-    assert [f["param2"] for f in fakes.mode_commands()] == [4.0]
+    assert names == [
+        "mavlink_direct.send_message",
+        "mavlink_direct.send_message",
+        "mavlink_direct.send_command",
+    ]
+    assert [f["param2"] for f in fakes.mode_commands()] == [17.0, 4.0]
+    fakes.offboard.stop.assert_not_called()
     assert len(_repositions(fakes)) == 1
 
 
 # ---------------------------------------------------------------- stopping
 
 
-async def test_hold_zeroes_velocity_then_stops_offboard(
+async def test_hold_zeroes_velocity_then_brakes_with_our_own_request(
     vehicle: MavsdkVehicle, fakes: Fakes
 ) -> None:
-    """hold() while streaming: zero velocity at the current heading first, then offboard.stop."""
+    """hold() while streaming: zero velocity first, then our DO_SET_MODE BRAKE, no MAVSDK stop."""
     await _guided_in_air(fakes)
     await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0))
     await vehicle.hold()
     tail = [
         c
         for c in fakes.manager.mock_calls
-        if c[0] in {"offboard_sync.set_velocity_ned", "offboard.stop", "action.hold"}
+        if c[0] in {"offboard_sync.set_velocity_ned", "mavlink_direct.send_message"}
     ][-2:]
-    assert [c[0] for c in tail] == ["offboard_sync.set_velocity_ned", "offboard.stop"]
+    assert [c[0] for c in tail] == ["offboard_sync.set_velocity_ned", "mavlink_direct.send_message"]
     zero = tail[0].args[0]
     assert (zero.north_m_s, zero.east_m_s, zero.down_m_s, zero.yaw_deg) == (0.0, 0.0, 0.0, 90.0)
+    assert [f["param2"] for f in fakes.mode_commands()] == [17.0]
+    await settle()
+    assert not fakes.offboard_sync.is_active()  # MAVSDK dropped its stream on BRAKE's HEARTBEAT
+    fakes.offboard.stop.assert_not_called()
     fakes.action.hold.assert_not_called()
 
 
-async def test_hold_without_stream_zeroes_then_stops(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
-    """hold() with no stream: the zero setpoint starts MAVSDK's stream, offboard.stop ends it."""
-    await _guided_in_air(fakes)
-    await vehicle.hold()
-    names = [
-        c[0]
-        for c in fakes.manager.mock_calls
-        if c[0] in {"offboard_sync.set_velocity_ned", "offboard.stop", "action.hold"}
-    ]
-    assert names == ["offboard_sync.set_velocity_ned", "offboard.stop"]
-
-
-async def test_hold_uses_action_hold_when_zero_fails(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
-    """If the zero setpoint cannot be set (no stream), hold() still brakes with action.hold."""
+async def test_hold_brakes_even_if_zero_fails(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """If the zero setpoint cannot be set, hold() still sends its DO_SET_MODE BRAKE."""
     await _guided_in_air(fakes)
     fakes.offboard_sync.set_velocity_ned.side_effect = OffboardError(
         OffboardResult.CONNECTION_ERROR, "set_velocity_ned()"
     )
     await vehicle.hold()
-    fakes.action.hold.assert_awaited_once_with()
-    fakes.offboard.stop.assert_not_called()
-
-
-async def test_hold_falls_back_when_offboard_stop_fails(
-    vehicle: MavsdkVehicle, fakes: Fakes
-) -> None:
-    """If offboard.stop fails, hold() still commands action.hold."""
-    await _guided_in_air(fakes)
-    await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0))
-    fakes.offboard.stop.side_effect = OffboardError(OffboardResult.TIMEOUT, "stop()")
-    await vehicle.hold()
-    fakes.action.hold.assert_awaited_once()
+    assert [f["param2"] for f in fakes.mode_commands()] == [17.0]
+    fakes.action.hold.assert_not_called()
 
 
 async def test_hold_error_mapped(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
-    """If offboard.stop and hold are both refused, VehicleError('hold', 'COMMAND_DENIED')."""
-    fakes.offboard.stop.side_effect = OffboardError(OffboardResult.COMMAND_DENIED, "stop()")
-    fakes.action.hold.side_effect = ActionError(ActionResult.COMMAND_DENIED, "hold()")
+    """A FAILED ack to hold's DO_SET_MODE raises VehicleError('hold', 'FAILED')."""
+
+    async def fail(_message: MavlinkMessage) -> None:
+        fakes.ack(mavsdk_modes.MAV_CMD_DO_SET_MODE, 4)
+
+    fakes.mavlink_direct.send_message.side_effect = fail
     with pytest.raises(VehicleError) as err:
         await vehicle.hold()
-    assert (err.value.action, err.value.result) == ("hold", "COMMAND_DENIED")
+    assert (err.value.action, err.value.result) == ("hold", "FAILED")
 
 
-@pytest.mark.parametrize(("verb", "method"), [("land", "land"), ("rtl", "return_to_launch")])
-async def test_land_and_rtl_zero_stream_first(
-    vehicle: MavsdkVehicle, fakes: Fakes, verb: str, method: str
+STOP_VERBS = [("hold", 17.0), ("land", 9.0), ("rtl", 6.0)]
+
+
+@pytest.mark.parametrize(("verb", "number"), STOP_VERBS)
+async def test_stop_verbs_zero_stream_then_send_our_own_mode_change(
+    vehicle: MavsdkVehicle, fakes: Fakes, verb: str, number: float
 ) -> None:
-    """land()/rtl() while streaming zero the re-sent velocity, then send the action."""
+    """hold/land/rtl while streaming zero the velocity, then our DO_SET_MODE; no MAVSDK action."""
     await _guided_in_air(fakes)
     await vehicle.send_setpoint(VelocitySetpoint(2.0, 0.0, 0.0, 90.0))
     await getattr(vehicle, verb)()
     names = [
         c[0]
         for c in fakes.manager.mock_calls
-        if c[0] in {"offboard_sync.set_velocity_ned", f"action.{method}"}
+        if c[0] in {"offboard_sync.set_velocity_ned", "mavlink_direct.send_message"}
     ][-2:]
-    assert names == ["offboard_sync.set_velocity_ned", f"action.{method}"]
+    assert names == ["offboard_sync.set_velocity_ned", "mavlink_direct.send_message"]
     assert fakes.offboard_sync.set_velocity_ned.call_args.args[0].north_m_s == 0.0
+    assert [f["param2"] for f in fakes.mode_commands()] == [number]
+    assert fakes.action.mock_calls == [] and fakes.offboard.stop.mock_calls == []
+
+
+async def _lost_stop(vehicle: MavsdkVehicle, fakes: Fakes, verb: str) -> asyncio.Task[None]:
+    """Start ``verb`` in GUIDED with the autopilot deaf to it; return after its first send."""
+    await _guided_in_air(fakes)
+    fakes.answer_modes = False
+    task = asyncio.create_task(getattr(vehicle, verb)())
+    await settle()
+    assert len(fakes.mode_commands()) == 1
+    return task
+
+
+@pytest.mark.parametrize(("verb", "number"), STOP_VERBS)
+async def test_lost_stop_verb_not_resent_over_a_pilots_switch(
+    vehicle: MavsdkVehicle, fakes: Fakes, verb: str, number: float
+) -> None:
+    """hold/land/rtl lost, then a HEARTBEAT shows a pilot's LOITER: not re-sent, MODE_CHANGED."""
+    task = await _lost_stop(vehicle, fakes, verb)
+    fakes.clock.now_s += 0.6
+    fakes.heartbeat(FlightMode.LOITER)
+    with pytest.raises(VehicleRefused) as err:
+        await task
+    assert (err.value.action, err.value.result) == (verb, "MODE_CHANGED")
+    assert [f["param2"] for f in fakes.mode_commands()] == [number]
+    assert vehicle.counters.mode_requests_abandoned == 1
+
+
+@pytest.mark.parametrize(("verb", "number"), STOP_VERBS)
+async def test_lost_stop_verb_resent_while_the_mode_before_shows(
+    vehicle: MavsdkVehicle, fakes: Fakes, verb: str, number: float
+) -> None:
+    """A lossy link, nobody else switched: re-sent while HEARTBEATs >= 0.5 s later show GUIDED."""
+    task = await _lost_stop(vehicle, fakes, verb)
+    for _ in range(2):
+        fakes.clock.now_s += 0.6
+        fakes.heartbeat(FlightMode.GUIDED)
+        await settle()
+    assert [f["confirmation"] for f in fakes.mode_commands()] == [0, 1, 2]
+    fakes.answer_modes = True
+    fakes.clock.now_s += 0.6
+    fakes.heartbeat(mavsdk_modes.mode_from_custom_mode(int(number)))  # the third send landed
+    await task
+    assert len(fakes.mode_commands()) == 3
+
+
+async def test_cancelled_hold_sends_nothing_more(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
+    """A cancelled hold whose send was lost sends nothing more, whatever HEARTBEATs say."""
+    task = await _lost_stop(vehicle, fakes, "hold")
+    task.cancel()
+    with pytest.raises(asyncio.CancelledError):
+        await task
+    for _ in range(3):
+        fakes.clock.now_s += 0.6
+        fakes.heartbeat(FlightMode.GUIDED)
+        await settle()
+    assert len(fakes.mode_commands()) == 1
 
 
 async def test_emergency_hold_sync_from_another_thread(

@@ -106,3 +106,43 @@ async def test_a_late_guided_of_ours_is_undone_once_the_pilots_mode_is_seen() ->
         await holds_for(lambda: sim.snapshot().mode == "LOITER", 3.0, "the pilot's LOITER")
         assert vehicle.counters.guided_while_stood_down >= 1
         assert vehicle.counters.pilot_mode_restores == 1
+
+
+def mode_entries(sim: CopterSimulator, mode: str) -> int:
+    """How many times the simulated copter entered ``mode``."""
+    return sim.snapshot().counters.get(f"mode_{mode}", 0)
+
+
+async def test_a_lost_hold_is_not_resent_over_the_pilots_switch() -> None:
+    """hold()'s first BRAKE is lost, the pilot picks LOITER: no re-send, LOITER stays, no BRAKE."""
+    async with connected() as (sim, vehicle):
+        await take_off(sim, vehicle, 3.0)
+        brakes = mode_entries(sim, "BRAKE")
+        sim.silence_uplink(1.0)  # the first send and a re-send within 1 s would be lost
+        hold = asyncio.create_task(vehicle.hold())
+        await asyncio.sleep(0.1)
+        sim.force_mode("LOITER")
+        with pytest.raises(VehicleRefused) as err:
+            await hold
+        assert (err.value.action, err.value.result) == ("hold", "MODE_CHANGED")
+        # MAVSDK's offboard.stop / action.hold re-send every 0.5 s, whatever the mode: its send
+        # at 1.5 s would land and replace the pilot's LOITER with BRAKE.
+        await holds_for(lambda: sim.snapshot().mode == "LOITER", 2.5, "the pilot's LOITER")
+        assert mode_entries(sim, "BRAKE") == brakes
+        assert vehicle.counters.mode_requests_abandoned == 1
+
+
+async def test_a_failsafe_hold_and_land_get_through_a_silent_uplink() -> None:
+    """Nobody else switched: a lost BRAKE is re-sent and lands, MAVSDK's stream stops, then LAND."""
+    async with connected() as (sim, vehicle):
+        await take_off(sim, vehicle, 3.0)
+        link = vehicle._link
+        assert link is not None
+        sim.silence_uplink(0.7)  # the first send is lost; a HEARTBEAT >= 0.5 s later shows GUIDED
+        await vehicle.hold()
+        assert sim.snapshot().mode == "BRAKE"
+        await eventually(lambda: not link.offboard_sync.is_active(), 3.0, "MAVSDK's stream off")
+        sim.silence_uplink(0.7)
+        await vehicle.land()
+        assert sim.snapshot().mode == "LAND"
+        assert vehicle.counters.mode_requests_abandoned == 0
