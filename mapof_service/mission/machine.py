@@ -158,6 +158,10 @@ class MachineState:
     """The mode from before the last action, tolerated until ``stale_mode_until_s``."""
     stale_mode_until_s: float = 0.0
     link_ok: bool = False
+    link_back_at_s: float | None = None
+    """The FCU link came back at this time in ``failsafe`` in the air; the decision (hold, or
+    stand down for a mode we did not command) waits for a HEARTBEAT received since, at most
+    ``LINK_BACK_MODE_WAIT_S``."""
     autopilot_configured: bool = False
     goal: Vec2 | None = None
     altitude_m: float = 0.0
@@ -385,10 +389,15 @@ class DownlinkSilent(Event):
 
 @dataclass(frozen=True, slots=True)
 class LinkBack(Event):
-    """Fresh telemetry again after a loss."""
+    """Fresh telemetry after a loss (in the air: once the mode is known, or after the wait)."""
 
     key: ClassVar[str] = "link_back"
     in_air: bool = True
+    mode: FlightMode | None = None
+    """The mode the vehicle reports then (``None``: not given, taken as ours)."""
+    mode_seen: bool = True
+    """``mode`` comes from a report received after the link came back (False: the wait for one
+    ran out and ``mode`` is the last one from before)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -795,11 +804,28 @@ def _on_link_lost(m: MachineState, e: Event, now_s: float) -> Outcome:
     return m, (ZeroSetpoint(), *effects)
 
 
+#: Modes the service may hold over at link-back: its own GUIDED, the deadman's BRAKE (a pilot's
+#: BRAKE is not changed by BRAKE), and no report at all.
+_LINK_BACK_OURS: Final = frozenset({FlightMode.GUIDED, FlightMode.BRAKE, FlightMode.UNKNOWN})
+#: How long a link-back in the air waits for the first HEARTBEAT after it (ArduPilot: 1 Hz), s.
+LINK_BACK_MODE_WAIT_S: Final = 1.5
+
+
 def _on_link_back(m: MachineState, e: Event, now_s: float) -> Outcome:
     assert isinstance(e, LinkBack)
-    if e.in_air:
-        return _do(m, "hold", "fcu link restored: holding for the GCS (never resumes on its own)")
-    return _enter(m, S.READY, "fcu link restored on the ground: a new start is needed")
+    if not e.in_air:
+        return _enter(m, S.READY, "fcu link restored on the ground: a new start is needed")
+    seen = "seen since" if e.mode_seen else f"last seen (none within {LINK_BACK_MODE_WAIT_S:g} s)"
+    if e.mode is not None and e.mode not in _LINK_BACK_OURS:
+        # A pilot or an autopilot failsafe chose a mode during the loss: a hold would replace it.
+        m, effects = _stop_commanding(
+            m,
+            S.STOOD_DOWN,
+            f"fcu link restored in {e.mode.value} ({seen}), not commanded by the service: "
+            "standing down, not holding over it",
+        )
+        return m, (Count("stood_down"), *effects)
+    return _do(m, "hold", "fcu link restored: holding for the GCS (never resumes on its own)")
 
 
 def _on_stall(m: MachineState, e: Event, now_s: float) -> Outcome:
@@ -1200,8 +1226,10 @@ TABLE: Final[tuple[Rule, ...]] = (
          "zero setpoint, stop commanding (the autopilot's GUID_TIMEOUT stops the copter)"),
     Rule("downlink_silent", _FLYING, frozenset({S.FAILSAFE}), _on_link_lost,
          "as link_lost: no flying blind"),
-    Rule("link_back", frozenset({S.FAILSAFE}), frozenset({S.HOLDING, S.READY}), _on_link_back,
-         "in the air hold (never resumes by itself); on the ground READY"),
+    Rule("link_back", frozenset({S.FAILSAFE}), frozenset({S.HOLDING, S.READY, S.STOOD_DOWN}),
+         _on_link_back,
+         "in the air, once a HEARTBEAT since shows the mode (<= 1.5 s): hold (never resumes by "
+         "itself), or stand down for a mode we did not command; on the ground READY"),
     Rule("stall", _FLYING, frozenset({S.HOLDING}), _on_stall,
          "the watchdog thread already commanded BRAKE"),
     Rule("setpoint_expired", frozenset({S.AVOIDING}), frozenset({S.HOLDING}),
@@ -1385,10 +1413,16 @@ def _tick(m: MachineState, tick: Tick, now_s: float) -> Outcome:
 def _detect_link(run: _Run, fresh: bool, telemetry: Telemetry) -> None:
     m = run.m
     if fresh == m.link_ok:
+        if fresh and m.link_back_at_s is not None:
+            _decide_link_back(run, telemetry)
         return
-    run.m = replace(m, link_ok=fresh)
+    run.m = replace(m, link_ok=fresh, link_back_at_s=None)
     if fresh:
         run.emit(_log("fcu_link_up", INFO, state=m.mission.value))
+        if m.mission == S.FAILSAFE and telemetry.in_air:
+            run.m = replace(run.m, link_back_at_s=run.now_s)
+            _decide_link_back(run, telemetry)
+            return
         run.dispatch(LinkBack(in_air=telemetry.in_air))
         return
     age_s = run.now_s - telemetry.position_stamp_s
@@ -1398,6 +1432,32 @@ def _detect_link(run: _Run, fresh: bool, telemetry: Telemetry) -> None:
              heartbeats=telemetry.link_alive),
     )
     run.dispatch(DownlinkSilent(age_s) if telemetry.link_alive else LinkLost(age_s))
+
+
+def _decide_link_back(run: _Run, telemetry: Telemetry) -> None:
+    """Link back in the air: act once the mode is known from a HEARTBEAT received since.
+
+    The HEARTBEAT from before (1 Hz) may still show GUIDED while the pilot has switched during
+    the loss: a hold then would replace the pilot's mode with BRAKE. So the decision waits for a
+    report received after the link came back (``Telemetry.mode_stamp_s``; a vehicle without a
+    separate mode report: at once), at most ``LINK_BACK_MODE_WAIT_S``, staying in ``failsafe``
+    (commanding nothing, the GCS verbs still accepted) meanwhile.
+    """
+    m = run.m
+    since_s = m.link_back_at_s
+    assert since_s is not None
+    if m.mission != S.FAILSAFE:  # a GCS verb decided meanwhile
+        run.m = replace(m, link_back_at_s=None)
+        return
+    stamp_s = telemetry.mode_stamp_s
+    seen = not math.isfinite(stamp_s) or stamp_s >= since_s
+    if not seen and run.now_s - since_s < LINK_BACK_MODE_WAIT_S:
+        if run.now_s == since_s:
+            run.emit(_log("link_back_waiting_for_mode", INFO, state=m.mission.value,
+                          last_mode=telemetry.mode.value))
+        return
+    run.m = replace(m, link_back_at_s=None)
+    run.dispatch(LinkBack(in_air=True, mode=telemetry.mode, mode_seen=seen))
 
 
 def _detect_setpoint_expiry(run: _Run, telemetry: Telemetry) -> None:

@@ -1225,6 +1225,7 @@ class MavsdkVehicle:
             fcu_unix_time_stamp_s=fcu_time[1] if fcu_time else None,
             arm_blocker=self._arm_blocker(),
             setpoint_expiries=self.counters.setpoint_expiries,
+            mode_stamp_s=s.heartbeat_stamp_s if s.heartbeat_mode is not None else math.nan,
         )
 
     def _ekf_blocker(self) -> str | None:

@@ -12,6 +12,7 @@ from north. Monotonic stamps are ``time.monotonic()`` seconds on the companion c
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -89,6 +90,9 @@ class Telemetry:
     """How many times the adapter's deadman found the streamed setpoint expired (no newer one
     within its ``valid_for_s``) and zeroed and stopped it (BRAKE). A rise the service did not ask
     for (``expire_setpoint``) means its loop stopped commanding while flying."""
+    mode_stamp_s: float = math.nan
+    """Monotonic time the report ``mode`` comes from was received (an ArduPilot HEARTBEAT, 1 Hz);
+    ``nan`` when the vehicle has no separate, slower mode report (``mode`` is always current)."""
 
 
 @dataclass(frozen=True, slots=True)

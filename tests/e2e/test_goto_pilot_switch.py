@@ -56,3 +56,30 @@ async def test_a_pilots_loiter_holds_against_gotos_in_flight_and_resume_flies_on
     await fleet.wait_states(MissionState.AVOIDING, 10)
     await until(lambda: sim.snapshot().mode == "GUIDED", 5, "GUIDED after the GCS resume")
     await fleet.wait_states(MissionState.ARRIVED, 60)
+
+
+async def test_the_link_back_hold_never_replaces_a_pilots_loiter(
+    fleet: DemoFleet, tmp_path: Path
+) -> None:
+    """Late positions trip failsafe, the pilot picks LOITER: link-back stands down, no BRAKE."""
+    await fleet.command(CommandVerb.START)
+    await fleet.wait_states(MissionState.AVOIDING, 30)
+    sim = fleet.drones["solo"].simulator
+    await until(lambda: sim.snapshot().horizontal_speed_m_s > 1.0, 15, "cruising on gotos")
+    brakes = sim.snapshot().counters.get("mode_BRAKE", 0)
+    # 0.5 s with nothing received (> telemetry_max_age_s): failsafe; the link is back when the
+    # late positions flow, while the last HEARTBEAT received still shows GUIDED.
+    sim.latency_spike(2.0, 0.5)
+    sim.force_mode("LOITER")
+    await fleet.wait_states(MissionState.STOOD_DOWN, 10)
+    await holds_for(
+        lambda: sim.snapshot().mode == "LOITER",
+        3.0,
+        "the pilot's LOITER",
+        lambda: f"mode {sim.snapshot().mode}",
+    )
+    assert sim.snapshot().counters.get("mode_BRAKE", 0) == brakes
+    logs = "".join(
+        p.read_text(errors="replace") for p in (tmp_path / "logs").rglob("*") if p.is_file()
+    )
+    assert "fcu link restored in LOITER" in logs  # the stand-down came from the link-back rule

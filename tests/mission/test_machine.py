@@ -472,6 +472,54 @@ def test_tick_detects_link_loss_and_downlink_silence() -> None:
         assert m.mission == S.HOLDING and tokens(effects) == HOLD
 
 
+def _tick_tel(
+    m: MachineState, now_s: float, tel: Telemetry
+) -> tuple[MachineState, tuple[Effect, ...]]:
+    position = FRAME.to_local(tel.lat_deg, tel.lon_deg)
+    return machine.step(m, Tick(tel, position, (), gcs_present=True), now_s)
+
+
+def _failsafe_in_flight() -> MachineState:
+    m, _ = _tick(_avoiding_streaming(), T0)
+    m, _ = _tick(m, T0 + 0.05, fresh=False, link_alive=True)
+    assert m.mission == S.FAILSAFE
+    return m
+
+
+def test_link_back_waits_for_a_heartbeat_and_stands_down_for_the_pilots_mode() -> None:
+    """Link back, the old HEARTBEAT shows GUIDED: no hold; the next shows LOITER: stood down."""
+    m = _failsafe_in_flight()
+    old = replace(telemetry(T0 + 0.1), mode_stamp_s=T0 - 0.5)
+    m, effects = _tick_tel(m, T0 + 0.1, old)
+    assert m.mission == S.FAILSAFE and "run:hold" not in tokens(effects)
+    m, effects = _tick_tel(m, T0 + 0.6, replace(old, position_stamp_s=T0 + 0.6))
+    assert m.mission == S.FAILSAFE and "run:hold" not in tokens(effects)
+    seen = replace(telemetry(T0 + 0.7, mode=FlightMode.LOITER), mode_stamp_s=T0 + 0.65)
+    m, effects = _tick_tel(m, T0 + 0.7, seen)
+    assert m.mission == S.STOOD_DOWN and "LOITER" in m.reason
+    assert not any(t.startswith("run:") for t in tokens(effects))
+
+
+def test_link_back_holds_once_a_heartbeat_since_shows_guided() -> None:
+    """Link back, a HEARTBEAT received since shows GUIDED (ours): hold."""
+    m = _failsafe_in_flight()
+    m, _ = _tick_tel(m, T0 + 0.1, replace(telemetry(T0 + 0.1), mode_stamp_s=T0 - 0.5))
+    m, effects = _tick_tel(m, T0 + 0.5, replace(telemetry(T0 + 0.5), mode_stamp_s=T0 + 0.45))
+    assert m.mission == S.HOLDING and tokens(effects) == HOLD
+
+
+def test_link_back_without_a_heartbeat_decides_after_the_bounded_wait() -> None:
+    """No HEARTBEAT within LINK_BACK_MODE_WAIT_S of the link's return: hold on the last mode."""
+    m = _failsafe_in_flight()
+    wait_s = machine.LINK_BACK_MODE_WAIT_S
+    for t in (T0 + 0.1, T0 + 0.1 + wait_s - 0.05):
+        m, effects = _tick_tel(m, t, replace(telemetry(t), mode_stamp_s=T0 - 0.5))
+        assert m.mission == S.FAILSAFE and "run:hold" not in tokens(effects)
+    t = T0 + 0.1 + wait_s
+    m, effects = _tick_tel(m, t, replace(telemetry(t), mode_stamp_s=T0 - 0.5))
+    assert m.mission == S.HOLDING and tokens(effects) == HOLD
+
+
 def test_tick_detects_pilot_mode_change_after_the_grace() -> None:
     """The mode from before the action is tolerated for the grace; any other mode stands down."""
     m = reach(S.AVOIDING)
