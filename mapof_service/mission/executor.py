@@ -360,7 +360,12 @@ class EffectExecutor:
                 )
             except Exception as exc:  # VehicleError, or anything the adapter let through
                 error = str(exc) or type(exc).__name__
-                outcome = ActionFailed(effect.epoch, error, in_air=vehicle.telemetry().in_air)
+                outcome = ActionFailed(
+                    effect.epoch,
+                    error,
+                    in_air=vehicle.telemetry().in_air,
+                    mode_changed=isinstance(exc, VehicleError) and exc.result == "MODE_CHANGED",
+                )
             else:
                 outcome = ActionDone(effect.epoch, mode_before)
             self._feed(outcome)

@@ -340,6 +340,9 @@ class ActionFailed(Event):
     epoch: int
     error: str
     in_air: bool
+    mode_changed: bool = False
+    """The adapter ended it because a HEARTBEAT showed a mode the service did not command
+    (``VehicleRefused`` MODE_CHANGED): a pilot or an autopilot failsafe took over."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -985,6 +988,16 @@ def _on_action_failed(m: MachineState, e: Event, now_s: float) -> Outcome:
         return m, ()
     error = e.error if isinstance(e, ActionFailed) else f"timed out after {e.timeout_s:g} s"
     logged = _log("action_failed", ERROR, state=m.mission.value, error=error)
+    if isinstance(e, ActionFailed) and e.mode_changed and e.in_air:
+        # Someone else took the switch while our command was out: a fallback hold would
+        # replace their mode with BRAKE. Stand down, as for a mode change seen by a tick.
+        m, effects = _stop_commanding(
+            replace(m, action=None),
+            S.STOOD_DOWN,
+            f"{pending.kind.value} ended: a mode not commanded by the service was seen "
+            f"({error}): standing down, no fallback hold over it",
+        )
+        return m, (logged, Count("stood_down"), *effects)
     if pending.on_failure is OnFailure.TAKEOFF:
         if e.in_air:
             m, effects = _fallback_hold(m, f"takeoff failed in the air: {error}")
@@ -1258,12 +1271,14 @@ TABLE: Final[tuple[Rule, ...]] = (
     Rule("action_done", _WITH_ACTIONS, frozenset(), _on_action_done,
          "the state's modes are checked from now on"),
     # A failed or timed-out action (of the current epoch; older ones are ignored):
-    Rule("action_failed", frozenset({S.TAKEOFF}), frozenset({S.READY, S.HOLDING}),
-         _on_action_failed, "on the ground READY (start failed), in the air hold"),
-    Rule("action_failed", _WITH_ACTIONS - {S.TAKEOFF, S.HOLDING}, frozenset({S.HOLDING}),
-         _on_action_failed, "hold"),
-    Rule("action_failed", frozenset({S.HOLDING}), frozenset({S.FAILSAFE}), _on_action_failed,
-         "the hold itself failed"),
+    Rule("action_failed", frozenset({S.TAKEOFF}),
+         frozenset({S.READY, S.HOLDING, S.STOOD_DOWN}), _on_action_failed,
+         "on the ground READY (start failed), in the air hold; a pilot's mode seen: stand down"),
+    Rule("action_failed", _WITH_ACTIONS - {S.TAKEOFF, S.HOLDING},
+         frozenset({S.HOLDING, S.STOOD_DOWN}), _on_action_failed,
+         "hold; a pilot's mode seen (MODE_CHANGED): stand down"),
+    Rule("action_failed", frozenset({S.HOLDING}), frozenset({S.FAILSAFE, S.STOOD_DOWN}),
+         _on_action_failed, "the hold itself failed; a pilot's mode seen: stand down"),
     Rule("action_timed_out", frozenset({S.TAKEOFF}), frozenset({S.READY, S.HOLDING}),
          _on_action_failed, "as action_failed"),
     Rule("action_timed_out", _WITH_ACTIONS - {S.TAKEOFF, S.HOLDING}, frozenset({S.HOLDING}),

@@ -242,3 +242,18 @@ async def test_takeoff_timeout_holds(fleet: Fleet) -> None:
     altitude = drone.vehicle.local_state()[4]
     await asyncio.sleep(0.5)
     assert drone.vehicle.local_state()[4] == pytest.approx(altitude, abs=0.01)  # climb stopped
+
+
+async def test_a_land_ended_by_a_pilots_mode_stands_down_without_a_fallback_hold(
+    fleet: Fleet,
+) -> None:
+    """The adapter ends a GCS land MODE_CHANGED (a pilot's mode seen): stood_down, no hold sent."""
+    drone = await _flying(fleet, goal=(12.0, 0.0))
+    drone.vehicle.refuse("land", "MODE_CHANGED")
+    assert (await fleet.send(V.LAND, "uav1")).accepted
+    await wait_state(drone, S.STOOD_DOWN, 3)
+    await asyncio.sleep(0.3)
+    actions = drone.vehicle.actions
+    assert "land-denied" in actions
+    assert "hold" not in actions[actions.index("land-denied"):]
+    assert drone.state == S.STOOD_DOWN

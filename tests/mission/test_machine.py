@@ -520,6 +520,20 @@ def test_link_back_without_a_heartbeat_decides_after_the_bounded_wait() -> None:
     assert m.mission == S.HOLDING and tokens(effects) == HOLD
 
 
+@pytest.mark.parametrize("state", [S.HOLDING, S.LANDING, S.RETURNING, S.AVOIDING, S.TAKEOFF])
+def test_an_action_ended_by_a_pilots_mode_stands_down_without_a_fallback_hold(
+    state: MissionState,
+) -> None:
+    """An action ended MODE_CHANGED (a pilot's mode seen) in the air: stood down, no hold sent."""
+    m = reach(state)
+    assert m.action is not None
+    m, effects = machine.step(
+        m, ActionFailed(m.epoch, "MODE_CHANGED", in_air=True, mode_changed=True), T0
+    )
+    assert m.mission == S.STOOD_DOWN and m.action is None
+    assert not any(t.startswith("run:") for t in tokens(effects))
+
+
 def test_tick_detects_pilot_mode_change_after_the_grace() -> None:
     """The mode from before the action is tolerated for the grace; any other mode stands down."""
     m = reach(S.AVOIDING)
