@@ -50,6 +50,7 @@ from bench_loop import (  # noqa: E402
     peer_sessions,
     publish_peer,
     spawn_sim_vehicle,
+    stop_simulator,
 )
 
 from peers.testing import free_tcp_port, loopback_zenoh_config, make_state  # noqa: E402
@@ -317,12 +318,7 @@ async def parent(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
                 await child.wait()
             stop_peers.set()
             if simulator is not None:
-                simulator.send_signal(signal.SIGTERM)
-                try:
-                    await asyncio.wait_for(simulator.wait(), 10)
-                except TimeoutError:
-                    simulator.kill()
-                    await simulator.wait()
+                await stop_simulator(simulator)
             for task in publishers:
                 await task
     seconds = t1 - t0

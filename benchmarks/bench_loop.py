@@ -236,6 +236,16 @@ async def spawn_sim_vehicle(mavlink_port: int, *extra: str) -> asyncio.subproces
     )
 
 
+async def stop_simulator(simulator: asyncio.subprocess.Process) -> None:
+    """SIGTERM the simulator and wait up to 10 s for it, then kill it."""
+    simulator.send_signal(signal.SIGTERM)
+    try:
+        await asyncio.wait_for(simulator.wait(), 10)
+    except TimeoutError:
+        simulator.kill()
+        await simulator.wait()
+
+
 def peer_sessions(p2: int, p3: int, gcs_port: int) -> tuple[list[FleetBus], GcsClient]:
     """The two peer drones' buses (uav2 listening on p2, uav3 on p3) and the GCS (gcs_port)."""
     signing = SigningConfig(insecure=True)
@@ -327,12 +337,7 @@ async def bench(args: argparse.Namespace, folder: Path) -> dict[str, Any]:
             drainer.cancel()
             stop_peers.set()
             if simulator is not None:
-                simulator.send_signal(signal.SIGTERM)
-                try:
-                    await asyncio.wait_for(simulator.wait(), 10)
-                except TimeoutError:
-                    simulator.kill()
-                    await simulator.wait()
+                await stop_simulator(simulator)
             sent = [await task for task in publishers]
     logs = sorted((folder / "logs").glob("*.jsonl"))
     measured = ("avoiding", "holding") if args.restarts else ("avoiding",)

@@ -701,18 +701,26 @@ async def test_set_guided_resent_while_heartbeats_show_the_mode_before(
     assert vehicle.telemetry().mode is FlightMode.GUIDED
 
 
-async def test_cancelled_set_guided_sends_nothing_more(
-    vehicle: MavsdkVehicle, fakes: Fakes
+async def _cancel_then_heartbeats(
+    task: asyncio.Task[None], fakes: Fakes, mode: FlightMode
 ) -> None:
-    """The caller cancels (its machine stood down): no re-send follows, whatever heartbeats say."""
-    task = await _lost_set_guided(vehicle, fakes)
+    """Cancel a mode request whose send was lost, then 3 HEARTBEATs 0.6 s apart showing ``mode``
+    (the mode from before, which would trigger a re-send were it not cancelled)."""
     task.cancel()
     with pytest.raises(asyncio.CancelledError):
         await task
     for _ in range(3):
         fakes.clock.now_s += 0.6
-        fakes.heartbeat(FlightMode.BRAKE)
+        fakes.heartbeat(mode)
         await settle()
+
+
+async def test_cancelled_set_guided_sends_nothing_more(
+    vehicle: MavsdkVehicle, fakes: Fakes
+) -> None:
+    """The caller cancels (its machine stood down): no re-send follows, whatever heartbeats say."""
+    task = await _lost_set_guided(vehicle, fakes)
+    await _cancel_then_heartbeats(task, fakes, FlightMode.BRAKE)
     assert len(fakes.mode_commands()) == 1
 
 
@@ -1346,13 +1354,7 @@ async def test_lost_stop_verb_resent_while_the_mode_before_shows(
 async def test_cancelled_hold_sends_nothing_more(vehicle: MavsdkVehicle, fakes: Fakes) -> None:
     """A cancelled hold whose send was lost sends nothing more, whatever HEARTBEATs say."""
     task = await _lost_stop(vehicle, fakes, "hold")
-    task.cancel()
-    with pytest.raises(asyncio.CancelledError):
-        await task
-    for _ in range(3):
-        fakes.clock.now_s += 0.6
-        fakes.heartbeat(FlightMode.GUIDED)
-        await settle()
+    await _cancel_then_heartbeats(task, fakes, FlightMode.GUIDED)
     assert len(fakes.mode_commands()) == 1
 
 
