@@ -288,8 +288,10 @@ async def test_chromium_map_draws_the_fleet_and_commands_it(
         await web_map.start()
         try:
             async with chromium_page(chromium, web_map.url) as page:
+                # A function, not an expression: Playwright polls an expression with eval(),
+                # which the page's CSP (script-src 'self') refuses whenever the first check fails.
                 await page.wait_for_function(
-                    "document.querySelectorAll('g.drone').length === 2")
+                    "() => document.querySelectorAll('g.drone').length === 2")
                 await _check_positions(page, fleet)
                 # The configured tile layer is drawn, and the origin's own tile is among them.
                 await page.wait_for_selector("#tiles image")
